@@ -94,7 +94,10 @@ def matrix_to_quat(m: jax.Array) -> jax.Array:
 
 
 def rotate_points(points: jax.Array, q: jax.Array) -> jax.Array:
-    """Rotate points by a quaternion. ``points: [..., N, 3]``, ``q: [..., 4]`` -> ``[..., N, 3]``."""
+    """Rotate points by a quaternion.
+
+    ``points: [..., N, 3]``, ``q: [..., 4]`` -> ``[..., N, 3]``.
+    """
     r = quat_to_matrix(q)
     return jnp.einsum("...nj,...ij->...ni", points, r)
 
