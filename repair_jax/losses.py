@@ -1,0 +1,344 @@
+"""Point-cloud losses: Chamfer distance and Sinkhorn EMD, with masks for padded points.
+
+Conventions
+-----------
+* ``chamfer_distance``: squared nearest-neighbour distances, a masked mean in each direction,
+  the two directions summed (PyTorch3D / DGL part-assembly convention).
+* ``sinkhorn_emd``: the seed's eq. 6.1, the mean matched *euclidean* (not squared) distance of
+  the optimal bijection, approximated by log-domain Sinkhorn with epsilon scaling and a fixed
+  iteration budget. Gradient by the envelope theorem (the final plan is a constant).
+* ``exact_emd``: scipy's optimal assignment, the reference (host only, not jittable).
+
+Masks are ``[N]`` / ``[M]`` bool, ``True`` for a real point. A fully masked side gives 0 (and a
+zero gradient). Non-finite points: eager calls raise ``ValueError``; under ``jit`` a point with
+a NaN/inf coordinate is treated as padding (documented finite result).
+
+Batching: ``*_batched`` take ``x: [..., N, 3]``, ``y: [..., M, 3]`` with any leading dims (e.g.
+``[B, P, N, 3]`` part tensors with ``[B, P, N]`` masks) and return ``[...]``.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "chamfer_distance",
+    "chamfer_distance_batched",
+    "exact_emd",
+    "sinkhorn_emd",
+    "sinkhorn_emd_batched",
+    "sinkhorn_emd_with_info",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# Input checking
+# --------------------------------------------------------------------------------------------
+
+
+def _check_cloud(name: str, p, batch_ndim: int | None = 0) -> None:
+    if p.ndim < 2 or p.shape[-1] != 3:
+        raise ValueError(f"{name} must have shape [..., N, 3], got {tuple(p.shape)}")
+    if batch_ndim is not None and p.ndim != 2 + batch_ndim:
+        raise ValueError(f"{name} must have shape [N, 3] (one example), got {tuple(p.shape)}")
+    if p.shape[-2] == 0:
+        raise ValueError(f"{name} is empty (0 points); pad it and pass a mask instead")
+    if not isinstance(p, jax.core.Tracer):
+        if not bool(np.all(np.isfinite(np.asarray(p)))):
+            raise ValueError(f"{name} contains NaN or inf coordinates")
+
+
+def _prepare(x, y, x_mask, y_mask, batched: bool):
+    """Validate, cast and build clean masks; non-finite points become masked padding."""
+    x = jnp.asarray(x)
+    y = jnp.asarray(y)
+    bnd = None if batched else 0
+    _check_cloud("x", x, bnd)
+    _check_cloud("y", y, bnd)
+    if x.shape[:-2] != y.shape[:-2]:
+        raise ValueError(f"x and y leading dims differ: {x.shape[:-2]} vs {y.shape[:-2]}")
+    if not jnp.issubdtype(x.dtype, jnp.floating):
+        x = x.astype(jnp.float32)
+    if not jnp.issubdtype(y.dtype, jnp.floating):
+        y = y.astype(jnp.float32)
+
+    def mask_of(name, p, m):
+        finite = jnp.all(jnp.isfinite(p), axis=-1)
+        if m is None:
+            return finite
+        m = jnp.asarray(m)
+        if m.shape != p.shape[:-1]:
+            raise ValueError(f"{name} must have shape {p.shape[:-1]}, got {tuple(m.shape)}")
+        return jnp.logical_and(m.astype(bool), finite)
+
+    xm = mask_of("x_mask", x, x_mask)
+    ym = mask_of("y_mask", y, y_mask)
+    # Clean padded / non-finite points before any arithmetic (no NaN through grad).
+    x = jnp.where(xm[..., None], x, 0.0)
+    y = jnp.where(ym[..., None], y, 0.0)
+    return x, y, xm, ym
+
+
+def _flatten_batch(x, y, xm, ym):
+    lead = x.shape[:-2]
+    n, m = x.shape[-2], y.shape[-2]
+    return (
+        lead,
+        x.reshape(-1, n, x.shape[-1]),
+        y.reshape(-1, m, y.shape[-1]),
+        xm.reshape(-1, n),
+        ym.reshape(-1, m),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Chamfer
+# --------------------------------------------------------------------------------------------
+
+
+def _sq_dist_matrix(x, y):
+    """``|x_i - y_j|^2`` via ``|x|^2 - 2 x.y + |y|^2``. ``[N, 3], [M, 3] -> [N, M]``."""
+    xx = jnp.sum(x * x, axis=-1)
+    yy = jnp.sum(y * y, axis=-1)
+    xy = jnp.dot(x, y.T, precision=jax.lax.Precision.HIGHEST)
+    return jnp.maximum(xx[:, None] - 2.0 * xy + yy[None, :], 0.0)
+
+
+def _nn_indices(x, y, xm, ym):
+    """Nearest neighbour indices both ways (no gradient). -> ``[N] int32, [M] int32``."""
+    d = _sq_dist_matrix(jax.lax.stop_gradient(x), jax.lax.stop_gradient(y))
+    big = jnp.asarray(jnp.inf, d.dtype)
+    d = jnp.where(xm[:, None] & ym[None, :], d, big)
+    return jnp.argmin(d, axis=1), jnp.argmin(d, axis=0)
+
+
+def _masked_mean(v, m):
+    cnt = jnp.sum(m)
+    return jnp.sum(jnp.where(m, v, 0.0)) / jnp.maximum(cnt, 1).astype(v.dtype)
+
+
+def _chamfer_from_indices(x, y, xm, ym, ix, iy):
+    """Differentiable part: squared distances of the gathered pairs, masked means."""
+    dx = jnp.sum((x - y[ix]) ** 2, axis=-1)  # [N]
+    dy = jnp.sum((y - x[iy]) ** 2, axis=-1)  # [M]
+    # A direction whose target is empty contributes 0 (no neighbour to match).
+    dx = jnp.where(jnp.any(ym), _masked_mean(dx, xm), 0.0)
+    dy = jnp.where(jnp.any(xm), _masked_mean(dy, ym), 0.0)
+    return dx + dy
+
+
+def _chamfer_core(x, y, xm, ym):
+    ix, iy = _nn_indices(x, y, xm, ym)
+    return _chamfer_from_indices(x, y, xm, ym, ix, iy)
+
+
+def chamfer_distance(x, y, x_mask=None, y_mask=None) -> jax.Array:
+    """Chamfer distance of one pair of clouds (scalar).
+
+    ``mean_{i: x_mask} min_{j: y_mask} |x_i - y_j|^2 + mean_{j: y_mask} min_{i: x_mask} |..|^2``
+
+    Args:
+      x: [N, 3] float32.
+      y: [M, 3] float32.
+      x_mask: [N] bool or None (True = real point).
+      y_mask: [M] bool or None.
+
+    Returns:
+      [] float32. Nearest neighbours are found without gradient; the gradient flows only
+      through the gathered pairs.
+    """
+    x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=False)
+    return _chamfer_core(x, y, xm, ym)
+
+
+def chamfer_distance_batched(x, y, x_mask=None, y_mask=None) -> jax.Array:
+    """Chamfer distance per example. ``x: [..., N, 3]``, ``y: [..., M, 3]``, masks
+    ``[..., N]`` / ``[..., M]`` bool -> ``[...]``. Any leading dims (e.g. ``[B, P]`` parts)."""
+    x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=True)
+    lead, xf, yf, xmf, ymf = _flatten_batch(x, y, xm, ym)
+    out = jax.lax.map(lambda a: _chamfer_core(*a), (xf, yf, xmf, ymf))
+    return out.reshape(lead)
+
+
+# --------------------------------------------------------------------------------------------
+# Sinkhorn EMD
+# --------------------------------------------------------------------------------------------
+
+
+def _euclid_cost(x, y):
+    """Euclidean cost ``|x_i - y_j|`` with a finite gradient at coincident points. [N, M]."""
+    d2 = jnp.sum((x[:, None, :] - y[None, :, :]) ** 2, axis=-1)
+    safe = d2 > 1e-20
+    return jnp.where(safe, jnp.sqrt(jnp.where(safe, d2, 1.0)), 0.0)
+
+
+def _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages):
+    """Log-domain Sinkhorn with epsilon scaling. Returns (value, info dict)."""
+    dtype = x.dtype
+    nx = jnp.sum(xm)
+    ny = jnp.sum(ym)
+    valid = (nx > 0) & (ny > 0)
+    log_a = jnp.where(xm, -jnp.log(jnp.maximum(nx, 1).astype(dtype)), -jnp.inf)
+    log_b = jnp.where(ym, -jnp.log(jnp.maximum(ny, 1).astype(dtype)), -jnp.inf)
+
+    cost = _euclid_cost(x, y)
+    c = jax.lax.stop_gradient(cost)
+    pair = xm[:, None] & ym[None, :]
+    # Cost scale (max over real pairs): epsilon is relative to it, so far-apart clouds are fine.
+    scale = jnp.maximum(jnp.max(jnp.where(pair, c, 0.0)), 1e-12)
+    cn = jnp.where(pair, c / scale, 0.0)
+
+    # Geometric schedule of eps from eps_start down to epsilon over num_stages, the rest of
+    # the budget spent at the final epsilon.
+    stages = max(int(num_stages), 1)
+    eps_sched = np.geomspace(eps_start, epsilon, stages) if stages > 1 else np.array([epsilon])
+    per_stage = max(num_iters // (2 * stages), 1)
+    eps_list = np.concatenate(
+        [np.repeat(eps_sched, per_stage), np.full(max(num_iters - per_stage * stages, 0), epsilon)]
+    ).astype(np.float32)
+
+    neg_inf = jnp.asarray(-jnp.inf, dtype)
+
+    def lse_rows(f, g, eps):  # update f: f_i = -eps * lse_j (log_b_j + (g_j - C_ij)/eps)
+        z = jnp.where(pair, (g[None, :] - cn) / eps + log_b[None, :], neg_inf)
+        mx = jnp.max(z, axis=1, keepdims=True)
+        mx = jnp.where(jnp.isfinite(mx), mx, 0.0)
+        return -eps * (jnp.log(jnp.sum(jnp.exp(z - mx), axis=1)) + mx[:, 0])
+
+    def lse_cols(f, g, eps):
+        z = jnp.where(pair, (f[:, None] - cn) / eps + log_a[:, None], neg_inf)
+        mx = jnp.max(z, axis=0, keepdims=True)
+        mx = jnp.where(jnp.isfinite(mx), mx, 0.0)
+        return -eps * (jnp.log(jnp.sum(jnp.exp(z - mx), axis=0)) + mx[0])
+
+    def body(carry, eps):
+        f, g = carry
+        f = jnp.where(xm, lse_rows(f, g, eps), 0.0)
+        g = jnp.where(ym, lse_cols(f, g, eps), 0.0)
+        return (f, g), None
+
+    f0 = jnp.zeros(x.shape[0], dtype)
+    g0 = jnp.zeros(y.shape[0], dtype)
+    (f, g), _ = jax.lax.scan(body, (f0, g0), jnp.asarray(eps_list))
+    eps_f = jnp.asarray(epsilon, dtype)
+    log_p = (f[:, None] + g[None, :] - cn) / eps_f + log_a[:, None] + log_b[None, :]
+    plan = jnp.where(pair & valid, jnp.exp(jnp.where(pair, log_p, -jnp.inf)), 0.0)
+    plan = jax.lax.stop_gradient(plan)
+    value = jnp.sum(plan * jnp.where(pair, cost, 0.0))
+    row_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=1) - jnp.where(xm, jnp.exp(log_a), 0.0)))
+    col_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=0) - jnp.where(ym, jnp.exp(log_b), 0.0)))
+    value = jnp.where(valid, value, 0.0)
+    info = {
+        "marginal_error": jnp.where(valid, row_err + col_err, 0.0),
+        "cost_scale": scale,
+        "plan_mass": jnp.sum(plan),
+    }
+    return value, info
+
+
+_SINKHORN_DEFAULTS = dict(epsilon=1e-3, num_iters=200, eps_start=0.5, num_stages=10)
+
+
+def sinkhorn_emd_with_info(
+    x,
+    y,
+    x_mask=None,
+    y_mask=None,
+    *,
+    epsilon: float = _SINKHORN_DEFAULTS["epsilon"],
+    num_iters: int = _SINKHORN_DEFAULTS["num_iters"],
+    eps_start: float = _SINKHORN_DEFAULTS["eps_start"],
+    num_stages: int = _SINKHORN_DEFAULTS["num_stages"],
+):
+    """Sinkhorn EMD and diagnostics. Same arguments as :func:`sinkhorn_emd`.
+
+    Returns:
+      (value [], info) with ``info["marginal_error"]`` the L1 error of both marginals of the
+      final plan (0 = feasible), ``info["cost_scale"]`` the cost normaliser.
+    """
+    x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=False)
+    return _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages)
+
+
+def sinkhorn_emd(
+    x,
+    y,
+    x_mask=None,
+    y_mask=None,
+    *,
+    epsilon: float = _SINKHORN_DEFAULTS["epsilon"],
+    num_iters: int = _SINKHORN_DEFAULTS["num_iters"],
+    eps_start: float = _SINKHORN_DEFAULTS["eps_start"],
+    num_stages: int = _SINKHORN_DEFAULTS["num_stages"],
+) -> jax.Array:
+    """Approximate EMD (seed eq. 6.1): mean euclidean distance of the optimal matching.
+
+    Uniform weights on the unmasked points of each side; log-domain Sinkhorn on the cost
+    normalised by its max, epsilon scaled geometrically from ``eps_start`` to ``epsilon``
+    (both relative to the cost scale) within the static budget ``num_iters``. The value is
+    ``<P, C>`` with the final plan ``P`` held constant (envelope-theorem gradient).
+
+    Args:
+      x: [N, 3] float32.  y: [M, 3] float32.
+      x_mask: [N] bool or None.  y_mask: [M] bool or None.
+      epsilon, num_iters, eps_start, num_stages: static settings (changing them recompiles).
+
+    Returns:
+      [] float32; 0 if either side is fully masked.
+    """
+    return sinkhorn_emd_with_info(
+        x,
+        y,
+        x_mask,
+        y_mask,
+        epsilon=epsilon,
+        num_iters=num_iters,
+        eps_start=eps_start,
+        num_stages=num_stages,
+    )[0]
+
+
+def sinkhorn_emd_batched(x, y, x_mask=None, y_mask=None, **kw) -> jax.Array:
+    """Sinkhorn EMD per example. ``x: [..., N, 3]``, ``y: [..., M, 3]`` -> ``[...]``."""
+    opts = {**_SINKHORN_DEFAULTS, **kw}
+    x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=True)
+    lead, xf, yf, xmf, ymf = _flatten_batch(x, y, xm, ym)
+    core = functools.partial(
+        _sinkhorn_core,
+        epsilon=opts["epsilon"],
+        num_iters=opts["num_iters"],
+        eps_start=opts["eps_start"],
+        num_stages=opts["num_stages"],
+    )
+    out = jax.lax.map(lambda a: core(*a)[0], (xf, yf, xmf, ymf))
+    return out.reshape(lead)
+
+
+# --------------------------------------------------------------------------------------------
+# Exact reference
+# --------------------------------------------------------------------------------------------
+
+
+def exact_emd(x, y) -> float:
+    """Exact EMD: mean euclidean distance of the optimal bijection (scipy, host only).
+
+    Args:
+      x: [N, 3] array.  y: [N, 3] array (same N).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if x.ndim != 2 or y.ndim != 2 or x.shape != y.shape:
+        raise ValueError(f"exact_emd needs x, y of equal shape [N, D], got {x.shape}, {y.shape}")
+    if x.shape[0] == 0:
+        raise ValueError("exact_emd got empty clouds")
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise ValueError("exact_emd got NaN or inf coordinates")
+    c = np.sqrt(np.sum((x[:, None, :] - y[None, :, :]) ** 2, axis=-1))
+    r, k = linear_sum_assignment(c)
+    return float(c[r, k].mean())
