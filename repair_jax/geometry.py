@@ -116,6 +116,59 @@ def apply_pose(points: jax.Array, translation: jax.Array, quaternion: jax.Array)
     return rotate_points(points, quaternion) + translation[..., None, :]
 
 
+def apply_pose_about(
+    points: jax.Array, center: jax.Array, translation: jax.Array, quaternion: jax.Array
+) -> jax.Array:
+    """A pose about a centre: ``R(q) (p - c) + c + t``, the convention of part poses.
+
+    With this convention the identity pose means "leave the part where it is" wherever the part
+    sits, and ``t`` is the displacement of the part's centre.
+
+    Args:
+      points: ``[..., N, 3]``.
+      center: ``[..., 3]``.
+      translation: ``[..., 3]``.
+      quaternion: ``[..., 4]``.
+
+    Returns:
+      ``[..., N, 3]``.
+    """
+    c = center[..., None, :]
+    return rotate_points(points - c, quaternion) + c + translation[..., None, :]
+
+
+def kabsch(
+    source: jax.Array, target: jax.Array, mask: jax.Array | None = None
+) -> tuple[jax.Array, jax.Array]:
+    """Least-squares rigid pose mapping ``source`` onto ``target`` about the source centroid.
+
+    Returns ``(translation [..., 3], quaternion [..., 4])`` such that
+    ``apply_pose_about(source, centroid(source), t, q)`` best matches ``target`` point for point
+    (Kabsch / Umeyama without scale). Used to read the true pose of a segment off known
+    correspondences.
+
+    Args:
+      source: ``[..., N, 3]``.
+      target: ``[..., N, 3]``, row ``i`` corresponds to row ``i`` of ``source``.
+      mask: ``[..., N]`` bool, True for real points; ``None`` for all.
+    """
+    if mask is None:
+        mask = jnp.ones(source.shape[:-1], bool)
+    w = mask.astype(source.dtype)[..., None]
+    count = jnp.maximum(jnp.sum(w, axis=-2), 1.0)
+    cs = jnp.sum(source * w, axis=-2) / count
+    ct = jnp.sum(target * w, axis=-2) / count
+    a = (source - cs[..., None, :]) * w
+    b = (target - ct[..., None, :]) * w
+    h = jnp.einsum("...ni,...nj->...ij", a, b)
+    u, _, vt = jnp.linalg.svd(h)
+    d = jnp.sign(jnp.linalg.det(jnp.einsum("...ij,...jk->...ik", u, vt)))
+    d = jnp.where(d == 0, 1.0, d)
+    diag = jnp.stack([jnp.ones_like(d), jnp.ones_like(d), d], axis=-1)
+    r = jnp.einsum("...ji,...j,...kj->...ik", vt, diag, u)
+    return ct - cs, matrix_to_quat(r)
+
+
 def random_quaternion(key: jax.Array, shape: tuple[int, ...] = ()) -> jax.Array:
     """Rotations uniform on SO(3) (Haar measure), as unit quaternions with ``w >= 0``.
 

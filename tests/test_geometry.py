@@ -156,3 +156,34 @@ def test_format_pose():
     assert g.format_pose([0, 0, 0], [1, 0, 0, 0]) == (
         "(0.0000, 0.0000, 0.0000, 1.0000, 0.0000, 0.0000, 0.0000)"
     )
+
+
+def test_apply_pose_about_keeps_centre_under_rotation(quats):
+    pts = jax.random.normal(jax.random.key(6), (64, 9, 3)) + 5.0
+    c = pts.mean(axis=1)
+    out = g.apply_pose_about(pts, c, jnp.zeros((64, 3)), quats)
+    np.testing.assert_allclose(out.mean(axis=1), c, atol=1e-4)
+    np.testing.assert_allclose(
+        g.apply_pose_about(
+            pts, c, jnp.zeros((64, 3)), jnp.tile(jnp.array([1.0, 0, 0, 0]), (64, 1))
+        ),
+        pts,
+        atol=1e-6,
+    )
+
+
+def test_kabsch_recovers_pose_and_ignores_padding(quats):
+    src = jax.random.normal(jax.random.key(7), (64, 20, 3))
+    t = jax.random.normal(jax.random.key(8), (64, 3))
+    dst = g.apply_pose_about(src, src.mean(axis=1), t, quats)
+    t_est, q_est = g.kabsch(src, dst)
+    np.testing.assert_allclose(t_est, t, atol=1e-4)
+    np.testing.assert_allclose(g.quat_angle(q_est, quats), 0.0, atol=3e-3)
+    # Padding rows with garbage and masking them out gives the same pose.
+    garbage = jax.random.normal(jax.random.key(9), (64, 5, 3)) * 100
+    mask = jnp.concatenate([jnp.ones((64, 20), bool), jnp.zeros((64, 5), bool)], axis=1)
+    t_pad, q_pad = g.kabsch(
+        jnp.concatenate([src, garbage], 1), jnp.concatenate([dst, -garbage], 1), mask
+    )
+    np.testing.assert_allclose(t_pad, t, atol=1e-4)
+    np.testing.assert_allclose(g.quat_angle(q_pad, quats), 0.0, atol=3e-3)

@@ -1,0 +1,99 @@
+"""Repair metrics: perfect repair, identity prediction, padding, jit."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from repair_jax import geometry, metrics
+from repair_jax.damage import DamageConfig, damage_points
+
+P, N = 4, 32
+
+
+@pytest.fixture(scope="module")
+def example():
+    """Three real parts (one damaged) padded to P=4 parts, 24 of N=32 points real."""
+    rng = np.random.default_rng(0)
+    offsets = np.array([[0, 0, 0], [0.6, 0, 0], [0, 0.6, 0]], np.float32)
+    undamaged = np.concatenate([rng.uniform(-0.2, 0.2, (24, 3)) + o for o in offsets])
+    ids = np.repeat(np.arange(3), 24)
+    cfg = DamageConfig(mode="both", min_angle_deg=30, max_angle_deg=40, min_translation=0.2)
+    damaged, dmg = damage_points(undamaged, ids, rng, cfg, part=1)
+    pts = np.zeros((P, N, 3), np.float32)
+    tgt = np.zeros((P, N, 3), np.float32)
+    pmask = np.zeros((P, N), bool)
+    for k in range(3):
+        pts[k, :24] = damaged[ids == k]
+        tgt[k, :24] = undamaged[ids == k]
+        pmask[k, :24] = True
+    pts[:, 24:] = 99.0  # garbage padding that must not count
+    pts[3] = -50.0
+    part_mask = np.array([True, True, True, False])
+    centers = np.where(pmask[..., None], pts, 0).sum(1) / np.maximum(pmask.sum(1), 1)[:, None]
+    return dict(
+        points=pts,
+        target=tgt,
+        point_mask=pmask,
+        part_mask=part_mask,
+        centers=centers.astype(np.float32),
+        damage=dmg,
+    )
+
+
+def _true_pose(ex):
+    t, q = geometry.kabsch(
+        jnp.asarray(ex["points"]), jnp.asarray(ex["target"]), jnp.asarray(ex["point_mask"])
+    )
+    return t, q
+
+
+def _call(ex, t, q):
+    return metrics.repair_metrics(
+        ex["points"], ex["target"], ex["point_mask"], ex["part_mask"], ex["centers"], t, q
+    )
+
+
+def test_perfect_repair(example):
+    t, q = _true_pose(example)
+    m = _call(example, t, q)
+    assert float(m["cd_before"]) > 0.01
+    assert float(m["cd_after"]) < 1e-6
+    for key in ("part_accuracy", "shape_success", "moved_success", "untouched_success", "detected"):
+        assert float(m[key]) == 1.0, key
+    assert float(m["rotation_error_deg"]) < 0.5
+    assert float(m["translation_error"]) < 1e-4
+    assert float(m["untouched_displacement"]) < 1e-5
+    # The true inverse of the damage agrees with Kabsch: rotation by the conjugate, -t.
+    np.testing.assert_allclose(t[1], -example["damage"].translation, atol=1e-4)
+
+
+def test_identity_prediction_repairs_nothing(example):
+    t = jnp.zeros((P, 3))
+    q = jnp.tile(jnp.array([1.0, 0, 0, 0]), (P, 1))
+    m = _call(example, t, q)
+    np.testing.assert_allclose(m["cd_after"], m["cd_before"], rtol=1e-6)
+    assert float(m["moved_success"]) == 0.0
+    assert float(m["untouched_success"]) == 1.0
+    assert abs(float(m["part_accuracy"]) - 2 / 3) < 1e-6
+    assert float(m["rotation_error_deg"]) > 25
+
+
+def test_moving_an_untouched_part_is_counted(example):
+    t, q = _true_pose(example)
+    t = t.at[0].add(jnp.array([0.3, 0, 0]))
+    m = _call(example, t, q)
+    assert abs(float(m["untouched_success"]) - 0.5) < 1e-6
+    assert abs(float(m["untouched_displacement"]) - 0.15) < 1e-4  # 0.3 on one of two parts
+    assert float(m["shape_success"]) == 0.0
+
+
+def test_batched_and_jit_agree(example):
+    t, q = _true_pose(example)
+    t = t + 0.01
+    single = _call(example, t, q)
+    stack = lambda a: jnp.stack([jnp.asarray(a)] * 2)  # noqa: E731
+    args = [stack(example[k]) for k in ("points", "target", "point_mask", "part_mask", "centers")]
+    batched = jax.jit(metrics.repair_metrics_batched)(*args, stack(t), stack(q))
+    for key, value in single.items():
+        np.testing.assert_allclose(batched[key], [value, value], rtol=1e-5, atol=1e-6)
