@@ -1,0 +1,115 @@
+"""Part-graph pose model and the global baseline: shapes, identity at init, masks, symmetry."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from repair_jax.part_graph import GlobalPose, PartGraphPose, identity_poses
+
+B, P, N = 2, 5, 16
+SMALL = dict(feature_dim=32, backbone=(16,), node_dim=32, hidden=(32,))
+
+
+@pytest.fixture(scope="module")
+def batch():
+    k = jax.random.split(jax.random.key(0), 3)
+    points = jax.random.normal(k[0], (B, P, N, 3))
+    point_mask = jax.random.uniform(k[1], (B, P, N)) > 0.2
+    part_mask = jnp.array([[True, True, True, True, False], [True, True, True, False, False]])
+    centers = jax.random.normal(k[2], (B, P, 3))
+    adjacency = jnp.ones((B, P, P), bool)
+    return points, point_mask, part_mask, centers, adjacency
+
+
+def _perturbed(params, seed=1):
+    """Random weights everywhere (the heads start at zero, which would hide every effect)."""
+    leaves, tree = jax.tree_util.tree_flatten(params)
+    keys = jax.random.split(jax.random.key(seed), len(leaves))
+    new = [x + 0.1 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
+    return jax.tree_util.tree_unflatten(tree, new)
+
+
+@pytest.mark.parametrize("rotation", ["quat", "6d"])
+def test_identity_at_init_and_shapes(batch, rotation):
+    model = PartGraphPose(rotation=rotation, **SMALL)
+    params = model.init(jax.random.key(0), *batch)
+    t, q = model.apply(params, *batch)
+    assert t.shape == (B, P, 3) and q.shape == (B, P, 4)
+    ti, qi = identity_poses(batch[2])
+    np.testing.assert_allclose(t, ti, atol=1e-6)
+    np.testing.assert_allclose(q, qi, atol=1e-6)
+
+
+def test_padded_parts_and_points_do_not_matter(batch):
+    points, point_mask, part_mask, centers, adjacency = batch
+    model = PartGraphPose(**SMALL)
+    params = _perturbed(model.init(jax.random.key(0), *batch))
+    t, q = model.apply(params, *batch)
+    garbage = jnp.where(point_mask[..., None], points, 1e3)
+    garbage = jnp.where(part_mask[..., None, None], garbage, -7e2)
+    t2, q2 = model.apply(
+        params,
+        garbage,
+        point_mask,
+        part_mask,
+        jnp.where(part_mask[..., None], centers, 50.0),
+        adjacency,
+    )
+    np.testing.assert_allclose(t2, t, atol=1e-5)
+    np.testing.assert_allclose(q2, q, atol=1e-5)
+    assert not np.allclose(np.asarray(t)[part_mask], 0)  # the perturbed model does move parts
+
+
+def test_part_permutation_equivariance(batch):
+    model = PartGraphPose(**SMALL)
+    params = _perturbed(model.init(jax.random.key(0), *batch))
+    perm = jnp.array([2, 0, 3, 1, 4])
+    points, point_mask, part_mask, centers, adjacency = batch
+    t, q = model.apply(params, *batch)
+    tp, qp = model.apply(
+        params,
+        points[:, perm],
+        point_mask[:, perm],
+        part_mask[:, perm],
+        centers[:, perm],
+        adjacency[:, perm][:, :, perm],
+    )
+    np.testing.assert_allclose(tp, t[:, perm], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(qp, q[:, perm], rtol=1e-5, atol=1e-5)
+
+
+def test_graph_edges_change_the_prediction(batch):
+    points, point_mask, part_mask, centers, adjacency = batch
+    model = PartGraphPose(global_context=False, **SMALL)
+    params = _perturbed(model.init(jax.random.key(0), *batch))
+    t_full, _ = model.apply(params, *batch)
+    t_none, _ = model.apply(
+        params, points, point_mask, part_mask, centers, jnp.zeros_like(adjacency)
+    )
+    assert np.abs(np.asarray(t_full - t_none)).max() > 1e-3
+    # Without graph layers and context, edges cannot matter.
+    flat = PartGraphPose(graph_layers=0, global_context=False, **SMALL)
+    fp = _perturbed(flat.init(jax.random.key(0), *batch))
+    a, _ = flat.apply(fp, *batch)
+    b, _ = flat.apply(fp, points, point_mask, part_mask, centers, jnp.zeros_like(adjacency))
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_jit_equals_no_jit(batch):
+    model = PartGraphPose(**SMALL)
+    params = _perturbed(model.init(jax.random.key(0), *batch))
+    eager = model.apply(params, *batch)
+    jitted = jax.jit(model.apply)(params, *batch)
+    for a, b in zip(eager, jitted, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_global_baseline(batch):
+    model = GlobalPose(num_parts=P, feature_dim=32, backbone=(16,), hidden=(32,))
+    params = model.init(jax.random.key(0), *batch)
+    t, q = model.apply(params, *batch)
+    assert t.shape == (B, P, 3) and q.shape == (B, P, 4)
+    np.testing.assert_allclose(q, identity_poses(batch[2])[1], atol=1e-6)
+    with pytest.raises(ValueError, match="built for 5 parts"):
+        model.apply(params, *(x[:, :4] if x.ndim > 1 else x for x in batch[:4]), None)
