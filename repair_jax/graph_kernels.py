@@ -1,0 +1,439 @@
+"""Graph kernels for graphs with continuous node attributes (part graphs), vectorised numpy.
+
+- :class:`AttributedGraph` and :func:`validate_graph`: the graph type and its checks.
+- :func:`graphhopper_kernel`: GraphHopper (Feragen et al. 2013), GraKeL's ``GraphHopper``.
+- :func:`shortest_path_attr_kernel`: shortest-path kernel on attributes (Borgwardt & Kriegel
+  2005), GraKeL's ``ShortestPathAttr``.
+- :func:`wwl_distance_matrix` / :func:`wwl_kernel`: Wasserstein Weisfeiler-Lehman (Togninalli et
+  al. 2019) for continuous attributes, with an exact uniform-weight EMD
+  (:func:`wasserstein_uniform`).
+
+Graphs are undirected and unweighted (path length = number of hops). The GraphHopper and
+shortest-path kernels of a whole set are computed at once: every graph is padded on the host to
+the set's largest node count (padded nodes carry zero path counts, so they add nothing) and the
+sums over node pairs become matrix products over all graphs of a block, which is where the speed
+over GraKeL's per-pair Python loops comes from.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment, linprog
+from scipy.spatial.distance import cdist
+
+
+class AttributedGraph(NamedTuple):
+    """An undirected graph with continuous node attributes.
+
+    Fields:
+      adjacency: ``[n, n] bool``, symmetric, no self-loops.
+      features: ``[n, d] float``, finite.
+    """
+
+    adjacency: np.ndarray
+    features: np.ndarray
+
+
+def validate_graph(graph, *, min_nodes: int = 1) -> AttributedGraph:
+    """Checks a graph and returns it as ``AttributedGraph(bool [n, n], float64 [n, d])``.
+
+    Args:
+      graph: an ``AttributedGraph`` or an ``(adjacency, features)`` pair.
+      min_nodes: the smallest node count accepted (kernels accept 1; classification of part
+        graphs asks for 2, a one-node "graph" being a single part).
+
+    Raises:
+      ValueError: naming the problem (shape, asymmetry, self-loops, NaN/inf features, too few
+        nodes).
+    """
+    try:
+        adjacency, features = graph
+    except (TypeError, ValueError):
+        raise ValueError(
+            "a graph must be an AttributedGraph or an (adjacency, features) pair"
+        ) from None
+    adj = np.asarray(adjacency)
+    if adj.ndim != 2 or adj.shape[0] != adj.shape[1]:
+        raise ValueError(f"adjacency must be a square [n, n] matrix, got shape {adj.shape}")
+    n = adj.shape[0]
+    if n < max(min_nodes, 1):
+        raise ValueError(f"the graph has {n} node(s); at least {max(min_nodes, 1)} are needed")
+    if adj.dtype != bool:
+        if not np.issubdtype(adj.dtype, np.number) or not np.all(np.isin(adj, (0, 1))):
+            raise ValueError("adjacency must be boolean or 0/1 (unweighted graphs)")
+        adj = adj.astype(bool)
+    if not np.array_equal(adj, adj.T):
+        raise ValueError("adjacency must be symmetric (undirected graphs)")
+    if adj.diagonal().any():
+        raise ValueError("adjacency has self-loops (non-zero diagonal)")
+    feats = np.asarray(features)
+    if feats.ndim != 2 or feats.shape[0] != n:
+        raise ValueError(f"features must have shape [n={n}, d], got {feats.shape}")
+    if feats.shape[1] < 1:
+        raise ValueError("features must have at least one column")
+    if not np.issubdtype(feats.dtype, np.number):
+        raise ValueError(f"features must be numeric, got dtype {feats.dtype}")
+    feats = feats.astype(np.float64)
+    if not np.all(np.isfinite(feats)):
+        bad = int(np.sum(~np.all(np.isfinite(feats), axis=1)))
+        raise ValueError(f"features of {bad} node(s) contain NaN or inf")
+    return AttributedGraph(adj, feats)
+
+
+def _validate_set(graphs, name: str, dim: int | None = None) -> list[AttributedGraph]:
+    if isinstance(graphs, AttributedGraph) or not isinstance(graphs, Sequence):
+        raise ValueError(f"{name} must be a sequence of graphs")
+    if len(graphs) == 0:
+        raise ValueError(f"{name} is empty")
+    out = []
+    for i, g in enumerate(graphs):
+        try:
+            g = validate_graph(g)
+        except ValueError as err:
+            raise ValueError(f"{name}[{i}]: {err}") from None
+        if dim is None:
+            dim = g.features.shape[1]
+        elif g.features.shape[1] != dim:
+            raise ValueError(
+                f"{name}[{i}] has {g.features.shape[1]}-d features, the others {dim}-d"
+            )
+        out.append(g)
+    return out
+
+
+def _validate_pair(graphs_a, graphs_b):
+    a = _validate_set(graphs_a, "graphs_a")
+    if graphs_b is None:
+        return a, None
+    return a, _validate_set(graphs_b, "graphs_b", a[0].features.shape[1])
+
+
+# ---------------------------------------------------------------------------------------------
+# Shortest paths
+# ---------------------------------------------------------------------------------------------
+
+
+def shortest_path_counts(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hop distances and numbers of shortest paths between all node pairs.
+
+    Uses walk counts: the number of walks of length ``dist(s, t)`` from ``s`` to ``t`` equals the
+    number of shortest ``s``-``t`` paths.
+
+    Args:
+      adjacency: ``[n, n] bool``.
+
+    Returns:
+      ``(dist [n, n] int64, sigma [n, n] float64)``; ``dist = -1`` and ``sigma = 0`` between
+      disconnected nodes, ``dist = 0`` and ``sigma = 1`` on the diagonal.
+    """
+    n = adjacency.shape[0]
+    a = adjacency.astype(np.float64)
+    dist = np.full((n, n), -1, np.int64)
+    sigma = np.zeros((n, n))
+    walks = np.eye(n)
+    for k in range(n):
+        new = (walks > 0) & (dist < 0)
+        dist[new] = k
+        sigma[new] = walks[new]
+        if (dist >= 0).all():
+            break
+        walks = walks @ a
+    return dist, sigma
+
+
+def _pad(graphs: list[AttributedGraph], n_max: int) -> np.ndarray:
+    """Node features padded with zeros: ``[G, n_max, d] float64``."""
+    out = np.zeros((len(graphs), n_max, graphs[0].features.shape[1]))
+    for i, g in enumerate(graphs):
+        out[i, : g.features.shape[0]] = g.features
+    return out
+
+
+def _node_kernel(x: np.ndarray, y: np.ndarray, node_kernel: str, gamma: float) -> np.ndarray:
+    """``x: [P, d]``, ``y: [Q, d]`` -> ``[P, Q]`` linear ``x.y`` or gaussian
+    ``exp(-gamma |x - y|^2)``."""
+    dot = x @ y.T
+    if node_kernel == "linear":
+        return dot
+    sq = np.sum(x * x, axis=1)[:, None] + np.sum(y * y, axis=1)[None, :] - 2.0 * dot
+    return np.exp(-gamma * np.maximum(sq, 0.0))
+
+
+def _check_node_kernel(node_kernel: str, gamma: float) -> None:
+    if node_kernel not in ("gaussian", "linear"):
+        raise ValueError(f"node_kernel must be 'gaussian' or 'linear', got {node_kernel!r}")
+    if not (np.isfinite(gamma) and gamma > 0):
+        raise ValueError(f"gamma must be a positive finite number, got {gamma}")
+
+
+def _blocks(n_rows: int, per_row: int, budget: int = 1 << 23):
+    """Row slices whose ``rows * per_row`` stays under ``budget`` elements."""
+    step = max(1, budget // max(per_row, 1))
+    return [slice(i, min(i + step, n_rows)) for i in range(0, n_rows, step)]
+
+
+# ---------------------------------------------------------------------------------------------
+# GraphHopper
+# ---------------------------------------------------------------------------------------------
+
+
+def graphhopper_path_matrix(adjacency: np.ndarray) -> np.ndarray:
+    """GraphHopper's ``M`` matrices of one graph (Feragen et al. 2013).
+
+    ``M[v, a, b]`` counts the shortest paths (over all ordered endpoint pairs ``(s, t)``,
+    including the one-node paths ``s = t``, each of the ``sigma(s, t)`` shortest paths counted)
+    that have ``b`` hops and visit ``v`` as their ``a``-th node (``a = 0`` is ``s``):
+    ``sum_{s,t} sigma(s,v) sigma(v,t) [d(s,v) = a] [d(s,v) + d(v,t) = d(s,t) = b]``.
+
+    Args:
+      adjacency: ``[n, n] bool``.
+
+    Returns:
+      ``[n, delta, delta] float64`` with ``delta`` = the largest finite hop distance + 1.
+    """
+    dist, sigma = shortest_path_counts(adjacency)
+    n = dist.shape[0]
+    delta = int(dist.max()) + 1
+    # s, v, t over all triples: v lies on a shortest s-t path iff d(s,v) + d(v,t) = d(s,t).
+    d_sv = dist[:, :, None]
+    d_vt = dist[None, :, :]
+    d_st = dist[:, None, :]
+    on_path = (d_sv >= 0) & (d_vt >= 0) & (d_sv + d_vt == d_st)
+    count = sigma[:, :, None] * sigma[None, :, :]
+    s, v, t = np.nonzero(on_path)
+    m = np.zeros((n, delta, delta))
+    np.add.at(m, (v, dist[s, v], dist[s, t]), count[s, v, t])
+    return m
+
+
+def graphhopper_kernel(
+    graphs_a: Sequence,
+    graphs_b: Sequence | None = None,
+    *,
+    node_kernel: str = "gaussian",
+    gamma: float = 1.0,
+) -> np.ndarray:
+    """GraphHopper kernel matrix, ``k(G, H) = sum_{v in G, w in H} <M_G[v], M_H[w]> k_node(v, w)``.
+
+    ``M`` is :func:`graphhopper_path_matrix` (zero-padded to a common ``delta``, which leaves the
+    inner products unchanged); ``k_node`` is ``exp(-gamma |x_v - x_w|^2)`` ("gaussian") or
+    ``x_v . x_w`` ("linear"). Equals GraKeL's ``GraphHopper(kernel_type=("gaussian", gamma))``
+    (resp. ``"linear"``) without normalisation.
+
+    Args:
+      graphs_a: ``A`` graphs (``AttributedGraph`` or ``(adjacency, features)`` pairs).
+      graphs_b: ``B`` graphs with the same feature dimension, or None for ``graphs_a``.
+      node_kernel: "gaussian" or "linear".
+      gamma: gaussian node-kernel width.
+
+    Returns:
+      ``[A, B] float64`` (symmetric PSD when ``graphs_b`` is None).
+    """
+    _check_node_kernel(node_kernel, gamma)
+    ga, gb = _validate_pair(graphs_a, graphs_b)
+    ms_a = [graphhopper_path_matrix(g.adjacency) for g in ga]
+    ms_b = ms_a if gb is None else [graphhopper_path_matrix(g.adjacency) for g in gb]
+    gb = ga if gb is None else gb
+    n_max = max(g.features.shape[0] for g in ga + gb)
+    delta = max(m.shape[1] for m in ms_a + ms_b)
+
+    def stack(ms):
+        out = np.zeros((len(ms), n_max, delta, delta))
+        for i, m in enumerate(ms):
+            out[i, : m.shape[0], : m.shape[1], : m.shape[2]] = m
+        return out.reshape(len(ms) * n_max, delta * delta)
+
+    m_a, m_b = stack(ms_a), stack(ms_b)
+    x_a = _pad(ga, n_max).reshape(len(ga) * n_max, -1)
+    x_b = _pad(gb, n_max).reshape(len(gb) * n_max, -1)
+    out = np.empty((len(ga), len(gb)))
+    for rows in _blocks(len(ga), n_max * n_max * len(gb)):
+        r = slice(rows.start * n_max, rows.stop * n_max)
+        prod = (m_a[r] @ m_b.T) * _node_kernel(x_a[r], x_b, node_kernel, gamma)
+        out[rows] = prod.reshape(rows.stop - rows.start, n_max, len(gb), n_max).sum(axis=(1, 3))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Shortest-path kernel on attributes
+# ---------------------------------------------------------------------------------------------
+
+
+def shortest_path_attr_kernel(
+    graphs_a: Sequence,
+    graphs_b: Sequence | None = None,
+    *,
+    node_kernel: str = "gaussian",
+    gamma: float = 1.0,
+) -> np.ndarray:
+    """Shortest-path kernel on node attributes (GraKeL's ``ShortestPathAttr``).
+
+    ``k(G, H) = sum_{(i, j), (k, m)} [d_G(i, j) = d_H(k, m)] k_node(i, k) k_node(j, m)`` over
+    ordered pairs of distinct, connected nodes ``i != j`` of ``G`` and ``k != m`` of ``H``
+    (shortest-path lengths in hops compared by a delta kernel). Computed per length ``l`` as
+    ``sum_{i,j,k,m} S_l[i, j] T_l[k, m] K[i, k] K[j, m]`` with one-hot length matrices
+    ``S_l, T_l`` and the node-kernel matrix ``K``, i.e. ``O(L n^3)`` products per pair instead
+    of GraKeL's ``O(n^4)`` Python loop.
+
+    ``node_kernel="linear"`` (``x . y``) is GraKeL's default ``metric=np.dot``; "gaussian"
+    (``exp(-gamma |x - y|^2)``) matches GraKeL with that metric passed in.
+
+    Args:
+      graphs_a: ``A`` graphs; graphs_b: ``B`` graphs or None for ``graphs_a``.
+      node_kernel: "gaussian" or "linear"; gamma: gaussian width.
+
+    Returns:
+      ``[A, B] float64`` (symmetric PSD when ``graphs_b`` is None).
+    """
+    _check_node_kernel(node_kernel, gamma)
+    ga, gb = _validate_pair(graphs_a, graphs_b)
+    dists_a = [shortest_path_counts(g.adjacency)[0] for g in ga]
+    dists_b = dists_a if gb is None else [shortest_path_counts(g.adjacency)[0] for g in gb]
+    gb = ga if gb is None else gb
+    n = max(g.features.shape[0] for g in ga + gb)
+    n_len = max(1, max(int(d.max()) for d in dists_a + dists_b))
+
+    def one_hot(dists):
+        out = np.zeros((len(dists), n_len, n, n))
+        for i, d in enumerate(dists):
+            gi, gj = np.nonzero(d > 0)
+            out[i, d[gi, gj] - 1, gi, gj] = 1.0
+        return out
+
+    s_a, s_b = one_hot(dists_a), one_hot(dists_b)  # [G, L, n, n], symmetric in the last two
+    x_a = _pad(ga, n).reshape(len(ga) * n, -1)
+    x_b = _pad(gb, n).reshape(len(gb) * n, -1)
+    nb = len(gb)
+    out = np.empty((len(ga), nb))
+    for rows in _blocks(len(ga), n_len * n * n * nb):
+        g = rows.stop - rows.start
+        k = _node_kernel(x_a[rows.start * n : rows.stop * n], x_b, node_kernel, gamma)
+        k = k.reshape(g, n, nb, n)  # K[g, i, h, k]
+        # left[g, l, j, h, k] = sum_i S_g[l, i, j] K[g, i, h, k]
+        left = s_a[rows] @ k.reshape(g, 1, n, nb * n)  # S symmetric: S^T = S
+        left = left.reshape(g, n_len, n, nb, n)
+        # right[g, l, j, h, k] = sum_m T_h[l, k, m] K[g, j, h, m]
+        kt = k.transpose(2, 0, 1, 3).reshape(nb, 1, g * n, n)  # [h, 1, (g j), m]
+        right = (kt @ s_b).reshape(nb, n_len, g, n, n)  # T symmetric -> [h, l, g, j, k]
+        out[rows] = np.einsum("gljhk,hlgjk->gh", left, right, optimize=True)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Wasserstein Weisfeiler-Lehman
+# ---------------------------------------------------------------------------------------------
+
+
+def continuous_wl_features(graph, *, iterations: int = 3) -> np.ndarray:
+    """Continuous WL embeddings of a graph's nodes (Togninalli et al. 2019, eq. 5).
+
+    ``h^{k+1}(v) = 0.5 (h^k(v) + mean_{u in N(v)} h^k(u))``, ``h^0`` = the node features;
+    an isolated node keeps ``h^k(v)`` (the reference code halves it instead).
+
+    Args:
+      graph: an ``AttributedGraph`` (or pair), ``n`` nodes with ``d``-d features.
+      iterations: ``H >= 0``.
+
+    Returns:
+      ``[n, d (H + 1)] float64``, iterations ``0..H`` concatenated.
+    """
+    if iterations < 0:
+        raise ValueError(f"iterations must be >= 0, got {iterations}")
+    g = validate_graph(graph)
+    a = g.adjacency.astype(np.float64)
+    deg = a.sum(axis=1)
+    isolated = deg == 0
+    avg = a / np.where(isolated, 1.0, deg)[:, None]
+    avg[isolated, isolated] = 1.0  # mean over an empty neighbourhood := the node itself
+    h = g.features
+    out = [h]
+    for _ in range(iterations):
+        h = 0.5 * (h + avg @ h)
+        out.append(h)
+    return np.concatenate(out, axis=1)
+
+
+def wasserstein_uniform(x: np.ndarray, y: np.ndarray, *, max_replicated: int = 2048) -> float:
+    """Exact earth mover's distance between point sets with uniform weights, euclidean cost.
+
+    ``min_P sum_{ij} P_ij |x_i - y_j|`` over ``P >= 0`` with row sums ``1/n`` and column sums
+    ``1/m``. For ``n = m`` an optimal ``P`` is a permutation (Birkhoff), found by
+    ``linear_sum_assignment``. Otherwise, scaled by ``L = lcm(n, m)`` the marginals are integers
+    ``L/n`` and ``L/m``, the transport polytope has integer vertices, and replicating every point
+    of ``x`` ``L/n`` times and of ``y`` ``L/m`` times gives an ``L x L`` assignment problem with the
+    same optimum; beyond ``max_replicated`` it solves the LP with ``scipy.optimize.linprog``.
+
+    Args:
+      x: ``[n, d]``; y: ``[m, d]``.
+
+    Returns:
+      the distance (float).
+    """
+    n, m = x.shape[0], y.shape[0]
+    cost = cdist(x, y)
+    if n == m:
+        r, c = linear_sum_assignment(cost)
+        return float(cost[r, c].sum() / n)
+    lcm = n * m // math.gcd(n, m)
+    if lcm <= max_replicated:
+        big = np.repeat(np.repeat(cost, lcm // n, axis=0), lcm // m, axis=1)
+        r, c = linear_sum_assignment(big)
+        return float(big[r, c].sum() / lcm)
+    # P flattened row-major: row sums and column sums as equality constraints.
+    a_eq = np.concatenate(
+        [np.kron(np.eye(n), np.ones((1, m))), np.kron(np.ones((1, n)), np.eye(m))]
+    )
+    b_eq = np.concatenate([np.full(n, 1.0 / n), np.full(m, 1.0 / m)])
+    res = linprog(cost.reshape(-1), A_eq=a_eq, b_eq=b_eq, bounds=(0, None), method="highs")
+    if not res.success:
+        raise RuntimeError(f"wasserstein_uniform: linprog failed: {res.message}")
+    return float(res.fun)
+
+
+def wwl_distance_matrix(
+    graphs_a: Sequence, graphs_b: Sequence | None = None, *, iterations: int = 3
+) -> np.ndarray:
+    """Wasserstein Weisfeiler-Lehman distances between graphs with continuous attributes.
+
+    ``D(G, H)`` = :func:`wasserstein_uniform` between the :func:`continuous_wl_features` node
+    sets of ``G`` and ``H`` (exact, euclidean ground cost, uniform node weights).
+
+    Args:
+      graphs_a: ``A`` graphs; graphs_b: ``B`` graphs or None for ``graphs_a``.
+      iterations: WL iterations ``H``.
+
+    Returns:
+      ``[A, B] float64``, non-negative (symmetric with a zero diagonal when ``graphs_b`` is None).
+    """
+    ga, gb = _validate_pair(graphs_a, graphs_b)
+    emb_a = [continuous_wl_features(g, iterations=iterations) for g in ga]
+    if gb is None:
+        out = np.zeros((len(ga), len(ga)))
+        for i in range(len(ga)):
+            for j in range(i + 1, len(ga)):
+                out[i, j] = out[j, i] = wasserstein_uniform(emb_a[i], emb_a[j])
+        return out
+    emb_b = [continuous_wl_features(g, iterations=iterations) for g in gb]
+    return np.array([[wasserstein_uniform(x, y) for y in emb_b] for x in emb_a])
+
+
+def wwl_kernel(distances: np.ndarray, gamma: float) -> np.ndarray:
+    """WWL kernel ``exp(-gamma D)`` of a distance matrix (not PSD in general; the paper uses
+    it in an SVM all the same, as a Krein-space kernel).
+
+    Args:
+      distances: ``[A, B]`` non-negative finite; gamma: positive.
+
+    Returns:
+      ``[A, B] float64`` in ``(0, 1]``.
+    """
+    d = np.asarray(distances, np.float64)
+    if not (np.isfinite(gamma) and gamma > 0):
+        raise ValueError(f"gamma must be a positive finite number, got {gamma}")
+    if d.ndim != 2 or not np.all(np.isfinite(d)) or np.any(d < 0):
+        raise ValueError("distances must be a finite, non-negative [A, B] matrix")
+    return np.exp(-gamma * d)
