@@ -337,7 +337,7 @@ def vfh(
       viewpoint direction is used.
     - ``viewpoint=None`` (default) means a viewpoint infinitely far along +z, ``d = (0, 0, 1)``
       for every cloud; PCL's default is the point ``(0, 0, 0)``. Pass a ``[3]`` point for PCL's
-      behaviour (it must differ from the centroid).
+      behaviour (it must differ from the centroid by more than 1e-6 cloud radii).
     - The f4 (distance) component is filled and normalised by the largest centroid distance
       (PCL: ``setFillSizeComponent(true)``, ``setNormalizeDistance(true)``), so VFH is scale
       invariant; with ``normalize_distances=False`` it uses PCL's ``round(100 f4)`` bins.
@@ -373,7 +373,8 @@ def vfh(
         if vp.shape != (3,) or not np.all(np.isfinite(vp)):
             raise ValueError(f"vfh: viewpoint must be a finite [3] point or None, got {vp}")
         d = vp - centroid
-        if np.linalg.norm(d) < 1e-12:
+        scale = max(float(np.linalg.norm(pts - centroid, axis=1).max()), 1e-30)
+        if np.linalg.norm(d) <= 1e-6 * scale:
             raise ValueError("vfh: the viewpoint coincides with the centroid")
         d_vp = d / np.linalg.norm(d)
         to_vp = vp - pts
