@@ -100,20 +100,74 @@ def _flatten_batch(x, y, xm, ym):
 # --------------------------------------------------------------------------------------------
 
 
-def _sq_dist_matrix(x, y):
-    """``|x_i - y_j|^2`` via ``|x|^2 - 2 x.y + |y|^2``. ``[N, 3], [M, 3] -> [N, M]``."""
-    xx = jnp.sum(x * x, axis=-1)
-    yy = jnp.sum(y * y, axis=-1)
-    xy = jnp.dot(x, y.T, precision=jax.lax.Precision.HIGHEST)
-    return jnp.maximum(xx[:, None] - 2.0 * xy + yy[None, :], 0.0)
+_CHAMFER_BLOCK = 128  # rows of x per block: [128, M] f32 blocks stay in L2 for M <= ~4096
+
+
+def _index_bits(n: int) -> int:
+    return max(int(np.ceil(np.log2(max(n, 2)))), 1)
+
+
+def _nn_keys(a, b, aa, bits: int):
+    """For each ``b_j`` the packed key of its nearest ``a_i``: a column min. [R, 3], [M, 3] -> [M].
+
+    ``|a_i - b_j|^2 = |a_i|^2 - 2 a_i.b_j + |b_j|^2``; ``|b_j|^2`` is constant along the
+    reduction and dropped. The squared distance (clamped >= 0, its float32 bits ordered as
+    int32) has its low ``bits`` bits replaced by the row index ``i``, so one int32 ``min``
+    gives distance and index together (the matrix is never written out in full and no
+    variadic argmin reduction is needed). ``aa`` is ``|a|^2``, ``+inf`` for padded rows.
+    """
+    bb = jnp.sum(b * b, axis=-1)
+    d = jnp.maximum(aa[:, None] - 2.0 * jnp.dot(a, b.T) + bb[None, :], 0.0)
+    key = jax.lax.bitcast_convert_type(d, jnp.int32) & ~((1 << bits) - 1)
+    key = key | jnp.arange(a.shape[0], dtype=jnp.int32)[:, None]
+    return jnp.min(key, axis=0)
 
 
 def _nn_indices(x, y, xm, ym):
-    """Nearest neighbour indices both ways (no gradient). -> ``[N] int32, [M] int32``."""
-    d = _sq_dist_matrix(jax.lax.stop_gradient(x), jax.lax.stop_gradient(y))
-    big = jnp.asarray(jnp.inf, d.dtype)
-    d = jnp.where(xm[:, None] & ym[None, :], d, big)
-    return jnp.argmin(d, axis=1), jnp.argmin(d, axis=0)
+    """Nearest neighbour indices both ways, without gradient. -> ``[N] int32, [M] int32``.
+
+    Blocked over rows of ``x`` (``lax.scan``): for each block ``X_k`` the product with ``y``
+    is formed twice, as ``[M, R]`` (column min -> the NN in ``y`` of each row of the block) and
+    as ``[R, M]`` (column min -> the best row of this block for each ``y_j``, merged into a
+    running min). Both reductions run along the major axis, which XLA:CPU vectorises well.
+    Selection uses keys with the low ``ceil(log2 M)`` (resp. ``log2 R``) mantissa bits replaced
+    by indices, so the neighbour picked is within a relative ``2**-(23 - bits)`` of the nearest
+    one; the loss itself is recomputed exactly from the gathered pairs.
+    """
+    x = jax.lax.stop_gradient(x)
+    y = jax.lax.stop_gradient(y)
+    n, m = x.shape[0], y.shape[0]
+    # Centre on the real points (translation invariant) to limit cancellation in |x|^2 - 2x.y.
+    cnt = jnp.maximum(jnp.sum(xm) + jnp.sum(ym), 1).astype(x.dtype)
+    centre = (
+        jnp.sum(jnp.where(xm[:, None], x, 0.0), 0) + jnp.sum(jnp.where(ym[:, None], y, 0.0), 0)
+    ) / cnt
+    x = jnp.where(xm[:, None], x - centre, 0.0)
+    y = jnp.where(ym[:, None], y - centre, 0.0)
+    inf = jnp.asarray(jnp.inf, x.dtype)
+    r = min(_CHAMFER_BLOCK, 1 << _index_bits(n))
+    nb = -(-n // r)
+    pad = nb * r - n
+    xp = jnp.pad(x, ((0, pad), (0, 0)))
+    xmp = jnp.pad(xm, (0, pad))
+    xx = jnp.where(xmp, jnp.sum(xp * xp, axis=-1), inf)
+    yy = jnp.where(ym, jnp.sum(y * y, axis=-1), inf)
+    bits_m, bits_r = _index_bits(m), _index_bits(r)
+
+    def body(carry, blk):
+        best_key, best_blk = carry
+        xk, xxk, k = blk
+        rows = _nn_keys(y, xk, yy, bits_m) & ((1 << bits_m) - 1)  # [R] index into y
+        key = _nn_keys(xk, y, xxk, bits_r)  # [M] packed (distance, row in block)
+        better = key < best_key
+        return (jnp.where(better, key, best_key), jnp.where(better, k, best_blk)), rows
+
+    init = (jnp.full((m,), jnp.iinfo(jnp.int32).max, jnp.int32), jnp.zeros((m,), jnp.int32))
+    blocks = (xp.reshape(nb, r, 3), xx.reshape(nb, r), jnp.arange(nb, dtype=jnp.int32))
+    (best_key, best_blk), rows = jax.lax.scan(body, init, blocks)
+    ix = rows.reshape(-1)[:n]
+    iy = jnp.minimum(best_blk * r + (best_key & ((1 << bits_r) - 1)), n - 1)
+    return ix, iy
 
 
 def _masked_mean(v, m):
@@ -160,7 +214,10 @@ def chamfer_distance_batched(x, y, x_mask=None, y_mask=None) -> jax.Array:
     ``[..., N]`` / ``[..., M]`` bool -> ``[...]``. Any leading dims (e.g. ``[B, P]`` parts)."""
     x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=True)
     lead, xf, yf, xmf, ymf = _flatten_batch(x, y, xm, ym)
-    out = jax.lax.map(lambda a: _chamfer_core(*a), (xf, yf, xmf, ymf))
+    # Neighbour search one example at a time (lax.map keeps each example's blocks in cache;
+    # vmap would batch the [R, M] blocks into [B, R, M]), the cheap gathered loss vectorised.
+    ix, iy = jax.lax.map(lambda a: _nn_indices(*a), (xf, yf, xmf, ymf))
+    out = jax.vmap(_chamfer_from_indices)(xf, yf, xmf, ymf, ix, iy)
     return out.reshape(lead)
 
 
