@@ -96,25 +96,31 @@ def _esf_trace_lines(lut: np.ndarray, start: np.ndarray, end: np.ndarray, chunk:
       ratio is ``n_in / n_visited``.
     """
     flat = lut.reshape(-1)
-    d = (end - start).astype(np.int32)
+    strides = np.array([ESF_GRID_SIZE * ESF_GRID_SIZE, ESF_GRID_SIZE, 1])
+    d = end - start
     length = np.abs(d)
-    big = length.max(axis=1)
-    n_visited = np.maximum(big, 1)
+    n_visited = np.maximum(length.max(axis=1), 1)
     n_in = np.zeros(start.shape[0], np.int64)
-    # a step of +-1 along axis a moves the flat index by +-stride_a
-    step = np.where(d < 0, -1, 1) * np.array([ESF_GRID_SIZE * ESF_GRID_SIZE, ESF_GRID_SIZE, 1])
-    start_flat = (start * np.array([ESF_GRID_SIZE * ESF_GRID_SIZE, ESF_GRID_SIZE, 1])).sum(axis=1)
+    # A step of +-1 along axis a moves the flat grid index by +-stride_a. The offset
+    # max(0, ceil((2 l k - L) / (2 L))) equals floor((2 l k + L - 1) / (2 L)) >= 0; it is computed
+    # in float32 as floor(num * (1 / (2 L)) + 1e-4), exact since num < 2^14 and a non-integer
+    # quotient has a fractional part in [1 / (2 L), 1 - 1 / (2 L)] with 2 L <= 128.
+    step = (np.where(d < 0, -1, 1) * strides).astype(np.float32)
+    start_flat = (start * strides).sum(axis=1).astype(np.float32)
+    rate = (2 * length).astype(np.float32)
+    bias = (n_visited - 1).astype(np.float32)
+    inv = (1.0 / (2 * n_visited)).astype(np.float32)
+    order = np.argsort(n_visited, kind="stable")  # similar lengths share a block
     for lo in range(0, start.shape[0], chunk):
-        sl = slice(lo, lo + chunk)
-        two_l = (2 * n_visited[sl, None]).astype(np.int32)  # [m, 1]; L = 1 for zero length
-        k = np.arange(int(n_visited[sl].max()), dtype=np.int32)[None, :]  # [1, K]
-        index = np.broadcast_to(start_flat[sl, None], (two_l.shape[0], k.shape[1])).copy()
+        sel = order[lo : lo + chunk]
+        k = np.arange(int(n_visited[sel].max()), dtype=np.float32)[None, :]  # [1, K]
+        index = np.broadcast_to(start_flat[sel, None], (sel.size, k.shape[1])).copy()
         for a in range(3):
-            num = 2 * length[sl, a, None] * k - two_l // 2
-            index += step[sl, a, None] * np.maximum(0, -((-num) // two_l))  # [m, K]
-        visited = k < n_visited[sl, None]
-        occupied = flat[np.where(visited, index, 0)]
-        n_in[sl] = np.sum(occupied & visited, axis=1)
+            offset = np.floor((rate[sel, a, None] * k + bias[sel, None]) * inv[sel, None] + 1e-4)
+            index += step[sel, a, None] * offset  # [m, K]
+        visited = k < n_visited[sel, None]
+        occupied = flat[np.where(visited, index, 0).astype(np.int32)]
+        n_in[sel] = np.sum(occupied & visited, axis=1)
     label = np.where(n_in >= n_visited - 1, 0, np.where(n_in <= 7, 1, 2))
     ratio = n_in / n_visited
     return label, ratio, n_in, n_visited
