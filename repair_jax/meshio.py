@@ -42,7 +42,7 @@ def _read(path) -> list[tuple[str, trimesh.Trimesh]]:
             split_groups=True, split_objects=True, group_material=False, skip_materials=True
         )
     try:
-        loaded = trimesh.load(path, force=None, **kwargs)
+        loaded = trimesh.load(path, force=None, process=False, **kwargs)
     except Exception as exc:  # trimesh raises many types for unreadable input
         raise ValueError(f"{path}: not a readable mesh file ({type(exc).__name__}: {exc})") from exc
     if isinstance(loaded, trimesh.Trimesh):
@@ -64,7 +64,9 @@ def _read(path) -> list[tuple[str, trimesh.Trimesh]]:
             f"{type(loaded).__name__})"
         )
     for name, mesh in items:
+        # Loaded unprocessed so that NaN vertices are reported, not silently dropped.
         validate_mesh(mesh, where=f"{path} (part {name!r})")
+        mesh.process()  # merge duplicate vertices (STL, GLB store them per face)
     return items
 
 

@@ -776,6 +776,11 @@ def _handle(rng, body: _MugBody, *, style, z_lo, z_hi, reach, tn, tb, azimuth, s
         zc = (z_lo + z_hi) / 2
         bz = (z_hi - z_lo) / 2 / np.sin(phi0)
         ax = rng.uniform(0.5, 1.0) * reach
+        # The tube must not fold over itself: radius below 2/3 of the arc's smallest curvature
+        # radius, min(ax, bz)^2 / max(ax, bz).
+        limit = min(ax, bz) ** 2 / max(ax, bz) / 1.5
+        if tn > limit:
+            tn, tb = limit, tb * limit / tn
         cx = x_out - ax
         x_end_min = max(x_lo, x_hi)
         if cx + ax * np.cos(phi0) < x_end_min:
@@ -811,21 +816,35 @@ def _handle_params(rng, body: _MugBody, span_range):
     lo_min, hi_max = body.floor + tn + 0.004, h - tn - 0.004
     span = min(span, 0.999 * (hi_max - lo_min))
     z_lo = rng.uniform(lo_min, hi_max - span)
-    reach = rng.uniform(0.18, 0.5) * h
+    reach = min(rng.uniform(0.18, 0.5) * h, 0.9 * span + 0.05 * h)  # no long flat loops
     # Keep the arc's inner curvature radius above 1.5 tube radii.
-    tn = min(tn, 0.6 * reach**2 / max(span, reach) / 1.5, 0.25 * span)
+    tn = min(tn, 0.25 * span)
     tb = tn * rng.uniform(0.6, 1.8)
     return dict(z_lo=z_lo, z_hi=z_lo + span, reach=reach, tn=tn, tb=tb)
+
+
+def _attaches(body: trimesh.Trimesh, handle: trimesh.Trimesh) -> bool:
+    """The handle is a clean part and body + handle unite into one watertight solid (a tube
+    grazing the curved wall can otherwise leave a sliver island)."""
+    if mesh_problems(handle):
+        return False
+    union = trimesh.boolean.union([body, handle], engine="manifold")
+    return union.is_watertight and union.body_count == 1
 
 
 def _mug(rng):
     body, mesh = _mug_body(rng)
     style = _choice(rng, ("arc", "bar"), p=(0.7, 0.3))
     sides = int(_choice(rng, (8, 12, 16, 24)))
-    params = _handle_params(rng, body, (0.35, 0.8))
-    handle, line, radius = _handle(rng, body, style=style, azimuth=0.0, sides=sides, **params)
+    for _ in range(20):
+        params = _handle_params(rng, body, (0.35, 0.8))
+        handle, line, radius = _handle(rng, body, style=style, azimuth=0.0, sides=sides, **params)
+        if _attaches(mesh, handle):
+            break
+    else:
+        raise RuntimeError("could not attach a mug handle (should not happen)")
     parts = [("body", mesh), ("handle_0", handle)]
-    support = dict(body=body, style=style, sides=sides, obstacles=[(line, radius)])
+    support = dict(body=body, mesh=mesh, style=style, sides=sides, obstacles=[(line, radius)])
     return parts, support
 
 
@@ -851,7 +870,9 @@ def _extra_handles(rng, support: dict, count: int):
                 sides=support["sides"],
                 **params,
             )
-            if _clearance(line, radius, obstacles) >= 0.003 * body.height / 0.1:
+            if _clearance(line, radius, obstacles) >= 0.003 * body.height / 0.1 and _attaches(
+                support["mesh"], mesh
+            ):
                 break
         else:
             raise RuntimeError("could not place a redundant handle (should not happen)")
