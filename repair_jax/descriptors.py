@@ -358,7 +358,8 @@ def vfh(
       normalize_distances: f4 relative to the largest centroid distance.
 
     Returns:
-      ``[308] float32``, non-negative, each sub-histogram summing to 100 (total 500).
+      ``[308] float32``, non-negative, each sub-histogram summing to 100 (total 500); f1-f4 are
+      all zero in the degenerate case where no point gives a valid pair (PCL skips those too).
     """
     pts = _check_points(points, "vfh: points", 2)
     nrm = np.asarray(normals)
