@@ -379,7 +379,7 @@ def _extra_legs(rng, support: _Support, count: int, z_floor: float, start: int):
     return parts
 
 
-def _legs(rng, positions: np.ndarray, z_top: float, *, half, taper, splay, sides, fp_kind):
+def _legs(positions: np.ndarray, z_top: float, *, half, taper, splay, sides, fp_kind):
     """Legs from the floor (z = 0) up to ``z_top`` at ``positions [n, 2]`` (their tops), splayed
     outward by angle ``splay``. Returns (meshes, (bottom [n, 3], top [n, 3]))."""
     tops = np.concatenate([positions, np.full((len(positions), 1), z_top)], 1)
@@ -439,7 +439,7 @@ def _chair(rng):
     margin = radius + 0.004 + ts / 2 * np.tan(splay)
     pos = _leg_layout(rng, fp, n_legs, inset, margin)
     legs, (bottoms, tops) = _legs(
-        rng, pos, z_leg_top, half=half, taper=taper, splay=splay, sides=sides, fp_kind=fp.kind
+        pos, z_leg_top, half=half, taper=taper, splay=splay, sides=sides, fp_kind=fp.kind
     )
     parts += [(f"leg_{i}", m) for i, m in enumerate(legs)]
     obstacles = [(_sample_segment(b, t), radius) for b, t in zip(bottoms, tops, strict=True)]
@@ -675,7 +675,7 @@ def _table(rng):
     margin = radius + 0.004 + tt / 2 * np.tan(splay)
     pos = _leg_layout(rng, fp, n_legs, inset, margin)
     legs, (bottoms, tops) = _legs(
-        rng, pos, z_attach, half=half, taper=taper, splay=splay, sides=sides, fp_kind=fp.kind
+        pos, z_attach, half=half, taper=taper, splay=splay, sides=sides, fp_kind=fp.kind
     )
     parts += [(f"leg_{i}", m) for i, m in enumerate(legs)]
     obstacles = [(_sample_segment(b, t), radius) for b, t in zip(bottoms, tops, strict=True)]
@@ -961,3 +961,44 @@ def generate_many(label: str, count: int, seed: int, *, ood: bool = False) -> li
 def object_seed(seed: int, index: int) -> int:
     """The seed ``generate_many(.., seed)`` uses for its object ``index``."""
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
+
+
+def check_generators(labels=CLASSES, seeds=range(1000), *, extra_parts: int = 0) -> list[str]:
+    """Problems found over ``seeds``: a part that is not a clean solid (``mesh_problems``) or a
+    union of parts (manifold engine) that is not one watertight body. Empty list when all pass.
+    ``extra_parts < 0`` cycles 1..6 extra parts over the seeds."""
+    problems = []
+    for label in labels:
+        for seed in seeds:
+            extra = (seed % 6 + 1) if extra_parts < 0 else extra_parts
+            obj = generate(label, seed, extra_parts=extra)
+            for part, mesh in zip(obj.part_names, obj.meshes, strict=True):
+                problems += [f"{obj.name}/{part}: {p}" for p in mesh_problems(mesh)]
+            union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
+            if not union.is_watertight or union.body_count != 1:
+                problems.append(
+                    f"{obj.name}: union watertight={union.is_watertight} bodies={union.body_count}"
+                )
+    return problems
+
+
+if __name__ == "__main__":
+    import argparse
+    import time
+
+    parser = argparse.ArgumentParser(description="Check the generators over consecutive seeds.")
+    parser.add_argument("--seeds", type=int, default=1000)
+    parser.add_argument("--start", type=int, default=0)
+    parser.add_argument("--labels", default=",".join(CLASSES))
+    parser.add_argument("--extra-parts", type=int, default=0, help="-1: cycle 1..6")
+    args = parser.parse_args()
+    for label in args.labels.split(","):
+        t0 = time.perf_counter()
+        seeds = range(args.start, args.start + args.seeds)
+        found = check_generators((label,), seeds, extra_parts=args.extra_parts)
+        print(
+            f"{label}: seeds {seeds.start}..{seeds.stop - 1} extra_parts={args.extra_parts}: "
+            f"{len(found)} problems, {time.perf_counter() - t0:.1f} s"
+        )
+        for line in found[:20]:
+            print("  ", line)
