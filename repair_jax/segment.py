@@ -1,0 +1,553 @@
+"""Part segmentation of a sampled object: ground truth or CoACD, behind one function.
+
+``segment(obj, points, method=...)`` returns one part id per point, ``[N] int32`` with ids
+``0..K-1`` (contiguous, every id used), whatever the backend:
+
+* ``"gt"``: the ground-truth ids that came with the sampled points (relabelled contiguous).
+* ``"coacd"``: approximate convex decomposition. The parts are first fused into one watertight
+  mesh with a boolean union (manifold engine), CoACD cuts it into convex hulls with light search
+  settings (:class:`CoacdConfig`), every point goes to the hull it lies in (or nearest to), hulls
+  holding few points are merged into their neighbours. CoACD's convex pieces need not end where
+  parts meet, so the pieces are then cut along crease planes (where one part's flat wall meets
+  another part at a concave fold) and touching pieces that meet without a concave crease are
+  merged again (see :func:`segment_coacd`).
+
+Also :func:`adjusted_rand_index`, the agreement measure used to score a segmentation against
+the ground truth (numpy, no scikit-learn).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull, QhullError
+
+
+def adjusted_rand_index(labels_true: np.ndarray, labels_pred: np.ndarray) -> float:
+    """Adjusted Rand index (Hubert & Arabie 1985) of two labelings of the same points.
+
+    ``labels_true, labels_pred: [N] int`` (any integer values). 1.0 for identical partitions up
+    to a renaming of the labels, about 0.0 for independent ones (can be negative). When both
+    labelings put every point in one cluster (or each point alone), the index is 1.0.
+    """
+    a = np.asarray(labels_true).reshape(-1)
+    b = np.asarray(labels_pred).reshape(-1)
+    if a.shape != b.shape:
+        raise ValueError(f"labelings differ in length: {a.shape[0]} vs {b.shape[0]}")
+    n = a.shape[0]
+    if n < 2:
+        return 1.0
+    _, ai = np.unique(a, return_inverse=True)
+    _, bi = np.unique(b, return_inverse=True)
+    table = np.zeros((ai.max() + 1, bi.max() + 1), dtype=np.int64)
+    np.add.at(table, (ai, bi), 1)
+
+    def pairs(x: np.ndarray) -> float:
+        x = x.astype(np.float64)
+        return float(np.sum(x * (x - 1.0) / 2.0))
+
+    index = pairs(table)
+    sum_a = pairs(table.sum(axis=1))
+    sum_b = pairs(table.sum(axis=0))
+    total = n * (n - 1) / 2.0
+    expected = sum_a * sum_b / total
+    maximum = (sum_a + sum_b) / 2.0
+    if maximum == expected:  # both trivial (one cluster each, or all singletons)
+        return 1.0
+    return float((index - expected) / (maximum - expected))
+
+
+def relabel_contiguous(part_ids: np.ndarray) -> np.ndarray:
+    """Map the ids in ``part_ids: [N] int`` to ``0..K-1`` in increasing order. ``[N] int32``."""
+    _, inverse = np.unique(np.asarray(part_ids).reshape(-1), return_inverse=True)
+    return inverse.astype(np.int32)
+
+
+@dataclasses.dataclass(frozen=True)
+class CoacdConfig:
+    """Settings of the CoACD backend (decomposition, point assignment, merging).
+
+    The search settings default to light values measured at well under a second per
+    procedural object on one core (CoACD's own defaults take 15-42 s per object).
+
+    Attributes:
+      threshold: CoACD concavity threshold; larger gives fewer, coarser hulls.
+      mcts_iterations, mcts_nodes, mcts_max_depth: CoACD's Monte-Carlo tree search effort.
+      resolution: CoACD's sampling resolution for the concavity metric.
+      preprocess_mode: ``"off"`` (input is the watertight union), ``"on"`` or ``"auto"``.
+      max_convex_hull: upper bound on hulls CoACD returns (-1: no bound).
+      seed: CoACD's random seed (fixed so results are reproducible).
+      min_part_fraction: a segment holding fewer than this fraction of the points is merged
+        into the neighbouring hull its points are closest to.
+      split_creases: cut hulls along the planes where one part meets another
+        (:func:`crease_planes`); CoACD's convex pieces need not end there (a chair's back leg
+        and the back above it form one convex column).
+      max_concave_fraction: touching segments are merged while at most this fraction of the
+        neighbour pairs joining them straddle a concave crease (:func:`merge_smooth_neighbours`).
+        ``None`` turns the merge off.
+      crease_angle_deg: a fold counts as a crease when the normals differ by more than this.
+      neighbours: nearest neighbours per point in the contact graph.
+    """
+
+    threshold: float = 0.1
+    mcts_iterations: int = 15
+    mcts_nodes: int = 8
+    mcts_max_depth: int = 2
+    resolution: int = 300
+    preprocess_mode: str = "off"
+    max_convex_hull: int = -1
+    seed: int = 0
+    min_part_fraction: float = 0.01
+    split_creases: bool = True
+    max_concave_fraction: float | None = 0.1
+    crease_angle_deg: float = 30.0
+    neighbours: int = 8
+
+
+# ------------------------------------------------------------------------------------------
+# Mesh preparation and decomposition
+
+
+def _as_meshes(obj_or_mesh: Any) -> list[trimesh.Trimesh]:
+    """The part meshes of a PartedObject-like object, a list of meshes, or a single mesh."""
+    if isinstance(obj_or_mesh, trimesh.Trimesh):
+        return [obj_or_mesh]
+    meshes = getattr(obj_or_mesh, "meshes", obj_or_mesh)
+    if isinstance(meshes, trimesh.Trimesh):
+        return [meshes]
+    if not isinstance(meshes, Sequence) or not all(isinstance(m, trimesh.Trimesh) for m in meshes):
+        raise ValueError(
+            "segment: expected a PartedObject, a trimesh.Trimesh or a list of them, got "
+            f"{type(obj_or_mesh).__name__}"
+        )
+    return list(meshes)
+
+
+def union_mesh(obj_or_mesh: Any) -> trimesh.Trimesh:
+    """One watertight mesh of all parts: the boolean union with the manifold engine.
+
+    Raises ValueError for an empty mesh or non-finite vertices. A single watertight mesh is
+    returned as is.
+    """
+    meshes = _as_meshes(obj_or_mesh)
+    if not meshes:
+        raise ValueError("segment: the object has no meshes")
+    for i, m in enumerate(meshes):
+        if len(m.faces) == 0:
+            raise ValueError(f"segment: part mesh {i} is empty (no faces)")
+        if not np.all(np.isfinite(m.vertices)):
+            raise ValueError(f"segment: part mesh {i} has non-finite vertices")
+    if len(meshes) == 1 and meshes[0].is_watertight:
+        return meshes[0]
+    merged = trimesh.boolean.union(meshes, engine="manifold")
+    if len(merged.faces) == 0:
+        raise ValueError("segment: the boolean union of the parts is empty")
+    return merged
+
+
+def coacd_hulls(mesh: trimesh.Trimesh, config: CoacdConfig) -> list[np.ndarray]:
+    """Convex pieces of a watertight ``mesh`` from CoACD: a list of hull vertices ``[V_k, 3]``."""
+    import coacd
+
+    coacd.set_log_level("error")
+    cmesh = coacd.Mesh(np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int32))
+    parts = coacd.run_coacd(
+        cmesh,
+        threshold=config.threshold,
+        max_convex_hull=config.max_convex_hull,
+        preprocess_mode=config.preprocess_mode,
+        resolution=config.resolution,
+        mcts_nodes=config.mcts_nodes,
+        mcts_iterations=config.mcts_iterations,
+        mcts_max_depth=config.mcts_max_depth,
+        seed=config.seed,
+    )
+    hulls = [np.asarray(v, np.float64) for v, _ in parts]
+    return [h for h in hulls if len(h) >= 4]
+
+
+# ------------------------------------------------------------------------------------------
+# Convex hull geometry
+
+
+def _hull(vertices: np.ndarray) -> ConvexHull | None:
+    try:
+        return ConvexHull(vertices)
+    except (QhullError, ValueError):
+        try:  # flat or degenerate piece: joggle the input
+            return ConvexHull(vertices, qhull_options="QJ")
+        except (QhullError, ValueError):
+            return None
+
+
+def hull_planes(vertices: np.ndarray) -> np.ndarray:
+    """Face planes of the convex hull of ``vertices: [V, 3]``: ``[F, 4]`` rows ``(n, b)``.
+
+    A point ``x`` is inside when ``n . x + b <= 0`` for every row (``n`` has unit length), so
+    ``max_f (n_f . x + b_f)`` is the signed distance inside the hull and a lower bound on the
+    distance outside it. An empty ``[0, 4]`` array for a degenerate piece.
+    """
+    hull = _hull(np.asarray(vertices, np.float64))
+    if hull is None:
+        return np.zeros((0, 4))
+    return np.asarray(hull.equations)
+
+
+def signed_distances(points: np.ndarray, planes: list[np.ndarray]) -> np.ndarray:
+    """Half-space signed distance of ``points: [N, 3]`` to each hull. ``[N, H]`` float64.
+
+    ``planes[h]: [F_h, 4]`` from :func:`hull_planes`; a degenerate hull gets ``+inf``.
+    """
+    pts = np.asarray(points, np.float64)
+    out = np.full((pts.shape[0], len(planes)), np.inf)
+    for h, eq in enumerate(planes):
+        if len(eq):
+            out[:, h] = np.max(pts @ eq[:, :3].T + eq[:, 3], axis=1)
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# Point assignment and merging
+
+
+def assign_points(
+    points: np.ndarray, hulls: list[np.ndarray], *, min_points: int = 1
+) -> np.ndarray:
+    """Assign each point to the hull it is in (or nearest to); merge hulls with few points.
+
+    ``points: [N, 3]``, ``hulls[h]: [V_h, 3]`` hull vertices. A hull that ends up with fewer than
+    ``min_points`` points is dropped (smallest first) and its points go to their next-nearest
+    hull. Returns ``[N] int32`` hull indices (not yet contiguous).
+    """
+    planes = [hull_planes(h) for h in hulls]
+    dist = signed_distances(points, planes)
+    alive = np.array([len(p) > 0 for p in planes])
+    if not alive.any():
+        return np.zeros(len(points), np.int32)
+    while True:
+        masked = np.where(alive[None, :], dist, np.inf)
+        ids = np.argmin(masked, axis=1)
+        counts = np.bincount(ids, minlength=len(hulls))
+        small = np.flatnonzero(alive & (counts < min_points))
+        if small.size == 0 or alive.sum() == 1:
+            return ids.astype(np.int32)
+        # Drop the smallest live hull (empty ones all at once) and assign again.
+        empty = small[counts[small] == 0]
+        drop = empty if empty.size else small[np.argmin(counts[small])][None]
+        alive[drop] = False
+        if not alive.any():
+            alive[np.argmax(counts)] = True
+
+
+@dataclasses.dataclass(frozen=True)
+class CreasePlanes:
+    """Walls where one part meets another (from :func:`crease_planes`).
+
+    Attributes:
+      planes: ``[C, 4]`` rows ``(n, b)`` with ``|n| = 1``; ``n . x + b > 0`` in front of the wall
+        (outside the solid the wall belongs to).
+      basis: ``[C, 2, 3]`` two unit vectors spanning each plane.
+      lo, hi: ``[C, 2]`` the wall's bounding rectangle in that basis; a plane acts only on points
+        whose projection falls inside it (grown by a margin), not on the whole space.
+    """
+
+    planes: np.ndarray
+    basis: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.planes.shape[0])
+
+    def sides(self, points: np.ndarray, *, eps: float, margin: float) -> np.ndarray:
+        """Side of every plane for ``points: [N, 3]``: ``[N, C] int8``.
+
+        ``+1`` in front (farther than ``eps``), ``-1`` on or behind the wall, ``0`` where the
+        point's projection lies outside the wall's rectangle grown by ``margin``.
+        """
+        pts = np.asarray(points, np.float64)
+        dist = pts @ self.planes[:, :3].T + self.planes[:, 3]  # [N, C]
+        uv = np.einsum("nd,ckd->nck", pts, self.basis)  # [N, C, 2]
+        inside = np.all((uv >= self.lo - margin) & (uv <= self.hi + margin), axis=2)
+        side = np.where(dist > eps, 1, -1).astype(np.int8)
+        return np.where(inside, side, 0).astype(np.int8)
+
+
+def _plane_basis(n: np.ndarray) -> np.ndarray:
+    helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(n, helper)
+    u /= np.linalg.norm(u)
+    return np.stack([u, np.cross(n, u)])
+
+
+def crease_planes(
+    mesh: trimesh.Trimesh, *, min_angle_deg: float = 30.0, min_area_fraction: float = 0.02
+) -> CreasePlanes:
+    """Walls along which one part meets another, from the concave edges of ``mesh``.
+
+    At every concave edge sharper than ``min_angle_deg`` (a leg meeting the underside of a seat,
+    a back standing on it) the larger of the two flat regions (coplanar facets) beside it is the
+    wall: the member that ends there is cut by the wall it meets. Walls smaller than
+    ``min_area_fraction`` of the mesh area (the strips of a faceted cylinder) are ignored.
+    Coplanar walls are merged into one plane whose rectangle covers them all.
+    """
+    empty = CreasePlanes(np.zeros((0, 4)), np.zeros((0, 2, 3)), np.zeros((0, 2)), np.zeros((0, 2)))
+    adj = mesh.face_adjacency
+    if len(adj) == 0:
+        return empty
+    concave = ~mesh.face_adjacency_convex & (mesh.face_adjacency_angles > np.radians(min_angle_deg))
+    if not concave.any():
+        return empty
+    n_facets = len(mesh.facets)
+    facet_of = np.arange(len(mesh.faces)) + n_facets  # faces in no facet: their own region
+    for i, f in enumerate(mesh.facets):
+        facet_of[f] = i
+    area = np.concatenate([np.asarray(mesh.facets_area), mesh.area_faces])
+    normal = np.concatenate([np.asarray(mesh.facets_normal).reshape(-1, 3), mesh.face_normals])
+    f1, f2 = facet_of[adj[concave, 0]], facet_of[adj[concave, 1]]
+    wall = np.unique(np.where(area[f1] >= area[f2], f1, f2))
+    wall = wall[area[wall] >= min_area_fraction * mesh.area]
+    if wall.size == 0:
+        return empty
+    groups: dict[tuple, list[int]] = {}
+    for w in wall:
+        faces = mesh.facets[w] if w < n_facets else np.array([w - n_facets])
+        n = normal[w]
+        b = -float(np.dot(n, mesh.triangles[faces[0], 0]))
+        groups.setdefault(tuple(np.round(np.append(n, b), 3)), []).extend(faces.tolist())
+    planes, bases, los, his = [], [], [], []
+    for faces in groups.values():
+        faces = np.asarray(faces)
+        n = mesh.face_normals[faces[0]]
+        corners = mesh.triangles[faces].reshape(-1, 3)
+        basis = _plane_basis(n)
+        uv = corners @ basis.T
+        planes.append(np.append(n, -np.mean(corners @ n)))
+        bases.append(basis)
+        los.append(uv.min(axis=0))
+        his.append(uv.max(axis=0))
+    return CreasePlanes(np.array(planes), np.array(bases), np.array(los), np.array(his))
+
+
+def split_by_planes(ids: np.ndarray, sides: np.ndarray, *, min_points: int) -> np.ndarray:
+    """Cut every segment that a crease wall crosses into the two sides of the wall.
+
+    ``ids: [N]``, ``sides: [N, C] int8`` from :meth:`CreasePlanes.sides`. A segment is cut only
+    when at least ``min_points`` of its points lie on each side (points outside the wall's
+    rectangle stay). Returns contiguous ``[N] int32``.
+    """
+    ids = relabel_contiguous(ids)
+    for c in range(sides.shape[1]):
+        front, back = sides[:, c] > 0, sides[:, c] < 0
+        next_id = int(ids.max()) + 1
+        for seg in range(next_id):
+            in_seg = ids == seg
+            if np.sum(front & in_seg) >= min_points and np.sum(back & in_seg) >= min_points:
+                ids = np.where(in_seg & front, next_id, ids)
+                next_id += 1
+    return relabel_contiguous(ids)
+
+
+def point_normals(
+    mesh: trimesh.Trimesh, points: np.ndarray, *, samples: int = 20000, seed: int = 0
+) -> np.ndarray:
+    """Outward normal of ``mesh`` near each of ``points: [N, 3]``. ``[N, 3]`` float64.
+
+    The normal of the face under the nearest of ``samples`` dense surface samples (exact away
+    from edges; needs no spatial index beyond scipy's k-d tree).
+    """
+    from scipy.spatial import cKDTree
+
+    dense, face = trimesh.sample.sample_surface(mesh, samples, seed=seed)
+    _, nearest = cKDTree(dense).query(points)
+    return np.asarray(mesh.face_normals[face[nearest]], np.float64)
+
+
+def neighbour_pairs(points: np.ndarray, k: int, max_dist: float) -> np.ndarray:
+    """Pairs ``[M, 2]`` (i < j) of each point with its ``k`` nearest neighbours within range."""
+    from scipy.spatial import cKDTree
+
+    k = min(k + 1, len(points))
+    dist, nbr = cKDTree(points).query(points, k=k)
+    i = np.repeat(np.arange(len(points)), k - 1)
+    j = nbr[:, 1:].reshape(-1)
+    ok = dist[:, 1:].reshape(-1) <= max_dist
+    pairs = np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)[ok]
+    return np.unique(pairs, axis=0)
+
+
+def concave_pairs(
+    points: np.ndarray, normals: np.ndarray, pairs: np.ndarray, *, min_angle_deg: float
+) -> np.ndarray:
+    """Which neighbour pairs straddle a concave crease (LCCP criterion). ``[M] bool``.
+
+    For points ``x_i, x_j`` with normals ``n_i, n_j`` the surface between them is concave when
+    ``(n_i - n_j) . (x_i - x_j) < 0``; it counts only when the normals differ by more than
+    ``min_angle_deg`` (the inside of a mug's curved wall is concave but smooth).
+    """
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = points[i] - points[j]
+    cos = np.sum(normals[i] * normals[j], axis=1)
+    bent = cos < np.cos(np.radians(min_angle_deg))
+    return bent & (np.sum((normals[i] - normals[j]) * d, axis=1) < 0.0)
+
+
+def merge_smooth_neighbours(
+    ids: np.ndarray,
+    pairs: np.ndarray,
+    concave: np.ndarray,
+    *,
+    max_concave_fraction: float,
+    separated: np.ndarray | None = None,
+) -> np.ndarray:
+    """Greedily merge touching segments that meet without a concave crease.
+
+    ``ids: [N]`` segment per point, ``pairs: [M, 2]`` neighbour pairs, ``concave: [M] bool``.
+    Two segments touch when a pair joins them; their crease score is the fraction of the pairs
+    joining them that are concave. The pair of segments with the lowest score (most contact
+    breaking ties) is merged while its score is ``<= max_concave_fraction``: pieces that CoACD
+    cut out of one smooth part (a mug's wall) rejoin, a leg stays apart from the seat.
+    ``separated: [N, C] int8`` (optional, :meth:`CreasePlanes.sides`): segments whose points lie
+    mostly on opposite sides of some crease wall are never merged.
+    Returns contiguous ``[N] int32``.
+    """
+    ids = relabel_contiguous(ids)
+    while True:
+        k = int(ids.max()) + 1
+        a, b = ids[pairs[:, 0]], ids[pairs[:, 1]]
+        cross = a != b
+        if k < 2 or not cross.any():
+            return ids
+        lo, hi = np.minimum(a, b)[cross], np.maximum(a, b)[cross]
+        key = lo * k + hi
+        total = np.bincount(key, minlength=k * k)
+        bad = np.bincount(key, weights=concave[cross].astype(np.float64), minlength=k * k)
+        touching = np.flatnonzero(total)
+        score = bad[touching] / total[touching]
+        if separated is not None and separated.shape[1]:
+            cols = [
+                np.bincount(ids, weights=s.astype(np.float64), minlength=k) for s in separated.T
+            ]
+            side = np.sign(np.stack(cols, axis=1))  # [K, C] majority side, 0 if none
+            lo_t, hi_t = np.divmod(touching, k)
+            apart = np.any(side[lo_t] * side[hi_t] < 0, axis=1)
+            score = np.where(apart, np.inf, score)
+        order = np.lexsort((-total[touching], score))
+        best = touching[order[0]]
+        if not score[order[0]] <= max_concave_fraction:
+            return ids
+        keep, drop = divmod(int(best), k)
+        ids = relabel_contiguous(np.where(ids == drop, keep, ids))
+
+
+def merge_small_segments(ids: np.ndarray, pairs: np.ndarray, min_points: int) -> np.ndarray:
+    """Merge every segment with fewer than ``min_points`` points into the neighbour it touches most.
+
+    ``ids: [N]``, ``pairs: [M, 2]`` neighbour pairs. A small segment touching nothing is left.
+    Returns contiguous ``[N] int32``.
+    """
+    ids = relabel_contiguous(ids)
+    while True:
+        counts = np.bincount(ids)
+        order = np.argsort(counts, kind="stable")
+        for seg in order:
+            if counts[seg] >= min_points:
+                return ids
+            a, b = ids[pairs[:, 0]], ids[pairs[:, 1]]
+            other = np.concatenate([b[(a == seg) & (b != seg)], a[(b == seg) & (a != seg)]])
+            if other.size:
+                target = int(np.argmax(np.bincount(other)))
+                ids = relabel_contiguous(np.where(ids == seg, target, ids))
+                break
+        else:
+            return ids
+
+
+def segment_coacd(
+    obj_or_mesh: Any, points: np.ndarray, config: CoacdConfig | None = None
+) -> np.ndarray:
+    """CoACD segmentation of ``points: [N, 3]`` sampled on ``obj_or_mesh``. ``[N] int32``.
+
+    Steps: union of the parts; CoACD hulls; each point to its hull; hulls cut along crease
+    planes (:func:`crease_planes`, when ``config.split_creases``); small pieces merged into
+    neighbours; touching pieces without a concave crease between them merged
+    (:func:`merge_smooth_neighbours`, when ``config.max_concave_fraction`` is set).
+    """
+    config = CoacdConfig() if config is None else config
+    pts = np.asarray(points, np.float64)
+    mesh = union_mesh(obj_or_mesh)
+    hulls = coacd_hulls(mesh, config)
+    if not hulls:
+        return np.zeros(len(pts), np.int32)
+    min_points = max(1, int(np.ceil(config.min_part_fraction * len(pts))))
+    ids = relabel_contiguous(assign_points(pts, hulls, min_points=min_points))
+    scale = float(np.linalg.norm(np.ptp(pts, axis=0)))
+    eps = 1e-4 * scale
+    spacing = float(np.sqrt(mesh.area / len(pts)))
+    separated = None
+    if config.split_creases:
+        walls = crease_planes(mesh, min_angle_deg=config.crease_angle_deg)
+        separated = walls.sides(pts, eps=eps, margin=2.0 * spacing)
+        ids = split_by_planes(ids, separated, min_points=min_points)
+    if config.max_concave_fraction is not None or config.split_creases:
+        pairs = neighbour_pairs(pts, config.neighbours, 4.0 * spacing)
+        ids = merge_small_segments(ids, pairs, min_points)
+        if config.max_concave_fraction is not None:
+            concave = concave_pairs(
+                pts, point_normals(mesh, pts), pairs, min_angle_deg=config.crease_angle_deg
+            )
+            ids = merge_smooth_neighbours(
+                ids,
+                pairs,
+                concave,
+                max_concave_fraction=config.max_concave_fraction,
+                separated=separated,
+            )
+    return ids
+
+
+def segment(
+    obj_or_mesh: Any,
+    points: np.ndarray,
+    *,
+    method: str = "gt",
+    gt_part_ids: np.ndarray | None = None,
+    config: CoacdConfig | None = None,
+) -> np.ndarray:
+    """Part ids for the points of an object. The one entry point for every backend.
+
+    Args:
+      obj_or_mesh: a ``PartedObject`` (its ``meshes`` are used), a list of part meshes or one
+        ``trimesh.Trimesh``. Ignored by ``"gt"``.
+      points: ``[N, 3]`` float, points sampled on the object's surface.
+      method: ``"gt"`` (needs ``gt_part_ids``) or ``"coacd"``.
+      gt_part_ids: ``[N] int``, the ground-truth part of every point (from sampling).
+      config: :class:`CoacdConfig` for ``"coacd"``; ``None`` uses the defaults.
+
+    Returns:
+      ``[N] int32`` part ids ``0..K-1``, contiguous (every id holds at least one point).
+    """
+    pts = np.asarray(points)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"segment: points must have shape [N, 3], got {pts.shape}")
+    if pts.shape[0] == 0:
+        raise ValueError("segment: no points")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("segment: points contain NaN or inf")
+    if method == "gt":
+        if gt_part_ids is None:
+            raise ValueError("segment: method='gt' needs gt_part_ids")
+        gt = np.asarray(gt_part_ids).reshape(-1)
+        if gt.shape[0] != pts.shape[0]:
+            raise ValueError(
+                f"segment: gt_part_ids has {gt.shape[0]} entries for {pts.shape[0]} points"
+            )
+        return relabel_contiguous(gt)
+    if method == "coacd":
+        return segment_coacd(obj_or_mesh, pts, config)
+    raise ValueError(f"segment: unknown method {method!r}; expected 'gt' or 'coacd'")
