@@ -227,68 +227,97 @@ def chamfer_distance_batched(x, y, x_mask=None, y_mask=None) -> jax.Array:
 
 
 def _euclid_cost(x, y):
-    """Euclidean cost ``|x_i - y_j|`` with a finite gradient at coincident points. [N, M]."""
-    d2 = jnp.sum((x[:, None, :] - y[None, :, :]) ** 2, axis=-1)
-    safe = d2 > 1e-20
+    """Euclidean cost ``|x_i - y_j|`` via a matmul, finite gradient at coincident points.
+
+    ``x: [N, 3]``, ``y: [M, 3]`` (already centred) -> ``[N, M]``.
+    """
+    xx = jnp.sum(x * x, axis=-1)
+    yy = jnp.sum(y * y, axis=-1)
+    d2 = jnp.maximum(xx[:, None] + yy[None, :] - 2.0 * jnp.dot(x, y.T), 0.0)
+    safe = d2 > 1e-14
     return jnp.where(safe, jnp.sqrt(jnp.where(safe, d2, 1.0)), 0.0)
 
 
-def _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages):
-    """Log-domain Sinkhorn with epsilon scaling. Returns (value, info dict)."""
+_LOG_CLAMP = 80.0  # |log| of scalings and kernel exponents stay inside float32 range
+
+
+def _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages, stage_iters, omega):
+    """Sinkhorn with epsilon scaling, kernel-domain iterations and log-domain absorption.
+
+    Each stage ``k`` (``eps_k`` geometric from ``eps_start`` to ``epsilon``, relative to the cost
+    scale) forms the stabilised kernel ``K = exp((f_i + g_j - C_ij) / eps_k)`` once (the only
+    ``N x M`` exp of the stage), runs ``stage_iters`` over-relaxed scaling iterations with
+    matrix-vector products, then absorbs the scalings into the potentials ``f, g`` (warm start
+    of the next stage). The last stage (at ``epsilon``) gets the rest of the ``num_iters``
+    budget and a final plain column update, so the column marginal is exact.
+    Returns ``(value, info)``; ``value = <P, C>`` with ``P`` constant (envelope theorem).
+    """
     dtype = x.dtype
     nx = jnp.sum(xm)
     ny = jnp.sum(ym)
     valid = (nx > 0) & (ny > 0)
-    log_a = jnp.where(xm, -jnp.log(jnp.maximum(nx, 1).astype(dtype)), -jnp.inf)
-    log_b = jnp.where(ym, -jnp.log(jnp.maximum(ny, 1).astype(dtype)), -jnp.inf)
+    a = jnp.where(xm, 1.0 / jnp.maximum(nx, 1).astype(dtype), 0.0)
+    b = jnp.where(ym, 1.0 / jnp.maximum(ny, 1).astype(dtype), 0.0)
+    log_a = jnp.log(jnp.where(xm, a, 1.0))
+    log_b = jnp.log(jnp.where(ym, b, 1.0))
 
-    cost = _euclid_cost(x, y)
-    c = jax.lax.stop_gradient(cost)
+    # Centre (translation invariant, stop-gradient) to limit cancellation in the matmul cost.
+    cnt = jnp.maximum(nx + ny, 1).astype(dtype)
+    centre = jax.lax.stop_gradient(
+        (jnp.sum(jnp.where(xm[:, None], x, 0.0), 0) + jnp.sum(jnp.where(ym[:, None], y, 0.0), 0))
+        / cnt
+    )
+    cost = _euclid_cost(x - centre, y - centre)
     pair = xm[:, None] & ym[None, :]
+    c = jax.lax.stop_gradient(cost)
     # Cost scale (max over real pairs): epsilon is relative to it, so far-apart clouds are fine.
-    scale = jnp.maximum(jnp.max(jnp.where(pair, c, 0.0)), 1e-12)
+    scale = jnp.maximum(jnp.max(jnp.where(pair, c, 0.0)), 1e-30)
     cn = jnp.where(pair, c / scale, 0.0)
 
-    # Geometric schedule of eps from eps_start down to epsilon over num_stages, the rest of
-    # the budget spent at the final epsilon.
     stages = max(int(num_stages), 1)
-    eps_sched = np.geomspace(eps_start, epsilon, stages) if stages > 1 else np.array([epsilon])
-    per_stage = max(num_iters // (2 * stages), 1)
-    eps_list = np.concatenate(
-        [np.repeat(eps_sched, per_stage), np.full(max(num_iters - per_stage * stages, 0), epsilon)]
-    ).astype(np.float32)
+    eps_list = np.geomspace(eps_start, epsilon, stages + 1)[:-1].astype(np.float32)
+    final_iters = max(int(num_iters) - stages * int(stage_iters), 1)
 
-    neg_inf = jnp.asarray(-jnp.inf, dtype)
+    def kernel(f, g, eps):
+        z = (f[:, None] + g[None, :] - cn) / eps
+        return jnp.where(pair, jnp.exp(jnp.minimum(z, _LOG_CLAMP)), 0.0)
 
-    def lse_rows(f, g, eps):  # update f: f_i = -eps * lse_j (log_b_j + (g_j - C_ij)/eps)
-        z = jnp.where(pair, (g[None, :] - cn) / eps + log_b[None, :], neg_inf)
-        mx = jnp.max(z, axis=1, keepdims=True)
-        mx = jnp.where(jnp.isfinite(mx), mx, 0.0)
-        return -eps * (jnp.log(jnp.sum(jnp.exp(z - mx), axis=1)) + mx[:, 0])
+    def scalings(k, n_iter, w):
+        """``n_iter`` over-relaxed updates of ``log u, log v`` from 0 (``w = 1``: Sinkhorn)."""
 
-    def lse_cols(f, g, eps):
-        z = jnp.where(pair, (f[:, None] - cn) / eps + log_a[:, None], neg_inf)
-        mx = jnp.max(z, axis=0, keepdims=True)
-        mx = jnp.where(jnp.isfinite(mx), mx, 0.0)
-        return -eps * (jnp.log(jnp.sum(jnp.exp(z - mx), axis=0)) + mx[0])
+        def step(_, luv):
+            lu, lv = luv
+            kv = jnp.dot(k, jnp.exp(lv))
+            lu = lu + w * (log_a - jnp.log(jnp.maximum(kv, 1e-30)) - lu)
+            lu = jnp.where(xm, jnp.clip(lu, -_LOG_CLAMP, _LOG_CLAMP), 0.0)
+            ku = jnp.dot(jnp.exp(lu), k)
+            lv = lv + w * (log_b - jnp.log(jnp.maximum(ku, 1e-30)) - lv)
+            lv = jnp.where(ym, jnp.clip(lv, -_LOG_CLAMP, _LOG_CLAMP), 0.0)
+            return lu, lv
 
-    def body(carry, eps):
-        f, g = carry
-        f = jnp.where(xm, lse_rows(f, g, eps), 0.0)
-        g = jnp.where(ym, lse_cols(f, g, eps), 0.0)
-        return (f, g), None
+        zeros = (jnp.zeros(x.shape[0], dtype), jnp.zeros(y.shape[0], dtype))
+        return jax.lax.fori_loop(0, n_iter, step, zeros)
+
+    def stage(fg, eps):
+        f, g = fg
+        lu, lv = scalings(kernel(f, g, eps), int(stage_iters), omega)
+        return (f + eps * lu, g + eps * lv), None
 
     f0 = jnp.zeros(x.shape[0], dtype)
     g0 = jnp.zeros(y.shape[0], dtype)
-    (f, g), _ = jax.lax.scan(body, (f0, g0), jnp.asarray(eps_list))
+    if int(stage_iters) > 0:
+        (f0, g0), _ = jax.lax.scan(stage, (f0, g0), jnp.asarray(eps_list))
     eps_f = jnp.asarray(epsilon, dtype)
-    log_p = (f[:, None] + g[None, :] - cn) / eps_f + log_a[:, None] + log_b[None, :]
-    plan = jnp.where(pair & valid, jnp.exp(jnp.where(pair, log_p, -jnp.inf)), 0.0)
-    plan = jax.lax.stop_gradient(plan)
-    value = jnp.sum(plan * jnp.where(pair, cost, 0.0))
-    row_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=1) - jnp.where(xm, jnp.exp(log_a), 0.0)))
-    col_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=0) - jnp.where(ym, jnp.exp(log_b), 0.0)))
-    value = jnp.where(valid, value, 0.0)
+    k = kernel(f0, g0, eps_f)
+    lu, lv = scalings(k, final_iters, omega)
+    # One plain column update: the column marginal of the plan is then exact.
+    u = jnp.exp(lu)
+    v = jnp.where(ym, b / jnp.maximum(jnp.dot(u, k), 1e-30), 0.0)
+    plan = u[:, None] * k * v[None, :]
+    plan = jax.lax.stop_gradient(jnp.where(valid, plan, 0.0))
+    value = jnp.where(valid, jnp.sum(plan * jnp.where(pair, cost, 0.0)), 0.0)
+    row_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=1) - a))
+    col_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=0) - b))
     info = {
         "marginal_error": jnp.where(valid, row_err + col_err, 0.0),
         "cost_scale": scale,
@@ -297,7 +326,9 @@ def _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages):
     return value, info
 
 
-_SINKHORN_DEFAULTS = dict(epsilon=1e-3, num_iters=200, eps_start=0.5, num_stages=10)
+_SINKHORN_DEFAULTS = dict(
+    epsilon=1e-3, num_iters=220, eps_start=1.0, num_stages=12, stage_iters=10, omega=1.8
+)
 
 
 def sinkhorn_emd_with_info(
@@ -310,6 +341,8 @@ def sinkhorn_emd_with_info(
     num_iters: int = _SINKHORN_DEFAULTS["num_iters"],
     eps_start: float = _SINKHORN_DEFAULTS["eps_start"],
     num_stages: int = _SINKHORN_DEFAULTS["num_stages"],
+    stage_iters: int = _SINKHORN_DEFAULTS["stage_iters"],
+    omega: float = _SINKHORN_DEFAULTS["omega"],
 ):
     """Sinkhorn EMD and diagnostics. Same arguments as :func:`sinkhorn_emd`.
 
@@ -318,7 +351,9 @@ def sinkhorn_emd_with_info(
       final plan (0 = feasible), ``info["cost_scale"]`` the cost normaliser.
     """
     x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=False)
-    return _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages)
+    return _sinkhorn_core(
+        x, y, xm, ym, epsilon, num_iters, eps_start, num_stages, stage_iters, omega
+    )
 
 
 def sinkhorn_emd(
@@ -331,21 +366,32 @@ def sinkhorn_emd(
     num_iters: int = _SINKHORN_DEFAULTS["num_iters"],
     eps_start: float = _SINKHORN_DEFAULTS["eps_start"],
     num_stages: int = _SINKHORN_DEFAULTS["num_stages"],
+    stage_iters: int = _SINKHORN_DEFAULTS["stage_iters"],
+    omega: float = _SINKHORN_DEFAULTS["omega"],
 ) -> jax.Array:
     """Approximate EMD (seed eq. 6.1): mean euclidean distance of the optimal matching.
 
-    Uniform weights on the unmasked points of each side; log-domain Sinkhorn on the cost
-    normalised by its max, epsilon scaled geometrically from ``eps_start`` to ``epsilon``
-    (both relative to the cost scale) within the static budget ``num_iters``. The value is
-    ``<P, C>`` with the final plan ``P`` held constant (envelope-theorem gradient).
+    Uniform weights on the unmasked points of each side. The euclidean cost is normalised by
+    its max over real pairs, so ``epsilon`` and ``eps_start`` are relative to the cost scale
+    (far-apart clouds behave like near ones). Epsilon scaling: ``num_stages`` stages from
+    ``eps_start`` down geometrically, ``stage_iters`` scaling iterations each (warm-started
+    potentials, one ``N x M`` exp per stage, matrix-vector iterations over-relaxed by
+    ``omega``), then the rest of the static ``num_iters`` budget at ``epsilon``. The value is
+    ``<P, C>`` with the final plan ``P`` held constant: the gradient is the envelope-theorem
+    gradient (through ``C(x, y)`` only, no unrolled iterations). The column marginal of ``P``
+    is exact; the row marginal error is in :func:`sinkhorn_emd_with_info`.
+
+    Defaults (``epsilon=1e-3``, 220 iterations): within ~0.3% of :func:`exact_emd` on
+    1024-point random and box clouds (see ``python -m benchmarks.bench_losses``).
 
     Args:
       x: [N, 3] float32.  y: [M, 3] float32.
       x_mask: [N] bool or None.  y_mask: [M] bool or None.
-      epsilon, num_iters, eps_start, num_stages: static settings (changing them recompiles).
+      epsilon, num_iters, eps_start, num_stages, stage_iters, omega: static Python numbers
+        (changing one recompiles).
 
     Returns:
-      [] float32; 0 if either side is fully masked.
+      [] float32; 0 (with zero gradient) if either side is fully masked.
     """
     return sinkhorn_emd_with_info(
         x,
@@ -356,6 +402,8 @@ def sinkhorn_emd(
         num_iters=num_iters,
         eps_start=eps_start,
         num_stages=num_stages,
+        stage_iters=stage_iters,
+        omega=omega,
     )[0]
 
 
@@ -370,6 +418,8 @@ def sinkhorn_emd_batched(x, y, x_mask=None, y_mask=None, **kw) -> jax.Array:
         num_iters=opts["num_iters"],
         eps_start=opts["eps_start"],
         num_stages=opts["num_stages"],
+        stage_iters=opts["stage_iters"],
+        omega=opts["omega"],
     )
     out = jax.lax.map(lambda a: core(*a)[0], (xf, yf, xmf, ymf))
     return out.reshape(lead)
