@@ -101,6 +101,15 @@ def mesh_problems(mesh: trimesh.Trimesh) -> list[str]:
     return problems
 
 
+def solid_bodies(mesh: trimesh.Trimesh) -> int:
+    """Connected components of ``mesh`` that enclose volume (more than 1e-9 of its bounding box):
+    boolean unions can leave zero-volume sliver shells (about 1 mug in 1,000), not counted."""
+    if mesh.body_count == 1:
+        return 1
+    tiny = 1e-9 * float(np.prod(mesh.extents))
+    return sum(1 for b in mesh.split(only_watertight=False) if abs(b.volume) > tiny)
+
+
 # ----------------------------------------------------------------------------------------------
 # Primitives. Each returns a closed, outward-oriented trimesh.
 
@@ -628,7 +637,8 @@ def _table(rng):
     if rng.random() < p_pedestal:
         rcol = rng.uniform(0.025, 0.11)
         rcol = min(rcol, 0.35 * min(fp.hx, fp.hy))
-        rb = rng.uniform(0.45, 0.95) * min(fp.hx, fp.hy)
+        # Base radius from the top's mean size (a long narrow top still gets a stable base).
+        rb = min(rng.uniform(0.45, 0.9) * np.sqrt(fp.hx * fp.hy), 0.95 * max(fp.hx, fp.hy))
         bt = rng.uniform(0.015, 0.06)
         sides = int(_choice(rng, (4, 8, 12, 16, 24, 32)))
         if rng.random() < 0.5:  # disc base, possibly domed
@@ -646,6 +656,7 @@ def _table(rng):
             rot = rng.uniform(0, 2 * np.pi)
             base = _loft(np.stack([_star(k, rb, fw, rot, z) for z in (0, bt)]))
         col_taper = rng.uniform(0.6, 1.6) if rng.random() < 0.5 else 1.0
+        col_taper = min(col_taper, 0.9 * rb / rcol)  # the column's foot stays on the base
         column = _strut((0, 0, bt / 2), (0, 0, z_attach), rcol * col_taper, rcol, sides=sides)
         parts += [("pedestal", column), ("base", base)]
         col_radius = rcol * max(col_taper, 1.0) * (np.sqrt(2) if sides == 4 else 1.0)
@@ -829,7 +840,7 @@ def _attaches(body: trimesh.Trimesh, handle: trimesh.Trimesh) -> bool:
     if mesh_problems(handle):
         return False
     union = trimesh.boolean.union([body, handle], engine="manifold")
-    return union.is_watertight and union.body_count == 1
+    return union.is_watertight and solid_bodies(union) == 1
 
 
 def _mug(rng):
@@ -975,9 +986,10 @@ def check_generators(labels=CLASSES, seeds=range(1000), *, extra_parts: int = 0)
             for part, mesh in zip(obj.part_names, obj.meshes, strict=True):
                 problems += [f"{obj.name}/{part}: {p}" for p in mesh_problems(mesh)]
             union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
-            if not union.is_watertight or union.body_count != 1:
+            bodies = solid_bodies(union)
+            if not union.is_watertight or bodies != 1:
                 problems.append(
-                    f"{obj.name}: union watertight={union.is_watertight} bodies={union.body_count}"
+                    f"{obj.name}: union watertight={union.is_watertight} bodies={bodies}"
                 )
     return problems
 

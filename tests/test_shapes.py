@@ -55,7 +55,7 @@ def _assert_clean_solid(obj):
     for name, mesh in zip(obj.part_names, obj.meshes, strict=True):
         assert shapes.mesh_problems(mesh) == [], (obj.name, name)
     union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
-    assert union.is_watertight and union.body_count == 1, obj.name
+    assert union.is_watertight and shapes.solid_bodies(union) == 1, obj.name
 
 
 @pytest.mark.parametrize("label", shapes.CLASSES)
@@ -220,3 +220,11 @@ def test_normalize():
     box.apply_translation((5, 5, 5))
     obj = shapes.normalize(shapes.PartedObject("x", ("a",), (box,)))
     np.testing.assert_allclose(obj.meshes[0].bounds, [[-0.25, -0.125, 0], [0.25, 0.125, 1]])
+
+
+def test_solid_bodies_counts_separate_solids():
+    a = trimesh.creation.box()
+    b = trimesh.creation.box()
+    b.apply_translation((3, 0, 0))
+    assert shapes.solid_bodies(a) == 1
+    assert shapes.solid_bodies(trimesh.util.concatenate([a, b])) == 2
