@@ -1,0 +1,35 @@
+"""Out-of-distribution part-graph classification (seed section 5.5).
+
+    python -m experiments.ood_classification --preset smoke --out /tmp/ood_smoke
+    python -m experiments.ood_classification --preset default --out docs/ood_classification
+
+Writes ``results.json``, ``results.md`` and ``confusion_difference.png`` into ``--out``. The logic
+lives in :mod:`repair_jax.classify` (presets: :func:`repair_jax.classify.make_preset`).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from repair_jax import classify
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
+    parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
+    args = parser.parse_args(argv)
+    preset = classify.make_preset(args.preset)
+    if args.workers is not None:
+        preset = classify.dataclasses.replace(preset, workers=args.workers)
+    report = classify.run_ood_experiment(preset, seeds=args.seeds, log=lambda s: print(s, flush=True))
+    paths = classify.write_report(report, args.out)
+    print(classify.results_markdown(report))
+    print("wrote", ", ".join(paths.values()))
+    return report
+
+
+if __name__ == "__main__":
+    main()
