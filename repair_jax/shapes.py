@@ -107,7 +107,12 @@ def solid_bodies(mesh: trimesh.Trimesh) -> int:
     if mesh.body_count == 1:
         return 1
     tiny = 1e-9 * float(np.prod(mesh.extents))
-    return sum(1 for b in mesh.split(only_watertight=False) if abs(b.volume) > tiny)
+
+    def volume(m):  # signed tetrahedra sum; trimesh's mass properties warn on zero volume
+        t = m.triangles
+        return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6)
+
+    return sum(1 for b in mesh.split(only_watertight=False) if abs(volume(b)) > tiny)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -964,7 +969,7 @@ def generate_many(label: str, count: int, seed: int, *, ood: bool = False) -> li
     out = []
     for i in range(int(count)):
         obj_seed = object_seed(seed, i)
-        extra = int(np.random.default_rng([int(seed), i, 7]).integers(1, 7)) if ood else 0
+        extra = ood_extra_parts(seed, i) if ood else 0
         out.append(generate(label, obj_seed, extra_parts=extra))
     return out
 
@@ -972,6 +977,11 @@ def generate_many(label: str, count: int, seed: int, *, ood: bool = False) -> li
 def object_seed(seed: int, index: int) -> int:
     """The seed ``generate_many(.., seed)`` uses for its object ``index``."""
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
+
+
+def ood_extra_parts(seed: int, index: int) -> int:
+    """The ``extra_parts`` (1..6) ``generate_many(.., seed, ood=True)`` gives object ``index``."""
+    return int(np.random.default_rng([int(seed), int(index), 7]).integers(1, 7))
 
 
 def check_generators(labels=CLASSES, seeds=range(1000), *, extra_parts: int = 0) -> list[str]:

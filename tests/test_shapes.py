@@ -170,6 +170,7 @@ def test_generate_many():
     assert [o.combined().area for o in objs] == [o.combined().area for o in again]
     ood = shapes.generate_many("mug", 6, seed=1, ood=True)
     extras = [o.num_parts - 2 for o in ood]
+    assert extras == [shapes.ood_extra_parts(1, i) for i in range(6)]
     assert all(1 <= e <= 6 for e in extras) and len(set(extras)) > 1
     assert all(o.label == "mug" for o in ood)
 
