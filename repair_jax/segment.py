@@ -89,6 +89,8 @@ class CoacdConfig:
       max_concave_fraction: touching segments are merged while at most this fraction of the
         neighbour pairs joining them straddle a concave crease (:func:`merge_smooth_neighbours`).
         ``None`` turns the merge off.
+      split_components: split segments into the pieces left when their concave neighbour pairs
+        are cut (:func:`split_concave_components`), before merging.
       crease_angle_deg: a fold counts as a crease when the normals differ by more than this.
       neighbours: nearest neighbours per point in the contact graph.
     """
@@ -105,7 +107,22 @@ class CoacdConfig:
     split_creases: bool = True
     max_concave_fraction: float | None = 0.1
     crease_angle_deg: float = 30.0
+    split_components: bool = False
     neighbours: int = 8
+
+
+#: Per-class settings (see :func:`config_for`); classes not listed use ``CoacdConfig()``.
+CLASS_CONFIGS: dict[str, CoacdConfig] = {
+    # A mug's body is one hollow part that CoACD cuts into many hulls and whose curved walls
+    # have no flat crease walls: no plane split, and pieces merge up to a larger crease fraction
+    # (the inside of the bottom meets the wall at a concave fold, the outside at a convex one).
+    "mug": CoacdConfig(split_creases=False, max_concave_fraction=0.3),
+}
+
+
+def config_for(label: str | None) -> CoacdConfig:
+    """The CoACD settings used for objects of class ``label`` (``None``: the defaults)."""
+    return CLASS_CONFIGS.get(label, CoacdConfig()) if label is not None else CoacdConfig()
 
 
 # ------------------------------------------------------------------------------------------
@@ -397,6 +414,41 @@ def concave_pairs(
     return bent & (np.sum((normals[i] - normals[j]) * d, axis=1) < 0.0)
 
 
+def split_concave_components(
+    ids: np.ndarray, pairs: np.ndarray, concave: np.ndarray, *, min_points: int
+) -> np.ndarray:
+    """Split a segment whose points fall apart into pieces once concave creases are cut.
+
+    ``ids: [N]``, ``pairs: [M, 2]`` neighbour pairs, ``concave: [M] bool``. Inside every segment
+    the neighbour graph without its concave pairs is split into connected components; every
+    component of at least ``min_points`` points becomes a segment (a CoACD hull holding the end
+    of a mug's handle and a patch of the wall splits in two). Smaller components stay.
+    Returns contiguous ``[N] int32``.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ids = relabel_contiguous(ids)
+    n = len(ids)
+    keep = ~concave & (ids[pairs[:, 0]] == ids[pairs[:, 1]])
+    i, j = pairs[keep, 0], pairs[keep, 1]
+    graph = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
+    _, comp = connected_components(graph, directed=False)
+    out = ids.copy()
+    next_id = int(ids.max()) + 1
+    for seg in range(next_id):
+        members = np.flatnonzero(ids == seg)
+        labels, counts = np.unique(comp[members], return_counts=True)
+        big = labels[counts >= min_points]
+        if big.size < 2:
+            continue
+        # The largest component keeps the id; other large ones get new ids.
+        for lab in big[np.argsort(-counts[counts >= min_points])][1:]:
+            out[members[comp[members] == lab]] = next_id
+            next_id += 1
+    return relabel_contiguous(out)
+
+
 def merge_smooth_neighbours(
     ids: np.ndarray,
     pairs: np.ndarray,
@@ -478,7 +530,7 @@ def segment_coacd(
     neighbours; touching pieces without a concave crease between them merged
     (:func:`merge_smooth_neighbours`, when ``config.max_concave_fraction`` is set).
     """
-    config = CoacdConfig() if config is None else config
+    config = config_for(getattr(obj_or_mesh, "label", None)) if config is None else config
     pts = np.asarray(points, np.float64)
     mesh = union_mesh(obj_or_mesh)
     hulls = coacd_hulls(mesh, config)
@@ -501,6 +553,8 @@ def segment_coacd(
             concave = concave_pairs(
                 pts, point_normals(mesh, pts), pairs, min_angle_deg=config.crease_angle_deg
             )
+            if config.split_components:
+                ids = split_concave_components(ids, pairs, concave, min_points=min_points)
             ids = merge_smooth_neighbours(
                 ids,
                 pairs,
@@ -527,7 +581,8 @@ def segment(
       points: ``[N, 3]`` float, points sampled on the object's surface.
       method: ``"gt"`` (needs ``gt_part_ids``) or ``"coacd"``.
       gt_part_ids: ``[N] int``, the ground-truth part of every point (from sampling).
-      config: :class:`CoacdConfig` for ``"coacd"``; ``None`` uses the defaults.
+      config: :class:`CoacdConfig` for ``"coacd"``; ``None`` uses ``config_for(obj.label)``
+        (the per-class settings) for a PartedObject, else the defaults.
 
     Returns:
       ``[N] int32`` part ids ``0..K-1``, contiguous (every id holds at least one point).
@@ -551,3 +606,74 @@ def segment(
     if method == "coacd":
         return segment_coacd(obj_or_mesh, pts, config)
     raise ValueError(f"segment: unknown method {method!r}; expected 'gt' or 'coacd'")
+
+
+# ------------------------------------------------------------------------------------------
+# Evaluation against the ground truth
+
+#: The settings measured in the issue (union + light CoACD, no crease split, no merge): "before".
+BASELINE_CONFIG = CoacdConfig(split_creases=False, max_concave_fraction=None)
+
+
+def evaluate_segmentation(
+    labels: Sequence[str],
+    count: int,
+    seed: int,
+    *,
+    num_points: int = 2048,
+    configs: dict[str, Any] | None = None,
+) -> dict[str, dict[str, dict[str, float]]]:
+    """CoACD segmentations of procedural objects scored against their ground-truth parts.
+
+    Object ``i`` of class ``label`` is ``shapes.generate_many(label, count, seed)[i]``, sampled
+    with ``num_points`` points (seed ``i``). ``configs`` maps a name to a :class:`CoacdConfig`,
+    or to ``None`` for the per-class settings of :func:`config_for` (default:
+    ``{"baseline": BASELINE_CONFIG, "tuned": None}``).
+
+    Returns ``{config name: {label: {"ari_mean", "ari_min", "parts_gt", "parts_pred",
+    "abs_part_error", "seconds_per_object"}}}`` (part counts are means over objects).
+    """
+    import time
+
+    from repair_jax import sampling, shapes
+
+    configs = {"baseline": BASELINE_CONFIG, "tuned": None} if configs is None else configs
+    out: dict[str, dict[str, dict[str, float]]] = {name: {} for name in configs}
+    for label in labels:
+        objects = shapes.generate_many(label, count, seed)
+        clouds = [sampling.sample_surface_points(o, num_points, i) for i, o in enumerate(objects)]
+        for name, cfg in configs.items():
+            aris, k_gt, k_pred, secs = [], [], [], []
+            for obj, (pts, gt) in zip(objects, clouds, strict=True):
+                start = time.perf_counter()
+                ids = segment(obj, pts, method="coacd", config=cfg)
+                secs.append(time.perf_counter() - start)
+                aris.append(adjusted_rand_index(gt, ids))
+                k_gt.append(int(gt.max()) + 1)
+                k_pred.append(int(ids.max()) + 1)
+            out[name][label] = {
+                "ari_mean": float(np.mean(aris)),
+                "ari_min": float(np.min(aris)),
+                "parts_gt": float(np.mean(k_gt)),
+                "parts_pred": float(np.mean(k_pred)),
+                "abs_part_error": float(np.mean(np.abs(np.subtract(k_pred, k_gt)))),
+                "seconds_per_object": float(np.mean(secs)),
+            }
+    return out
+
+
+def segmentation_table(results: dict[str, dict[str, dict[str, float]]]) -> str:
+    """A Markdown table of :func:`evaluate_segmentation` results, one row per config and class."""
+    lines = [
+        "| settings | class | ARI mean | ARI min | parts gt | parts coacd | abs part error"
+        " | s/object |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, per_class in results.items():
+        for label, r in per_class.items():
+            lines.append(
+                f"| {name} | {label} | {r['ari_mean']:.3f} | {r['ari_min']:.3f} | "
+                f"{r['parts_gt']:.1f} | {r['parts_pred']:.1f} | {r['abs_part_error']:.1f} | "
+                f"{r['seconds_per_object']:.2f} |"
+            )
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,112 @@
+"""Tests for repair_jax.segment: ARI, the gt backend, CoACD on small objects, merging helpers."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from repair_jax import segment
+from repair_jax.shapes import PartedObject
+
+
+def test_ari_hand_computed():
+    # Contingency [[2, 1], [0, 2]]: sum C(n_ij, 2) = 1 + 0 + 0 + 1 = 2; rows (3, 2) -> 3 + 1 = 4;
+    # cols (2, 3) -> 1 + 3 = 4; C(5, 2) = 10; expected = 4 * 4 / 10 = 1.6; max = 4.
+    # ARI = (2 - 1.6) / (4 - 1.6) = 1/6.
+    true = np.array([0, 0, 0, 1, 1])
+    pred = np.array([0, 0, 1, 1, 1])
+    assert segment.adjusted_rand_index(true, pred) == pytest.approx(1.0 / 6.0)
+    assert segment.adjusted_rand_index(pred, true) == pytest.approx(1.0 / 6.0)
+
+
+def test_ari_identity_permutation_and_disagreement():
+    a = np.array([0, 0, 1, 1, 2, 2])
+    assert segment.adjusted_rand_index(a, a) == 1.0
+    assert segment.adjusted_rand_index(a, np.array([5, 5, 9, 9, 7, 7])) == 1.0
+    # Pairs split across every cluster: index 0, below chance.
+    assert segment.adjusted_rand_index([0, 0, 1, 1], [0, 1, 0, 1]) == pytest.approx(-0.5)
+    with pytest.raises(ValueError, match="differ in length"):
+        segment.adjusted_rand_index([0, 1], [0])
+
+
+def test_gt_backend_relabels_contiguous():
+    pts = np.random.default_rng(0).normal(size=(6, 3))
+    ids = segment.segment(None, pts, method="gt", gt_part_ids=np.array([4, 4, 9, 2, 9, 2]))
+    np.testing.assert_array_equal(ids, [1, 1, 2, 0, 2, 0])
+    assert ids.dtype == np.int32
+    with pytest.raises(ValueError, match="needs gt_part_ids"):
+        segment.segment(None, pts, method="gt")
+    with pytest.raises(ValueError, match="unknown method"):
+        segment.segment(None, pts, method="acd", gt_part_ids=np.zeros(6, int))
+    with pytest.raises(ValueError, match="NaN"):
+        segment.segment(None, np.full((4, 3), np.nan), method="gt", gt_part_ids=np.zeros(4, int))
+
+
+def _stacked_boxes():
+    """A wide flat slab with a narrow tall box standing on it (an L-free 'T' of two parts)."""
+    slab = trimesh.creation.box(extents=[1.0, 1.0, 0.1])
+    post = trimesh.creation.box(extents=[0.2, 0.2, 0.6])
+    post.apply_translation([0, 0, 0.35])
+    obj = PartedObject("table", ("slab", "post"), (slab, post), "two-boxes")
+    pts, ids = [], []
+    for i, m in enumerate(obj.meshes):
+        p, _ = trimesh.sample.sample_surface(m, 600, seed=i)
+        pts.append(p)
+        ids.append(np.full(600, i))
+    return obj, np.concatenate(pts), np.concatenate(ids)
+
+
+@pytest.fixture(scope="module")
+def two_boxes():
+    obj, pts, gt = _stacked_boxes()
+    return obj, pts, gt, segment.segment(obj, pts, method="coacd")
+
+
+def test_coacd_two_stacked_boxes(two_boxes):
+    obj, pts, gt, ids = two_boxes
+    assert ids.shape == (len(pts),) and ids.dtype == np.int32
+    np.testing.assert_array_equal(np.unique(ids), np.arange(ids.max() + 1))
+    assert ids.max() + 1 == 2
+    # Points on the hidden contact face (the post's bottom, the slab's top under it) are
+    # ambiguous; every other point must be right.
+    hidden = (np.abs(pts[:, 2] - 0.05) < 1e-6) & np.all(np.abs(pts[:, :2]) <= 0.1 + 1e-6, axis=1)
+    assert segment.adjusted_rand_index(gt[~hidden], ids[~hidden]) > 0.99
+
+
+def test_coacd_baseline_settings_also_run(two_boxes):
+    obj, pts, gt, _ = two_boxes
+    ids = segment.segment(obj, pts, method="coacd", config=segment.BASELINE_CONFIG)
+    assert segment.adjusted_rand_index(gt, ids) > 0.85
+
+
+def test_crease_planes_of_stacked_boxes(two_boxes):
+    obj, *_ = two_boxes
+    walls = segment.crease_planes(segment.union_mesh(obj))
+    # The only wall: the top of the slab (z = 0.05), facing up, where the post stands.
+    assert walls.count == 1
+    np.testing.assert_allclose(walls.planes[0], [0, 0, 1, -0.05], atol=1e-6)
+
+
+def test_assign_points_to_hulls_and_drop_small():
+    big = trimesh.creation.box(extents=[1, 1, 1]).vertices
+    small = big * 0.1 + [2, 0, 0]
+    pts = np.array([[0, 0, 0], [0.4, 0, 0], [2, 0, 0], [0.6, 0, 0]])
+    np.testing.assert_array_equal(segment.assign_points(pts, [big, small]), [0, 0, 1, 0])
+    # With at least 2 points per hull, the small hull goes and its point joins the big one.
+    np.testing.assert_array_equal(segment.assign_points(pts, [big, small], min_points=2), 0)
+
+
+def test_merge_smooth_neighbours_respects_creases():
+    ids = np.array([0, 0, 1, 1, 2, 2])
+    pairs = np.array([[1, 2], [3, 4]])
+    concave = np.array([False, True])
+    out = segment.merge_smooth_neighbours(ids, pairs, concave, max_concave_fraction=0.1)
+    np.testing.assert_array_equal(out, [0, 0, 0, 0, 1, 1])
+
+
+def test_bad_meshes():
+    box = trimesh.creation.box()
+    bad = trimesh.Trimesh(box.vertices * np.nan, box.faces, process=False)
+    with pytest.raises(ValueError, match="non-finite"):
+        segment.union_mesh([box, bad])
+    with pytest.raises(ValueError, match="empty"):
+        segment.union_mesh([trimesh.Trimesh()])
