@@ -1,0 +1,583 @@
+"""The seed's box experiment (section 6.3.1, Fig. 6.4-6.7, Table 6.7): data protocol and metrics.
+
+A fixed reference cloud is sampled from a box mesh (extents ``[0.2, 0.4, 1.0]``, centred at the
+origin). Each example draws a manipulation, the model sees the manipulated cloud, predicts a
+pose, and the pose applied to the reference is scored against the input.
+
+Configurations (the ground-truth pose ``(t, q)`` is such that ``input = R(q) ref + t``):
+
+* ``none``: identity, ``(0, 0, 0, 1, 0, 0, 0)``.
+* ``translation``: ``t0 ~ U[-0.5, 0.5]^3``, pose ``(t0, identity)``.
+* ``rotation``: ``q`` uniform on SO(3), pose ``(0, q)``.
+* ``translation_rotation``: translate by ``t0`` first, then rotate about the origin:
+  ``input = R (ref + t0)``, i.e. pose ``(R t0, q)`` (the seed's order).
+
+The batch of step ``k`` depends only on ``(seed, k)`` (``jax.random.fold_in``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from repair_jax import losses
+from repair_jax.geometry import (
+    apply_pose,
+    box_symmetries,
+    quat_to_matrix,
+    random_quaternion,
+    symmetric_quat_angle,
+)
+from repair_jax.train import PoseBatch, predict_pose
+
+BOX_EXTENTS = (0.2, 0.4, 1.0)
+CONFIGS = ("none", "translation", "rotation", "translation_rotation")
+TRANSLATION_RANGE = 0.5
+
+# Seed Table 6.7 (mean Chamfer distances, 50,000 iterations per configuration).
+SEED_TABLE_6_7 = {
+    "none": {"cd_input": 0.000, "cd_recon": 0.0024},
+    "translation": {"cd_input": 0.0832, "cd_recon": 0.0018},
+    "rotation": {"cd_input": 0.0370, "cd_recon": 0.0031},
+    "translation_rotation": {"cd_input": 0.1624, "cd_recon": 0.0101},
+}
+
+
+def box_reference_cloud(num_points: int = 1024, extents=BOX_EXTENTS, seed: int = 0) -> np.ndarray:
+    """``[num_points, 3]`` float32 points sampled uniformly (by area) on a box's surface.
+
+    Uses ``trimesh.sample.sample_surface`` with ``seed``, so the cloud is fixed by the seed.
+    """
+    import trimesh
+
+    mesh = trimesh.creation.box(extents=extents)
+    points, _ = trimesh.sample.sample_surface(mesh, num_points, seed=seed)
+    return np.asarray(points, np.float32)
+
+
+def sample_poses(key: jax.Array, config: str, shape: tuple[int, ...]):
+    """Ground-truth poses ``(t [*shape, 3], q [*shape, 4])`` of a configuration (see module)."""
+    if config not in CONFIGS:
+        raise ValueError(f"config must be one of {CONFIGS}, got {config!r}")
+    k_t, k_q = jax.random.split(key)
+    t = jnp.zeros((*shape, 3))
+    q = jnp.zeros((*shape, 4)).at[..., 0].set(1.0)
+    if config in ("translation", "translation_rotation"):
+        t = jax.random.uniform(
+            k_t, (*shape, 3), minval=-TRANSLATION_RANGE, maxval=TRANSLATION_RANGE
+        )
+    if config in ("rotation", "translation_rotation"):
+        q = random_quaternion(k_q, shape)
+        t = jnp.einsum("...ij,...j->...i", quat_to_matrix(q), t)  # translate, then rotate
+    return t, q
+
+
+def make_batch_fn(
+    reference: np.ndarray, config: str, batch_size: int, model_points: int, seed: int
+):
+    """``batch_fn(k) -> PoseBatch`` for training (depends only on ``(seed, k)``).
+
+    Each example draws a pose and a random subset of ``model_points`` of the reference points
+    (the same subset on both sides, so a perfect pose has zero loss). Shapes are fixed:
+    ``points, reference: [batch_size, model_points, 3]``.
+    """
+    ref = jnp.asarray(reference, jnp.float32)
+    n = ref.shape[0]
+    if not 0 < model_points <= n:
+        raise ValueError(f"model_points must be in [1, {n}], got {model_points}")
+    base = jax.random.PRNGKey(seed)
+
+    @jax.jit
+    def make(k):
+        key = jax.random.fold_in(base, k)
+        k_pose, k_sub = jax.random.split(key)
+        t, q = sample_poses(k_pose, config, (batch_size,))
+        idx = jax.vmap(lambda kk: jax.random.permutation(kk, n)[:model_points])(
+            jax.random.split(k_sub, batch_size)
+        )
+        sub = ref[idx]  # [B, n_model, 3]
+        points = apply_pose(sub, t, q)
+        mask = jnp.ones(points.shape[:-1], bool)
+        return PoseBatch(points, mask, sub, mask, jnp.ones((batch_size,), bool))
+
+    return lambda k: make(jnp.asarray(k, jnp.int32))
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3, 4))
+def _eval_set(key, config, count, n_model, n):
+    k_pose, k_sub = jax.random.split(key)
+    t, q = sample_poses(k_pose, config, (count,))
+    idx = jax.vmap(lambda kk: jax.random.permutation(kk, n)[:n_model])(
+        jax.random.split(k_sub, count)
+    )
+    return t, q, idx
+
+
+def make_eval_set(reference: np.ndarray, config: str, count: int, model_points: int, seed: int):
+    """A fixed held-out set: ``(t [count, 3], q [count, 4], idx [count, model_points])``.
+
+    ``idx`` selects the points the model sees; the metrics use the full clouds. Drawn from a
+    key disjoint from the training keys (``seed + 10**6``).
+    """
+    key = jax.random.PRNGKey(seed + 10**6)
+    return _eval_set(key, config, count, model_points, reference.shape[0])
+
+
+def predict_eval(model, params, reference, t, q, idx, chunk: int = 64):
+    """Predicted poses for an eval set (model fed the ``idx`` subsets). -> ``(t, q)`` numpy."""
+    ref = jnp.asarray(reference, jnp.float32)
+
+    @jax.jit
+    def pred(t, q, idx):
+        sub = ref[idx]
+        pts = apply_pose(sub, t, q)
+        mask = jnp.ones(pts.shape[:-1], bool)
+        batch = PoseBatch(pts, mask, sub, mask, jnp.ones(pts.shape[:1], bool))
+        return predict_pose(model, params, batch)
+
+    outs = [
+        pred(t[i : i + chunk], q[i : i + chunk], idx[i : i + chunk])
+        for i in range(0, len(t), chunk)
+    ]
+    return (
+        np.concatenate([np.asarray(o[0]) for o in outs]),
+        np.concatenate([np.asarray(o[1]) for o in outs]),
+    )
+
+
+@jax.jit
+def _cloud_metrics(reference, t_true, q_true, t_pred, q_pred):
+    ref = jnp.asarray(reference, jnp.float32)
+    inp = apply_pose(ref, t_true, q_true)  # [E, N, 3]
+    rec = apply_pose(ref, t_pred, q_pred)
+    base = jnp.broadcast_to(ref, inp.shape)
+    cd_input = losses.chamfer_distance_batched(inp, base)
+    cd_recon = losses.chamfer_distance_batched(rec, inp)
+    l2 = jnp.linalg.norm(rec.mean(-2) - inp.mean(-2), axis=-1)
+    rot = jnp.degrees(symmetric_quat_angle(q_pred, q_true, box_symmetries()))
+    trans = jnp.linalg.norm(t_pred - t_true, axis=-1)
+    return (
+        {
+            "cd_input": cd_input,
+            "cd_recon": cd_recon,
+            "l2": l2,
+            "rot_err_deg": rot,
+            "trans_err": trans,
+        },
+        inp,
+        rec,
+    )
+
+
+def evaluate_poses(reference, t_true, q_true, t_pred, q_pred, emd_examples: int = 64) -> dict:
+    """Per-example metrics of predicted poses on the full clouds.
+
+    Args:
+      reference: ``[N, 3]``.
+      t_true, q_true, t_pred, q_pred: ``[E, 3]``, ``[E, 4]``.
+      emd_examples: exact EMD (scipy assignment, full clouds) on the first this many examples.
+
+    Returns:
+      dict of numpy arrays: ``cd_input``, ``cd_recon`` (Chamfer, squared, mean per direction,
+      summed), ``l2`` (distance between the clouds' means), ``rot_err_deg`` (geodesic, modulo
+      the box's symmetries), ``trans_err``, ``[E]`` each; ``emd`` ``[min(E, emd_examples)]``.
+    """
+    m, inp, rec = _cloud_metrics(reference, t_true, q_true, t_pred, q_pred)
+    out = {k: np.asarray(v) for k, v in m.items()}
+    inp, rec = np.asarray(inp), np.asarray(rec)
+    out["emd"] = np.array(
+        [losses.exact_emd(rec[i], inp[i]) for i in range(min(emd_examples, len(inp)))]
+    )
+    return out
+
+
+def summarize(per_example: dict) -> dict:
+    """Means (and the median rotation error) of :func:`evaluate_poses` output, as floats."""
+    s = {
+        "cd_input": float(np.mean(per_example["cd_input"])),
+        "cd_recon": float(np.mean(per_example["cd_recon"])),
+        "emd": float(np.mean(per_example["emd"])),
+        "l2": float(np.mean(per_example["l2"])),
+        "rot_err_deg_median": float(np.median(per_example["rot_err_deg"])),
+        "trans_err": float(np.mean(per_example["trans_err"])),
+    }
+    s["ratio"] = s["cd_recon"] / s["cd_input"] if s["cd_input"] > 0 else float("nan")
+    return s
+
+
+# --------------------------------------------------------------------------------------------
+# One training run of the ablation
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Variant:
+    """A model/optimiser choice of the ablation.
+
+    Attributes:
+      name: row label (``"faithful"``: the seed's plain architecture; ``"improved"``).
+      rotation: ``"quat"`` or ``"6d"`` head.
+      translation_mode: ``"absolute"`` or ``"centroid"``.
+      schedule: ``"constant"`` or ``"warmup_cosine"`` learning rate.
+    """
+
+    name: str
+    rotation: str
+    translation_mode: str
+    schedule: str
+
+
+FAITHFUL = Variant("faithful", "quat", "absolute", "constant")
+IMPROVED = Variant("improved", "6d", "centroid", "warmup_cosine")
+VARIANTS = {v.name: v for v in (FAITHFUL, IMPROVED)}
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """Budget and hyper-parameters of one run (one configuration, one loss, one variant).
+
+    Attributes:
+      iterations: optimiser steps.
+      batch_size: examples per step.
+      model_points: points of each cloud the model sees and the loss compares (a random subset
+        of the reference per example; metrics always use the full reference cloud).
+      learning_rate: Adam (peak) learning rate.
+      feature_dim: PointNet feature size (the seed: 1024).
+      sinkhorn_iters: Sinkhorn iteration budget of the EMD loss.
+      eval_examples: held-out manipulations for the final metrics.
+      emd_eval_examples: of those, how many get the exact EMD (scipy, full clouds).
+      curve_every: evaluate the curve set every this many steps (the Fig. 6.4 curves).
+      curve_examples: size of the curve set.
+      checkpoint_every: orbax checkpoint interval.
+    """
+
+    iterations: int
+    batch_size: int
+    model_points: int
+    learning_rate: float = 1e-3
+    feature_dim: int = 1024
+    sinkhorn_iters: int = 30
+    eval_examples: int = 256
+    emd_eval_examples: int = 64
+    curve_every: int = 50
+    curve_examples: int = 16
+    checkpoint_every: int = 500
+
+
+def _curve_eval_fn(model, reference, config, settings: RunSettings, seed: int):
+    t, q, idx = make_eval_set(
+        reference, config, settings.curve_examples, settings.model_points, seed + 1
+    )
+    t_np, q_np, idx_np = np.asarray(t), np.asarray(q), np.asarray(idx)
+    n_emd = min(settings.curve_examples, 8)
+
+    def eval_fn(state):
+        tp, qp = predict_eval(model, state.params, reference, t, q, idx)
+        m, inp, rec = _cloud_metrics(reference, t_np, q_np, tp, qp)
+        inp, rec = np.asarray(inp), np.asarray(rec)
+        # EMD curve on the model's subsets (exact assignment of model_points points: cheap).
+        emd = [losses.exact_emd(rec[i][idx_np[i]], inp[i][idx_np[i]]) for i in range(n_emd)]
+        return {
+            "cd": float(np.mean(m["cd_recon"])),
+            "emd": float(np.mean(emd)),
+            "l2": float(np.mean(m["l2"])),
+        }
+
+    return eval_fn
+
+
+def run_box(
+    reference: np.ndarray,
+    config: str,
+    loss: str,
+    variant: Variant,
+    settings: RunSettings,
+    *,
+    seed: int = 0,
+    workdir: str | None = None,
+    progress: bool = True,
+) -> dict:
+    """Train one model of the ablation and evaluate it on the held-out set.
+
+    Resumes from ``workdir`` (orbax) if it holds a checkpoint of the same run.
+
+    Returns:
+      dict with ``summary`` (:func:`summarize`), ``curves`` (eval rows: step, cd, emd, l2),
+      ``train`` (train rows: step, loss, l2), ``train_seconds``, and ``example``: input and
+      reconstruction ``[N, 3]`` lists of the first held-out example (for Fig. 6.6).
+    """
+    from repair_jax.models import PointNetPose
+    from repair_jax.train import create_train_state, fit, make_optimizer, make_train_step, pose_loss
+
+    model = PointNetPose(
+        rotation=variant.rotation,
+        translation_mode=variant.translation_mode,
+        feature_dim=settings.feature_dim,
+    )
+    batch_fn = make_batch_fn(reference, config, settings.batch_size, settings.model_points, seed)
+    first = batch_fn(0)
+    params = model.init(jax.random.PRNGKey(seed), first.points, first.mask)
+    optimizer = make_optimizer(
+        settings.learning_rate,
+        schedule=variant.schedule,
+        total_steps=settings.iterations,
+        warmup_steps=max(settings.iterations // 20, 1),
+    )
+    loss_kw = {"num_iters": settings.sinkhorn_iters} if loss == "emd" else {}
+    train_step = make_train_step(model, pose_loss(loss, **loss_kw), optimizer)
+    run_config = {
+        "config": config,
+        "loss": loss,
+        "variant": dataclasses.asdict(variant),
+        "settings": dataclasses.asdict(settings),
+        "seed": seed,
+    }
+    start = time.perf_counter()
+    state, history = fit(
+        train_step=train_step,
+        state=create_train_state(params, optimizer),
+        batch_fn=batch_fn,
+        rng=jax.random.PRNGKey(seed + 1),
+        num_steps=settings.iterations,
+        workdir=workdir,
+        checkpoint_every=settings.checkpoint_every,
+        log_every=min(10, settings.iterations) or 1,
+        eval_fn=_curve_eval_fn(model, reference, config, settings, seed),
+        eval_every=settings.curve_every,
+        config=run_config,
+        progress=progress,
+        desc=f"{loss}/{variant.name}/{config}",
+    )
+    train_seconds = time.perf_counter() - start
+    t, q, idx = make_eval_set(
+        reference, config, settings.eval_examples, settings.model_points, seed
+    )
+    tp, qp = predict_eval(model, state.params, reference, t, q, idx)
+    per = evaluate_poses(
+        reference, np.asarray(t), np.asarray(q), tp, qp, settings.emd_eval_examples
+    )
+    inp = np.asarray(apply_pose(jnp.asarray(reference), t[0], q[0]))
+    rec = np.asarray(apply_pose(jnp.asarray(reference), tp[0], qp[0]))
+    return {
+        "config": config,
+        "loss": loss,
+        "variant": variant.name,
+        "summary": summarize(per),
+        "curves": [r for r in history if r.get("kind") == "eval"],
+        "train": [
+            {"step": r["step"], "loss": r["loss"], "l2": r["l2"]}
+            for r in history
+            if r.get("kind") == "train"
+        ],
+        "train_seconds": train_seconds,
+        "example": {"input": inp.tolist(), "reconstruction": rec.tolist()},
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# The protocol check: which Chamfer convention gives the seed's "mean CD input"?
+# --------------------------------------------------------------------------------------------
+
+
+def cd_input_conventions(reference: np.ndarray, examples: int = 64, seed: int = 0) -> list[dict]:
+    """Mean "CD input" of each manipulated configuration under alternative conventions.
+
+    Conventions: squared or euclidean nearest-neighbour distances; the two directional means
+    summed (ours, PyTorch3D) or averaged; and alternative rotation distributions (uniform
+    Haar; Euler angles uniform in [0, 2 pi); quaternion components uniform in [0, 1]
+    normalised) and translation ranges (U[-0.5, 0.5]; U[-0.25, 0.25]). Host-side (scipy
+    KD-tree). Returns rows ``{config, rotation, translation, convention, value}``.
+    """
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    ref = np.asarray(reference, np.float64)
+    tree_ref = cKDTree(ref)
+    rotations = {
+        "haar": lambda: Rotation.random(random_state=rng).as_matrix(),
+        "euler U[0,2pi)": lambda: Rotation.from_euler(
+            "xyz", rng.uniform(0, 2 * np.pi, 3)
+        ).as_matrix(),
+        "quat U[0,1]^4": lambda: Rotation.from_quat(rng.uniform(0, 1, 4)).as_matrix(),
+    }
+    translations = {
+        "U[-0.5,0.5]": lambda: rng.uniform(-0.5, 0.5, 3),
+        "U[-0.25,0.25]": lambda: rng.uniform(-0.25, 0.25, 3),
+    }
+
+    def reductions(cloud):
+        da, _ = tree_ref.query(cloud)
+        db, _ = cKDTree(cloud).query(ref)
+        return {
+            "squared, sum of directional means (ours)": (da**2).mean() + (db**2).mean(),
+            "squared, average of directional means": ((da**2).mean() + (db**2).mean()) / 2,
+            "euclidean, sum of directional means": da.mean() + db.mean(),
+            "euclidean, average of directional means": (da.mean() + db.mean()) / 2,
+        }
+
+    cases = []
+    for tn, tf in translations.items():
+        cases.append(("translation", "-", tn, lambda tf=tf: ref + tf()))
+    for rn, rf in rotations.items():
+        cases.append(("rotation", rn, "-", lambda rf=rf: ref @ rf().T))
+        for tn, tf in translations.items():
+            cases.append(
+                ("translation_rotation", rn, tn, lambda rf=rf, tf=tf: (ref + tf()) @ rf().T)
+            )
+    rows = []
+    for config, rn, tn, make in cases:
+        acc: dict[str, list[float]] = {}
+        for _ in range(examples):
+            for k, v in reductions(make()).items():
+                acc.setdefault(k, []).append(float(v))
+        for k, v in acc.items():
+            rows.append(
+                {
+                    "config": config,
+                    "rotation": rn,
+                    "translation": tn,
+                    "convention": k,
+                    "value": float(np.mean(v)),
+                }
+            )
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Figures (seed Fig. 6.4 and 6.6)
+# --------------------------------------------------------------------------------------------
+
+
+def plot_curves(results: list[dict], path: str) -> None:
+    """Training curves of CD, EMD and l2 (curve set) per configuration; one PNG, rows = metric."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = sorted({(r["loss"], r["variant"]) for r in results})
+    fig, axes = plt.subplots(3, len(keys), figsize=(3.2 * len(keys), 6.6), squeeze=False, dpi=80)
+    for j, (loss, variant) in enumerate(keys):
+        for r in results:
+            if (r["loss"], r["variant"]) != (loss, variant) or not r["curves"]:
+                continue
+            steps = [c["step"] for c in r["curves"]]
+            for i, metric in enumerate(("cd", "emd", "l2")):
+                axes[i, j].plot(steps, [c[metric] for c in r["curves"]], label=r["config"], lw=1.2)
+        for i, metric in enumerate(("CD", "EMD", "l2")):
+            ax = axes[i, j]
+            ax.set_yscale("log")
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(metric)
+            if i == 0:
+                ax.set_title(f"{loss} loss, {variant}", fontsize=9)
+            if i == 2:
+                ax.set_xlabel("step")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def plot_reconstructions(results: list[dict], path: str, max_points: int = 400) -> None:
+    """Input (blue) versus reconstruction (red) 3D scatter of one held-out example per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = sorted({(r["loss"], r["variant"]) for r in results})
+    configs = [c for c in CONFIGS if any(r["config"] == c for r in results)]
+    fig = plt.figure(figsize=(2.6 * len(configs), 2.6 * len(keys)), dpi=70)
+    for i, key in enumerate(keys):
+        for j, config in enumerate(configs):
+            match = [
+                r for r in results if (r["loss"], r["variant"]) == key and r["config"] == config
+            ]
+            if not match:
+                continue
+            ax = fig.add_subplot(len(keys), len(configs), i * len(configs) + j + 1, projection="3d")
+            inp = np.asarray(match[0]["example"]["input"])[:max_points]
+            rec = np.asarray(match[0]["example"]["reconstruction"])[:max_points]
+            ax.scatter(*inp.T, s=1, c="tab:blue", label="input")
+            ax.scatter(*rec.T, s=1, c="tab:red", label="reconstruction")
+            ax.set_title(f"{config}\n{key[0]}/{key[1]}", fontsize=7)
+            ax.tick_params(labelsize=5)
+            lo, hi = np.minimum(inp.min(0), rec.min(0)), np.maximum(inp.max(0), rec.max(0))
+            c, r = (lo + hi) / 2, (hi - lo).max() / 2 + 1e-3
+            ax.set_xlim(c[0] - r, c[0] + r)
+            ax.set_ylim(c[1] - r, c[1] + r)
+            ax.set_zlim(c[2] - r, c[2] + r)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------------------------
+# Report
+# --------------------------------------------------------------------------------------------
+
+
+def results_markdown(report: dict) -> str:
+    """The Markdown report of an ablation run (see ``experiments/box_ablation.py``)."""
+    lines = [
+        "# Box-manipulation ablation (seed section 6.3.1, Table 6.7)",
+        "",
+        f"Machine: {report['machine']}",
+        f"Preset `{report['preset']}`, seed {report['seed']}, total time "
+        f"{report['total_seconds'] / 60:.1f} min"
+        + ("." if report.get("complete", True) else " (INCOMPLETE: interrupted; rerun resumes)."),
+        "",
+        "Chamfer distance (CD): squared nearest-neighbour distances, mean in each direction, the "
+        "two directions summed (PyTorch3D convention), on the full 1024-point clouds. EMD: exact "
+        "assignment (scipy), mean euclidean matched distance (seed eq. 6.1), on the first "
+        "examples of the held-out set. l2: distance between the clouds' means. Rotation error: "
+        "median geodesic angle modulo the box's symmetries. Ratio = CD recon / CD input.",
+        "",
+        "| loss | row | config | CD input (ours) | CD input (seed) | CD recon (ours) | "
+        "CD recon (seed) | ratio (ours) | ratio (seed) | EMD | l2 | rot err (deg, median) | "
+        "trans err | train s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in report["runs"]:
+        s = r["summary"]
+        seed = SEED_TABLE_6_7[r["config"]]
+        seed_ratio = seed["cd_recon"] / seed["cd_input"] if seed["cd_input"] else float("nan")
+        ratio = f"{100 * s['ratio']:.2f}%" if np.isfinite(s["ratio"]) else "-"
+        sr = f"{100 * seed_ratio:.1f}%" if np.isfinite(seed_ratio) else "-"
+        lines.append(
+            f"| {r['loss']} | {r['variant']} | {r['config']} | {s['cd_input']:.4f} | "
+            f"{seed['cd_input']:.4f} | {s['cd_recon']:.5f} | {seed['cd_recon']:.4f} | {ratio} | "
+            f"{sr} | {s['emd']:.4f} | {s['l2']:.4f} | {s['rot_err_deg_median']:.2f} | "
+            f"{s['trans_err']:.4f} | {r['train_seconds']:.0f} |"
+        )
+    lines += ["", "Settings per loss:", ""]
+    for k, v in report["settings"].items():
+        lines.append(f"- {k}: `{v}`")
+    lines.append("- rows: " + "; ".join(f"`{v}`" for v in report["variants"]))
+    lines += [
+        "",
+        "## Protocol check: mean CD input under alternative conventions",
+        "",
+        "Seed: translation 0.0832, rotation 0.0370, translation+rotation 0.1624. Ours (uniform "
+        "rotations, U[-0.5, 0.5] translations, squared CD summed over both directions) is in the "
+        "first rows; each row below changes one convention. Value / seed in brackets.",
+        "",
+        "| config | rotation | translation | convention | mean CD input | / seed |",
+        "|---|---|---|---|---|---|",
+    ]
+    seeds = {k: v["cd_input"] for k, v in SEED_TABLE_6_7.items()}
+    for p in report["protocol_check"]:
+        lines.append(
+            f"| {p['config']} | {p['rotation']} | {p['translation']} | {p['convention']} | "
+            f"{p['value']:.4f} | {p['value'] / seeds[p['config']]:.2f} |"
+        )
+    lines += ["", "![curves](curves.png)", "", "![reconstructions](reconstructions.png)", ""]
+    return "\n".join(lines)

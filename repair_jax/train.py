@@ -1,0 +1,384 @@
+"""Training: a train state, one jitted optax step, and a resumable loop with orbax checkpoints.
+
+* :class:`TrainState` holds ``step``, ``params`` and ``opt_state`` (a pytree; donated to the step).
+* :func:`make_train_step` builds ``train_step(state, batch, rng) -> (state, metrics)``, jitted,
+  with the state donated and ``rng`` folded with ``state.step`` (so the randomness of step ``k``
+  depends only on ``(rng, k)``).
+* :func:`pose_loss` is the loss of the seed's experiment: the predicted pose is applied to the
+  reference cloud and compared with the input by Chamfer or Sinkhorn EMD (chosen by name). It
+  works for any leading dims (``[B]`` clouds or ``[B, P]`` parts with a part mask).
+* :func:`fit` is the plain Python loop: a tqdm bar, orbax checkpoints every ``checkpoint_every``
+  steps in ``workdir/checkpoints`` (last ``keep`` kept), automatic resume from the latest one,
+  and metrics appended to ``workdir/metrics.jsonl`` (so curves survive resumes). The batch of
+  step ``k`` must come from ``batch_fn(k)`` depending only on ``(seed, k)``; then a killed run
+  that is started again ends with exactly the result of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import orbax.checkpoint as ocp
+
+from repair_jax import losses
+from repair_jax.geometry import apply_pose
+from repair_jax.models import masked_centroid
+
+Batch = Any
+LossFn = Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
+
+
+class CheckpointError(ValueError):
+    """A checkpoint in the work directory cannot be read (corrupt, truncated, wrong structure)."""
+
+
+@flax.struct.dataclass
+class TrainState:
+    """Everything that changes during training.
+
+    Fields:
+      step: ``[]`` int32, the number of steps taken.
+      params: the model's parameter pytree (float32 leaves).
+      opt_state: the optax optimizer state pytree.
+    """
+
+    step: jax.Array
+    params: Any
+    opt_state: Any
+
+
+def create_train_state(params: Any, optimizer: optax.GradientTransformation) -> TrainState:
+    """A state at step 0 for ``params`` (a pytree) and ``optimizer``."""
+    return TrainState(
+        step=jnp.zeros((), jnp.int32), params=params, opt_state=optimizer.init(params)
+    )
+
+
+@flax.struct.dataclass
+class PoseBatch:
+    """A batch for pose regression by reconstruction (any leading dims ``[...]``, e.g. ``[B]``).
+
+    Fields:
+      points: ``[..., N, 3]`` float32, the input (manipulated) clouds the model sees.
+      mask: ``[..., N]`` bool, True for real input points.
+      reference: ``[..., M, 3]`` float32, the clouds the predicted pose is applied to.
+      reference_mask: ``[..., M]`` bool.
+      valid: ``[...]`` bool, False for padded examples/parts (excluded from the loss).
+    """
+
+    points: jax.Array
+    mask: jax.Array
+    reference: jax.Array
+    reference_mask: jax.Array
+    valid: jax.Array
+
+
+def distance_fn(name: str, **kwargs) -> Callable[..., jax.Array]:
+    """The batched cloud distance of a name: ``"chamfer"`` or ``"emd"`` (Sinkhorn).
+
+    Returns ``fn(x [..., N, 3], y [..., M, 3], x_mask, y_mask) -> [...]``; ``kwargs`` go to
+    :func:`repair_jax.losses.sinkhorn_emd_batched` (static settings).
+    """
+    if name == "chamfer":
+        if kwargs:
+            raise ValueError(f"chamfer takes no options, got {sorted(kwargs)}")
+        return losses.chamfer_distance_batched
+    if name == "emd":
+        return lambda x, y, xm=None, ym=None: losses.sinkhorn_emd_batched(x, y, xm, ym, **kwargs)
+    raise ValueError(f"loss must be 'chamfer' or 'emd', got {name!r}")
+
+
+def predict_pose(model, params, batch: PoseBatch) -> tuple[jax.Array, jax.Array]:
+    """The model's pose ``(t [..., 3], q [..., 4])`` for a :class:`PoseBatch`."""
+    ref_centroid = masked_centroid(batch.reference, batch.reference_mask)
+    return model.apply(params, batch.points, batch.mask, ref_centroid)
+
+
+def pose_loss(name: str, **kwargs) -> LossFn:
+    """Reconstruction loss ``loss_fn(model, params, batch, rng) -> (loss, metrics)``.
+
+    ``loss = masked mean over valid examples of D(apply_pose(reference, t, q), points)`` with
+    ``D`` the distance named ``name`` (see :func:`distance_fn`). Metrics: ``l2``, the mean
+    distance between the centroids of reconstruction and input (the seed's "l2").
+    """
+    dist = distance_fn(name, **kwargs)
+
+    def loss_fn(model, params, batch: PoseBatch, rng):
+        del rng
+        t, q = predict_pose(model, params, batch)
+        recon = apply_pose(batch.reference, t, q)
+        d = dist(recon, batch.points, batch.reference_mask, batch.mask)  # [...]
+        valid = batch.valid.astype(d.dtype)
+        count = jnp.maximum(jnp.sum(valid), 1.0)
+        c_recon = masked_centroid(recon, batch.reference_mask)
+        c_in = masked_centroid(batch.points, batch.mask)
+        l2 = jnp.sqrt(jnp.sum((c_recon - c_in) ** 2, axis=-1) + 1e-20)
+        loss = jnp.sum(d * valid) / count
+        return loss, {"l2": jnp.sum(l2 * valid) / count}
+
+    return loss_fn
+
+
+def make_optimizer(
+    learning_rate: float,
+    *,
+    schedule: str = "constant",
+    total_steps: int | None = None,
+    warmup_steps: int = 0,
+    final_fraction: float = 0.01,
+    clip_norm: float | None = None,
+) -> optax.GradientTransformation:
+    """Adam with a constant or warmup+cosine learning rate, optionally with gradient clipping.
+
+    Args:
+      learning_rate: peak learning rate.
+      schedule: ``"constant"`` or ``"warmup_cosine"`` (linear warmup over ``warmup_steps``
+        from 0, cosine decay to ``final_fraction * learning_rate`` at ``total_steps``).
+      total_steps: required for ``"warmup_cosine"``.
+      clip_norm: clip the global gradient norm to this value (None: no clipping).
+    """
+    if schedule == "constant":
+        lr = learning_rate
+    elif schedule == "warmup_cosine":
+        if not total_steps or total_steps <= warmup_steps:
+            raise ValueError(
+                f"warmup_cosine needs total_steps > warmup_steps, got {total_steps}, {warmup_steps}"
+            )
+        lr = optax.warmup_cosine_decay_schedule(
+            init_value=0.0,
+            peak_value=learning_rate,
+            warmup_steps=warmup_steps,
+            decay_steps=total_steps,
+            end_value=learning_rate * final_fraction,
+        )
+    else:
+        raise ValueError(f"schedule must be 'constant' or 'warmup_cosine', got {schedule!r}")
+    adam = optax.adam(lr)
+    return optax.chain(optax.clip_by_global_norm(clip_norm), adam) if clip_norm else adam
+
+
+def make_train_step(
+    model, loss_fn: LossFn, optimizer: optax.GradientTransformation, *, donate: bool = True
+) -> Callable[[TrainState, Batch, jax.Array], tuple[TrainState, dict[str, jax.Array]]]:
+    """One jitted optimisation step.
+
+    Args:
+      model: a Flax module (static; passed to ``loss_fn``).
+      loss_fn: ``loss_fn(model, params, batch, rng) -> (scalar loss, metrics dict)``.
+      optimizer: an optax transformation (the one the state was created with).
+      donate: donate the input state's buffers (the caller must not reuse it).
+
+    Returns:
+      ``train_step(state, batch, rng) -> (new_state, metrics)``; ``rng`` is folded with
+      ``state.step``; metrics hold ``loss``, ``grad_norm`` and ``loss_fn``'s metrics (scalars).
+      A batch of the same shapes and dtypes never recompiles.
+    """
+
+    def train_step(state: TrainState, batch: Batch, rng: jax.Array):
+        rng = jax.random.fold_in(rng, state.step)
+        grad_fn = jax.value_and_grad(lambda p: loss_fn(model, p, batch, rng), has_aux=True)
+        (loss, metrics), grads = grad_fn(state.params)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        metrics = {"loss": loss, "grad_norm": optax.tree.norm(grads), **metrics}
+        new_state = TrainState(step=state.step + 1, params=params, opt_state=opt_state)
+        return new_state, metrics
+
+    return jax.jit(train_step, donate_argnums=(0,) if donate else ())
+
+
+# --------------------------------------------------------------------------------------------
+# The loop
+# --------------------------------------------------------------------------------------------
+
+METRICS_FILE = "metrics.jsonl"
+CONFIG_FILE = "config.json"
+CHECKPOINT_DIR = "checkpoints"
+
+
+def read_metrics(workdir: str) -> list[dict]:
+    """The metrics history of a work directory, one dict per logged step, sorted by step.
+
+    Entries re-logged after a resume replace the earlier ones of the same step and kind.
+    """
+    path = os.path.join(workdir, METRICS_FILE)
+    if not os.path.exists(path):
+        return []
+    rows: dict[tuple[int, str], dict] = {}
+    with open(path) as f:
+        for line in f:
+            line = line.strip()
+            if line:
+                row = json.loads(line)
+                rows[(int(row["step"]), row.get("kind", "train"))] = row
+    return [rows[k] for k in sorted(rows)]
+
+
+def _manager(workdir: str, keep: int) -> ocp.CheckpointManager:
+    options = ocp.CheckpointManagerOptions(
+        max_to_keep=keep, create=True, enable_async_checkpointing=False
+    )
+    return ocp.CheckpointManager(
+        os.path.abspath(os.path.join(workdir, CHECKPOINT_DIR)), options=options
+    )
+
+
+def _restore(manager: ocp.CheckpointManager, step: int, template: TrainState) -> TrainState:
+    path = os.path.join(str(manager.directory), str(step))
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+    try:
+        restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    except Exception as e:  # orbax raises many kinds; give one clear message
+        first = str(e).strip().splitlines()[0][:300] if str(e).strip() else ""
+        raise CheckpointError(
+            f"cannot restore checkpoint {path!r} (step {step}): {type(e).__name__}: {first}. "
+            f"The checkpoint is corrupt or was written by a different model/optimizer; delete "
+            f"that folder to resume from an earlier checkpoint, or use a new workdir."
+        ) from None
+    bad = [
+        jax.tree_util.keystr(k)
+        for k, v in jax.tree_util.tree_leaves_with_path(restored)
+        if jnp.issubdtype(v.dtype, jnp.floating) and not bool(jnp.all(jnp.isfinite(v)))
+    ]
+    if bad:
+        raise CheckpointError(f"checkpoint {path!r} holds non-finite values in {bad[:3]}")
+    return restored
+
+
+def _check_config(workdir: str, config: dict | None) -> None:
+    """Write ``config.json`` on a fresh run; on resume insist it matches."""
+    if config is None:
+        return
+    path = os.path.join(workdir, CONFIG_FILE)
+    text = json.dumps(config, sort_keys=True, default=str)
+    if os.path.exists(path):
+        with open(path) as f:
+            old = f.read()
+        if json.loads(old) != json.loads(text):
+            raise ValueError(
+                f"{path} was written by a run with a different configuration; resume with the "
+                f"same settings or use a new workdir.\n old: {old.strip()}\n new: {text}"
+            )
+    else:
+        with open(path, "w") as f:
+            f.write(text + "\n")
+
+
+def fit(
+    *,
+    train_step: Callable,
+    state: TrainState,
+    batch_fn: Callable[[int], Batch],
+    rng: jax.Array,
+    num_steps: int,
+    workdir: str | None = None,
+    checkpoint_every: int = 500,
+    keep: int = 2,
+    log_every: int = 10,
+    eval_fn: Callable[[TrainState], dict[str, float]] | None = None,
+    eval_every: int | None = None,
+    config: dict | None = None,
+    progress: bool = True,
+    desc: str = "train",
+    stop_after: int | None = None,
+) -> tuple[TrainState, list[dict]]:
+    """Train to ``num_steps`` steps, resuming from ``workdir`` if it holds a checkpoint.
+
+    Args:
+      train_step: from :func:`make_train_step` (donates ``state``).
+      state: the initial state (step 0); also the template for restoring.
+      batch_fn: ``batch_fn(k)`` -> the batch of step ``k``; must depend only on ``(seed, k)``
+        and have the same shapes for every ``k`` (fixed budgets: no recompilation).
+      rng: base key; step ``k`` uses ``fold_in(rng, k)`` (inside ``train_step``).
+      num_steps: total steps of the run (not additional steps).
+      workdir: folder for ``checkpoints/``, ``metrics.jsonl`` and ``config.json``; created if
+        missing; other files in it are never touched. None: no checkpoints, history in memory.
+      checkpoint_every: save every this many steps and at the end (keep the last ``keep``).
+      log_every: append the mean of the train metrics over each block of this many steps.
+      eval_fn: ``eval_fn(state) -> {name: float}``, logged (kind ``"eval"``) every
+        ``eval_every`` steps and at the end.
+      config: a JSON-able dict saved as ``config.json``; resuming with a different one raises.
+      stop_after: stop after this many steps of *this call* (to simulate a kill in tests).
+
+    Returns:
+      ``(state, history)`` with the history read back from ``metrics.jsonl`` (all resumes).
+
+    Raises:
+      CheckpointError: the latest checkpoint cannot be read.
+      ValueError: inconsistent settings (see ``config``).
+    """
+    if num_steps < 0:
+        raise ValueError(f"num_steps must be >= 0, got {num_steps}")
+    history: list[dict] = []
+    manager = None
+    if workdir is not None:
+        os.makedirs(workdir, exist_ok=True)
+        _check_config(workdir, config)
+        manager = _manager(workdir, keep)
+        latest = manager.latest_step()
+        if latest is not None:
+            state = _restore(manager, latest, state)
+    start = int(state.step)
+
+    def log(row: dict) -> None:
+        history.append(row)
+        if workdir is not None:
+            with open(os.path.join(workdir, METRICS_FILE), "a") as f:
+                f.write(json.dumps(row) + "\n")
+
+    def run_eval(step: int) -> dict:
+        values = {k: float(v) for k, v in eval_fn(state).items()}
+        log({"step": step, "kind": "eval", **values})
+        return values
+
+    end = num_steps if stop_after is None else min(num_steps, start + stop_after)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=num_steps, initial=start, desc=desc, dynamic_ncols=True, leave=False)
+    pending: list[dict] = []
+    t0 = time.perf_counter()
+    try:
+        for k in range(start, end):
+            state, metrics = train_step(state, batch_fn(k), rng)
+            pending.append(metrics)
+            step = k + 1
+            if step % log_every == 0 or step == end:
+                values = jax.device_get(pending)
+                row = {"step": step, "kind": "train"}
+                row.update({m: float(np.mean([v[m] for v in values])) for m in values[0]})
+                row["time_s"] = time.perf_counter() - t0
+                if not math.isfinite(row["loss"]):
+                    raise FloatingPointError(f"loss is {row['loss']} at step {step}")
+                log(row)
+                pending = []
+                if bar is not None:
+                    bar.set_postfix(loss=f"{row['loss']:.4g}")
+            if eval_fn is not None and eval_every and step % eval_every == 0 and step != end:
+                run_eval(step)
+            if manager is not None and (step % checkpoint_every == 0 or step == num_steps):
+                manager.save(step, args=ocp.args.StandardSave(state))
+            if bar is not None:
+                bar.update(1)
+        if eval_fn is not None and end == num_steps and end > start:
+            run_eval(end)
+    finally:
+        if bar is not None:
+            bar.close()
+        if manager is not None:
+            manager.wait_until_finished()
+            manager.close()
+    if workdir is not None:
+        history = read_metrics(workdir)
+    return state, history

@@ -1,0 +1,153 @@
+"""Tests of repair_jax.models: shapes, identity at init, masks, jit, permutation invariance."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from repair_jax.geometry import apply_pose, quat_to_matrix, random_quaternion
+from repair_jax.models import PointNet, PointNetPose, dense_max_pool, masked_centroid
+
+SMALL = dict(feature_dim=32, backbone=(8, 16), hidden=(16,))
+
+
+def _points(shape, seed=0):
+    return jax.random.normal(jax.random.PRNGKey(seed), (*shape, 3))
+
+
+@pytest.mark.parametrize("rotation", ["quat", "6d"])
+@pytest.mark.parametrize("mode", ["absolute", "centroid"])
+def test_shapes_and_unit_quaternion(rotation, mode):
+    x = _points((2, 3, 7))  # [B, P, N, 3]: arbitrary leading dims
+    model = PointNetPose(rotation=rotation, translation_mode=mode, **SMALL)
+    params = model.init(jax.random.PRNGKey(0), x)
+    t, q = model.apply(params, x)
+    assert t.shape == (2, 3, 3) and q.shape == (2, 3, 4)
+    np.testing.assert_allclose(jnp.linalg.norm(q, axis=-1), 1.0, atol=1e-6)
+    feat = PointNet(features=(8, 16))
+    f = feat.apply(feat.init(jax.random.PRNGKey(0), x), x)
+    assert f.shape == (2, 3, 16)
+
+
+@pytest.mark.parametrize("rotation", ["quat", "6d"])
+def test_identity_at_init_for_any_input(rotation):
+    model = PointNetPose(rotation=rotation, **SMALL)
+    params = model.init(jax.random.PRNGKey(0), _points((2, 9)))
+    for seed in range(3):
+        t, q = model.apply(params, 5.0 * _points((4, 9), seed))
+        np.testing.assert_allclose(t, 0.0, atol=1e-7)
+        np.testing.assert_allclose(q, jnp.tile(jnp.array([1.0, 0, 0, 0]), (4, 1)), atol=1e-6)
+
+
+def test_centroid_mode_at_init_is_centroid_minus_rotated_reference_centroid():
+    model = PointNetPose(rotation="6d", translation_mode="centroid", **SMALL)
+    x = _points((3, 10)) + jnp.array([1.0, -2.0, 0.5])
+    mask = jnp.arange(10)[None, :] < jnp.array([[10], [4], [7]])
+    params = model.init(jax.random.PRNGKey(0), x, mask)
+    ref_c = jnp.array([0.1, 0.2, -0.3])
+    t, q = model.apply(params, x, mask, ref_c)
+    expected = masked_centroid(x, mask) - ref_c  # R = identity at init
+    np.testing.assert_allclose(t, expected, atol=1e-6)
+    # Padded points are excluded from the centroid.
+    np.testing.assert_allclose(t[1], x[1, :4].mean(0) - ref_c, atol=1e-6)
+
+
+def test_padded_equals_unpadded_even_with_nan_garbage():
+    net = PointNet(features=(8, 16, 32))
+    x = _points((2, 12))
+    params = net.init(jax.random.PRNGKey(1), x)
+    garbage = jnp.concatenate([x, jnp.full((2, 5, 3), jnp.nan)], axis=1)
+    garbage = garbage.at[1, 12:].set(1e6)
+    mask = jnp.arange(17)[None] < 12
+    mask = jnp.broadcast_to(mask, (2, 17))
+    np.testing.assert_allclose(net.apply(params, garbage, mask), net.apply(params, x), atol=1e-6)
+
+    # Gradients with respect to the parameters are finite and equal too.
+    def loss(p, pts, m):
+        return jnp.sum(net.apply(p, pts, m) ** 2)
+
+    g1 = jax.grad(loss)(params, garbage, mask)
+    g2 = jax.grad(loss)(params, x, None)
+    for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g2), strict=True):
+        assert np.all(np.isfinite(a))
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_fully_masked_row_gives_zero_feature_and_finite_grad():
+    net = PointNet(features=(8, 16))
+    x = _points((2, 6))
+    mask = jnp.array([[True] * 6, [False] * 6])
+    params = net.init(jax.random.PRNGKey(0), x, mask)
+    f = net.apply(params, x, mask)
+    np.testing.assert_array_equal(f[1], 0.0)
+    assert np.all(np.isfinite(f))
+    g = jax.grad(lambda p: jnp.sum(net.apply(p, x, mask)))(params)
+    assert all(np.all(np.isfinite(v)) for v in jax.tree.leaves(g))
+
+
+def test_jit_equals_no_jit_and_permutation_invariance():
+    model = PointNetPose(rotation="6d", translation_mode="centroid", **SMALL)
+    x = _points((3, 20))
+    params = model.init(jax.random.PRNGKey(0), x)
+    # Move the output away from the identity so the test is not trivially satisfied.
+    params = jax.tree.map(lambda v: v + 0.1 * jnp.cos(jnp.arange(v.size).reshape(v.shape)), params)
+    eager = model.apply(params, x)
+    jitted = jax.jit(model.apply)(params, x)
+    for a, b in zip(eager, jitted, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+    assert float(jnp.abs(eager[0]).max()) > 1e-3  # non-trivial output
+    perm = jax.random.permutation(jax.random.PRNGKey(3), 20)
+    permuted = model.apply(params, x[:, perm])
+    for a, b in zip(eager, permuted, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_dense_max_pool_matches_dense_reference_value_and_gradient():
+    x = _points((3, 9))[..., :3]
+    x = jax.random.normal(jax.random.PRNGKey(0), (3, 9, 4))
+    w = jax.random.normal(jax.random.PRNGKey(1), (4, 5))
+    mask = jnp.array([[1] * 5 + [0] * 4, [1] * 9, [0] * 9], bool)
+    g = jax.random.normal(jax.random.PRNGKey(2), (3, 5))
+    valid = mask.any(1)[:, None]
+
+    def ref(x, w):
+        y = jnp.where(mask[..., None], x @ w, -jnp.inf).max(1)
+        return jnp.sum(jnp.where(valid, y, 0.0) * g)
+
+    def ours(x, w):
+        return jnp.sum(jnp.where(valid, dense_max_pool(x, w, mask), 0.0) * g)
+
+    np.testing.assert_allclose(ours(x, w), ref(x, w), rtol=1e-6)
+    for a, b in zip(jax.grad(ours, (0, 1))(x, w), jax.grad(ref, (0, 1))(x, w), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_rotation_6d_head_can_represent_a_given_pose():
+    # Setting the 6D head's bias to a rotation's first two columns outputs that rotation.
+    model = PointNetPose(rotation="6d", **SMALL)
+    x = _points((1, 8))
+    params = model.init(jax.random.PRNGKey(0), x)
+    q_true = random_quaternion(jax.random.PRNGKey(5))
+    r = quat_to_matrix(q_true)
+    bias = jnp.concatenate([r[:, 0], r[:, 1]])
+    params = jax.tree_util.tree_map_with_path(
+        lambda path, v: (
+            bias
+            if "rotation_head" in str(path) and "out" in str(path) and "bias" in str(path)
+            else v
+        ),
+        params,
+    )
+    _, q = model.apply(params, x)
+    p = _points((5,), 9)
+    np.testing.assert_allclose(apply_pose(p, jnp.zeros(3), q[0]), p @ r.T, atol=1e-5)
+
+
+def test_bad_shapes_raise_clear_errors():
+    net = PointNet(features=(8,))
+    with pytest.raises(ValueError, match=r"\[\.\.\., N, 3\]"):
+        net.init(jax.random.PRNGKey(0), jnp.zeros((4, 2)))
+    with pytest.raises(ValueError, match="mask must have shape"):
+        net.init(jax.random.PRNGKey(0), jnp.zeros((2, 4, 3)), jnp.ones((2, 5), bool))
+    with pytest.raises(ValueError, match="rotation"):
+        PointNetPose(rotation="euler").init(jax.random.PRNGKey(0), jnp.zeros((1, 4, 3)))

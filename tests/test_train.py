@@ -1,0 +1,167 @@
+"""Tests of repair_jax.train: loss falls, resume equals uninterrupted, corrupt checkpoints,
+no recompilation, config mismatch, loss names."""
+
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from repair_jax.box import box_reference_cloud, make_batch_fn
+from repair_jax.models import PointNetPose
+from repair_jax.train import (
+    CheckpointError,
+    create_train_state,
+    distance_fn,
+    fit,
+    make_optimizer,
+    make_train_step,
+    pose_loss,
+    read_metrics,
+)
+
+STEPS = 8
+
+
+@pytest.fixture(scope="module")
+def setup():
+    reference = box_reference_cloud(256, seed=0)
+    model = PointNetPose(
+        rotation="6d", translation_mode="absolute", feature_dim=32, backbone=(16, 16), hidden=(32,)
+    )
+    batch_fn = make_batch_fn(reference, "translation", batch_size=8, model_points=64, seed=0)
+    first = batch_fn(0)
+    params = model.init(jax.random.PRNGKey(0), first.points, first.mask)
+    optimizer = make_optimizer(3e-3, schedule="warmup_cosine", total_steps=STEPS, warmup_steps=1)
+    train_step = make_train_step(model, pose_loss("chamfer"), optimizer)
+    return model, params, optimizer, train_step, batch_fn
+
+
+def _fresh(setup):
+    _, params, optimizer, _, _ = setup
+    return create_train_state(jax.tree.map(jnp.copy, params), optimizer)
+
+
+def _fit(setup, workdir, num_steps, **kw):
+    _, _, _, train_step, batch_fn = setup
+    return fit(
+        train_step=train_step,
+        state=_fresh(setup),
+        batch_fn=batch_fn,
+        rng=jax.random.PRNGKey(1),
+        num_steps=num_steps,
+        workdir=workdir,
+        checkpoint_every=2,
+        log_every=1,
+        progress=False,
+        **kw,
+    )
+
+
+def test_loss_falls_on_a_smoke_run():
+    reference = box_reference_cloud(256, seed=0)
+    model = PointNetPose(rotation="6d", feature_dim=32, backbone=(16, 16), hidden=(32,))
+    batch_fn = make_batch_fn(reference, "translation", 16, 64, seed=0)
+    first = batch_fn(0)
+    params = model.init(jax.random.PRNGKey(0), first.points, first.mask)
+    optimizer = make_optimizer(1e-2)
+    step = make_train_step(model, pose_loss("chamfer"), optimizer)
+    state, hist = fit(
+        train_step=step,
+        state=create_train_state(params, optimizer),
+        batch_fn=batch_fn,
+        rng=jax.random.PRNGKey(0),
+        num_steps=40,
+        log_every=10,
+        progress=False,
+    )
+    losses = [h["loss"] for h in hist]
+    assert int(state.step) == 40
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_resume_after_kill_equals_uninterrupted_run(setup, tmp_path):
+    straight, _ = _fit(setup, str(tmp_path / "a"), STEPS)
+    # "Kill" after 3 steps (checkpoint at step 2), then run again to the end.
+    killed, _ = _fit(setup, str(tmp_path / "b"), STEPS, stop_after=3)
+    assert int(killed.step) == 3
+    resumed, hist = _fit(setup, str(tmp_path / "b"), STEPS)
+    assert int(resumed.step) == STEPS
+    for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # The history survives the resume: every step logged once (re-logged step 3 deduplicated).
+    steps = [h["step"] for h in hist if h["kind"] == "train"]
+    assert steps == list(range(1, STEPS + 1))
+    a_hist = read_metrics(str(tmp_path / "a"))
+    np.testing.assert_allclose([h["loss"] for h in hist], [h["loss"] for h in a_hist], rtol=1e-6)
+
+
+def test_resume_differs_from_fresh_start(setup, tmp_path):
+    # Guard against a resume test that passes because nothing was restored: a fresh state
+    # trained from step 2 (rather than restored) would give different params.
+    s_full, _ = _fit(setup, str(tmp_path / "a"), 4)
+    _, _, _, train_step, batch_fn = setup
+    state = _fresh(setup)
+    for k in range(2):
+        state, _ = train_step(state, batch_fn(k + 2), jax.random.PRNGKey(1))
+    diff = max(
+        float(jnp.max(jnp.abs(a - b)))
+        for a, b in zip(jax.tree.leaves(s_full.params), jax.tree.leaves(state.params), strict=True)
+    )
+    assert diff > 1e-6
+
+
+def test_corrupt_checkpoint_gives_clear_error(setup, tmp_path):
+    workdir = str(tmp_path / "w")
+    _fit(setup, workdir, 2)
+    ckpt = os.path.join(workdir, "checkpoints", "2")
+    assert os.path.isdir(ckpt)
+    for root, _, files in os.walk(ckpt):
+        for name in files:
+            with open(os.path.join(root, name), "wb") as f:
+                f.write(b"garbage")
+    with pytest.raises(CheckpointError, match="checkpoints/2"):
+        _fit(setup, workdir, 4)
+
+
+def test_config_mismatch_on_resume_raises_and_keeps_files(setup, tmp_path):
+    workdir = str(tmp_path / "w")
+    _fit(setup, workdir, 2, config={"lr": 1})
+    with open(os.path.join(workdir, "notes.txt"), "w") as f:
+        f.write("mine")
+    with pytest.raises(ValueError, match="different configuration"):
+        _fit(setup, workdir, 4, config={"lr": 2})
+    with open(os.path.join(workdir, "notes.txt")) as f:
+        assert f.read() == "mine"
+    with open(os.path.join(workdir, "config.json")) as f:
+        assert json.load(f) == {"lr": 1}
+
+
+def test_no_recompilation_across_steps(setup):
+    _, _, _, _, batch_fn = setup
+    model, params, optimizer, _, _ = setup
+    step = make_train_step(model, pose_loss("chamfer"), optimizer)
+    state = create_train_state(jax.tree.map(jnp.copy, params), optimizer)
+    state, _ = step(state, batch_fn(0), jax.random.PRNGKey(0))
+    before = step._cache_size()
+    for k in range(1, 4):
+        state, metrics = step(state, batch_fn(k), jax.random.PRNGKey(0))
+    assert step._cache_size() == before == 1
+    assert set(metrics) >= {"loss", "grad_norm", "l2"}
+
+
+def test_emd_loss_trains_one_step_and_bad_names_raise(setup):
+    model, params, optimizer, _, batch_fn = setup
+    step = make_train_step(model, pose_loss("emd", num_iters=10), optimizer)
+    state, metrics = step(
+        create_train_state(jax.tree.map(jnp.copy, params), optimizer),
+        batch_fn(0),
+        jax.random.PRNGKey(0),
+    )
+    assert np.isfinite(float(metrics["loss"])) and float(metrics["loss"]) > 0
+    with pytest.raises(ValueError, match="'chamfer' or 'emd'"):
+        distance_fn("l1")
+    with pytest.raises(ValueError, match="schedule"):
+        make_optimizer(1e-3, schedule="step")
