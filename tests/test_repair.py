@@ -1,0 +1,124 @@
+"""Repair batches, the on-the-fly damage sampler, the loss, and a short training run."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from repair_jax import datasets, geometry, repair, shapes
+from repair_jax.damage import DamageConfig
+from repair_jax.part_graph import PartGraphPose
+from repair_jax.train import create_train_state, make_train_step
+
+BUDGETS = repair.RepairBudgets(num_points=1024, max_parts=16, points_per_part=64)
+SMALL = dict(feature_dim=32, backbone=(32,), node_dim=32, hidden=(32,))
+
+
+@pytest.fixture(scope="module")
+def chair():
+    return shapes.generate("chair", 3)
+
+
+@pytest.fixture(scope="module")
+def stored():
+    """Four stored (undamaged, gt-segmented) chairs as a dataset would hold them."""
+    b = datasets.Budgets(num_points=1024, max_parts=16, points_per_part=64)
+    objs = [datasets.build_object("chairs", i, 0, "gt", b, False) for i in range(4)]
+    return {k: np.stack([o[k] for o in objs]) for k in objs[0]}
+
+
+def _moved_segments(ex):
+    disp = np.linalg.norm(ex.points - ex.target, axis=-1)
+    return np.flatnonzero((disp * ex.point_mask).max(-1) > 1e-5)
+
+
+def test_example_damages_exactly_one_gt_part(chair):
+    ex = repair.make_repair_example(chair, 11, budgets=BUDGETS)
+    assert ex.points.shape == (16, 64, 3) and ex.target.shape == (16, 64, 3)
+    assert ex.part_mask.sum() == chair.num_parts
+    assert len(_moved_segments(ex)) == 1
+    k = _moved_segments(ex)[0]
+    # The moved segment is a rigid copy of its target: Kabsch explains it exactly.
+    t, q = geometry.kabsch(ex.points[k], ex.target[k], ex.point_mask[k])
+    rep = geometry.apply_pose_about(ex.points[k], ex.centers[k], t, q)
+    np.testing.assert_allclose(
+        np.asarray(rep)[ex.point_mask[k]], ex.target[k][ex.point_mask[k]], atol=1e-4
+    )
+    again = repair.make_repair_example(chair, 11, budgets=BUDGETS)
+    np.testing.assert_array_equal(again.points, ex.points)
+
+
+def test_one_part_object_is_an_error(chair):
+    lone = shapes.PartedObject("chair", ("seat",), (chair.meshes[0],), name="lone")
+    with pytest.raises(ValueError, match="lone: one part"):
+        repair.make_repair_example(lone, 0, budgets=BUDGETS)
+
+
+def test_coacd_example_has_targets_for_every_point(chair):
+    ex = repair.make_repair_example(chair, 5, budgets=BUDGETS, segmentation="coacd")
+    assert ex.part_mask.sum() >= 2
+    assert np.all(np.isfinite(ex.target))
+    assert len(_moved_segments(ex)) >= 1
+
+
+def test_sampler_is_a_function_of_the_step(stored):
+    sampler = repair.DamageSampler(stored, batch_size=3, seed=1, damage=DamageConfig())
+    a, b, c = sampler(5), sampler(5), sampler(6)
+    np.testing.assert_array_equal(a.points, b.points)
+    assert not np.array_equal(a.points, c.points)
+    assert a.points.shape == (3, 16, 64, 3)
+    for i in range(3):
+        ex = repair.RepairBatch(*(f[i] for f in a))
+        assert len(_moved_segments(ex)) == 1
+        np.testing.assert_array_equal(ex.adjacency, ex.adjacency.T)
+        assert not ex.adjacency.diagonal().any()
+
+
+class _FixedPoses:
+    """A stand-in model that returns given poses."""
+
+    def __init__(self, t, q):
+        self.t, self.q = t, q
+
+    def apply(self, params, *args):
+        return self.t, self.q
+
+
+def test_loss_is_zero_at_the_true_poses_and_not_at_identity(stored):
+    batch = repair.DamageSampler(stored, 2, 0, DamageConfig(min_translation=0.1))(0)
+    pm = batch.point_mask & batch.part_mask[..., None]
+    t, q = geometry.kabsch(jnp.asarray(batch.points), jnp.asarray(batch.target), jnp.asarray(pm))
+    t = jnp.where(batch.part_mask[..., None], t, 0.0)
+    loss_fn = repair.repair_loss("chamfer", object_weight=1.0)
+    true_loss, _ = loss_fn(_FixedPoses(t, q), None, batch, None)
+    ident = (jnp.zeros_like(t), jnp.tile(jnp.array([1.0, 0, 0, 0]), (*t.shape[:-1], 1)))
+    id_loss, metrics = loss_fn(_FixedPoses(*ident), None, batch, None)
+    assert float(true_loss) < 1e-6
+    assert float(id_loss) > 1e-3
+    assert set(metrics) == {"part_loss", "object_loss"}
+
+
+def test_short_training_lowers_the_loss(stored):
+    sampler = repair.DamageSampler(stored, 4, 0, DamageConfig(mode="translate"))
+    model = PartGraphPose(**SMALL)
+    params = model.init(jax.random.key(0), *repair.model_inputs(sampler(0)))
+    opt = optax.adam(3e-3)
+    step = make_train_step(model, repair.repair_loss("chamfer"), opt)
+    state = create_train_state(params, opt)
+    fixed = sampler(0)
+    losses = []
+    for _ in range(30):
+        state, m = step(state, fixed, jax.random.key(0))
+        losses.append(float(m["loss"]))
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_evaluate_identity_baseline(stored):
+    from repair_jax.part_graph import identity_poses
+
+    batch = repair.DamageSampler(stored, 4, 0, DamageConfig())(0)
+    out = repair.evaluate(lambda b: identity_poses(jnp.asarray(b.part_mask)), [batch, batch])
+    assert out["count"] == 8
+    np.testing.assert_allclose(out["cd_after"], out["cd_before"], rtol=1e-6)
+    assert out["moved_success"] <= 0.25 and out["untouched_success"] == 1.0
