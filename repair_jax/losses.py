@@ -47,13 +47,10 @@ def _check_cloud(name: str, p, batch_ndim: int | None = 0) -> None:
         raise ValueError(f"{name} must have shape [N, 3] (one example), got {tuple(p.shape)}")
     if p.shape[-2] == 0:
         raise ValueError(f"{name} is empty (0 points); pad it and pass a mask instead")
-    if not isinstance(p, jax.core.Tracer):
-        if not bool(np.all(np.isfinite(np.asarray(p)))):
-            raise ValueError(f"{name} contains NaN or inf coordinates")
 
 
 def _prepare(x, y, x_mask, y_mask, batched: bool):
-    """Validate, cast and build clean masks; non-finite points become masked padding."""
+    """Validate shapes (and, eagerly, finiteness of real points); default masks all True."""
     x = jnp.asarray(x)
     y = jnp.asarray(y)
     bnd = None if batched else 0
@@ -67,20 +64,26 @@ def _prepare(x, y, x_mask, y_mask, batched: bool):
         y = y.astype(jnp.float32)
 
     def mask_of(name, p, m):
-        finite = jnp.all(jnp.isfinite(p), axis=-1)
         if m is None:
-            return finite
-        m = jnp.asarray(m)
-        if m.shape != p.shape[:-1]:
-            raise ValueError(f"{name} must have shape {p.shape[:-1]}, got {tuple(m.shape)}")
-        return jnp.logical_and(m.astype(bool), finite)
+            m = np.ones(p.shape[:-1], bool)
+        if tuple(np.shape(m)) != p.shape[:-1]:
+            raise ValueError(f"{name} must have shape {p.shape[:-1]}, got {tuple(np.shape(m))}")
+        # Eager calls: a real (unmasked) point with a NaN/inf coordinate is an error. Under jit
+        # it cannot be raised; such a point is then treated as padding (finite result).
+        if not isinstance(p, jax.core.Tracer) and not isinstance(m, jax.core.Tracer):
+            finite = np.all(np.isfinite(np.asarray(p)), axis=-1)
+            if not np.all(finite | ~np.asarray(m, bool)):
+                raise ValueError(f"{name[0]} contains NaN or inf coordinates at real points")
+        return jnp.asarray(m).astype(bool)
 
-    xm = mask_of("x_mask", x, x_mask)
-    ym = mask_of("y_mask", y, y_mask)
-    # Clean padded / non-finite points before any arithmetic (no NaN through grad).
-    x = jnp.where(xm[..., None], x, 0.0)
-    y = jnp.where(ym[..., None], y, 0.0)
-    return x, y, xm, ym
+    return x, y, mask_of("x_mask", x, x_mask), mask_of("y_mask", y, y_mask)
+
+
+def _clean(x, y, xm, ym):
+    """Mask out non-finite points and zero every padded point (no NaN through grad)."""
+    xm = xm & jnp.all(jnp.isfinite(x), axis=-1)
+    ym = ym & jnp.all(jnp.isfinite(y), axis=-1)
+    return jnp.where(xm[..., None], x, 0.0), jnp.where(ym[..., None], y, 0.0), xm, ym
 
 
 def _flatten_batch(x, y, xm, ym):
@@ -205,15 +208,23 @@ def chamfer_distance(x, y, x_mask=None, y_mask=None) -> jax.Array:
       [] float32. Nearest neighbours are found without gradient; the gradient flows only
       through the gathered pairs.
     """
-    x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=False)
-    return _chamfer_core(x, y, xm, ym)
+    return _chamfer_jit(*_prepare(x, y, x_mask, y_mask, batched=False))
 
 
 def chamfer_distance_batched(x, y, x_mask=None, y_mask=None) -> jax.Array:
     """Chamfer distance per example. ``x: [..., N, 3]``, ``y: [..., M, 3]``, masks
     ``[..., N]`` / ``[..., M]`` bool -> ``[...]``. Any leading dims (e.g. ``[B, P]`` parts)."""
-    x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=True)
-    lead, xf, yf, xmf, ymf = _flatten_batch(x, y, xm, ym)
+    return _chamfer_batched_jit(*_prepare(x, y, x_mask, y_mask, batched=True))
+
+
+@jax.jit
+def _chamfer_jit(x, y, xm, ym):
+    return _chamfer_core(*_clean(x, y, xm, ym))
+
+
+@jax.jit
+def _chamfer_batched_jit(x, y, xm, ym):
+    lead, xf, yf, xmf, ymf = _flatten_batch(*_clean(x, y, xm, ym))
     # Neighbour search one example at a time (lax.map keeps each example's blocks in cache;
     # vmap would batch the [R, M] blocks into [B, R, M]), the cheap gathered loss vectorised.
     ix, iy = jax.lax.map(lambda a: _nn_indices(*a), (xf, yf, xmf, ymf))
@@ -351,7 +362,7 @@ def sinkhorn_emd_with_info(
       final plan (0 = feasible), ``info["cost_scale"]`` the cost normaliser.
     """
     x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=False)
-    return _sinkhorn_core(
+    return _sinkhorn_jit(
         x, y, xm, ym, epsilon, num_iters, eps_start, num_stages, stage_iters, omega
     )
 
@@ -408,20 +419,30 @@ def sinkhorn_emd(
 
 
 def sinkhorn_emd_batched(x, y, x_mask=None, y_mask=None, **kw) -> jax.Array:
-    """Sinkhorn EMD per example. ``x: [..., N, 3]``, ``y: [..., M, 3]`` -> ``[...]``."""
+    """Sinkhorn EMD per example. ``x: [..., N, 3]``, ``y: [..., M, 3]``, masks ``[..., N]`` /
+    ``[..., M]`` bool -> ``[...]`` (any leading dims, e.g. ``[B, P]`` parts). ``kw``: the
+    settings of :func:`sinkhorn_emd`. Examples run one after another (``lax.map``): a vmap
+    would hold ``B`` kernels of ``N x M`` at once and runs slower on CPU."""
+    unknown = set(kw) - set(_SINKHORN_DEFAULTS)
+    if unknown:
+        raise ValueError(f"unknown Sinkhorn settings {sorted(unknown)}")
     opts = {**_SINKHORN_DEFAULTS, **kw}
     x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=True)
-    lead, xf, yf, xmf, ymf = _flatten_batch(x, y, xm, ym)
-    core = functools.partial(
-        _sinkhorn_core,
-        epsilon=opts["epsilon"],
-        num_iters=opts["num_iters"],
-        eps_start=opts["eps_start"],
-        num_stages=opts["num_stages"],
-        stage_iters=opts["stage_iters"],
-        omega=opts["omega"],
-    )
-    out = jax.lax.map(lambda a: core(*a)[0], (xf, yf, xmf, ymf))
+    return _sinkhorn_batched_jit(x, y, xm, ym, *(opts[k] for k in _SETTINGS))
+
+
+_SETTINGS = ("epsilon", "num_iters", "eps_start", "num_stages", "stage_iters", "omega")
+
+
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
+def _sinkhorn_jit(x, y, xm, ym, *settings):
+    return _sinkhorn_core(*_clean(x, y, xm, ym), *settings)
+
+
+@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
+def _sinkhorn_batched_jit(x, y, xm, ym, *settings):
+    lead, xf, yf, xmf, ymf = _flatten_batch(*_clean(x, y, xm, ym))
+    out = jax.lax.map(lambda a: _sinkhorn_core(*a, *settings)[0], (xf, yf, xmf, ymf))
     return out.reshape(lead)
 
 

@@ -1,0 +1,260 @@
+"""Tests of repair_jax.losses: Chamfer and Sinkhorn EMD against brute-force references."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from repair_jax import losses
+from repair_jax.geometry import apply_pose, random_quaternion
+
+
+def _cloud(rng, n, offset=0.0, scale=1.0):
+    return (rng.random((n, 3)) * scale + offset).astype(np.float32)
+
+
+def _chamfer_ref(x, y):
+    """Brute-force float64 Chamfer value and gradient (NN pairs fixed)."""
+    x = x.astype(np.float64)
+    y = y.astype(np.float64)
+    d = ((x[:, None] - y[None]) ** 2).sum(-1)
+    ix, iy = d.argmin(1), d.argmin(0)
+    value = d.min(1).mean() + d.min(0).mean()
+    gx = 2 * (x - y[ix]) / len(x)
+    gy = 2 * (y - x[iy]) / len(y)
+    np.add.at(gx, iy, -2 * (y - x[iy]) / len(y))
+    np.add.at(gy, ix, -2 * (x - y[ix]) / len(x))
+    return value, gx, gy
+
+
+def _emd_ref_grad(x, y):
+    """Gradient of the exact EMD (unique optimal assignment): unit vectors of matched pairs / N."""
+    from scipy.optimize import linear_sum_assignment
+
+    x = x.astype(np.float64)
+    y = y.astype(np.float64)
+    c = np.sqrt(((x[:, None] - y[None]) ** 2).sum(-1))
+    r, k = linear_sum_assignment(c)
+    diff = x[r] - y[k]
+    unit = diff / np.linalg.norm(diff, axis=-1, keepdims=True)
+    gx = np.zeros_like(x)
+    gx[r] = unit / len(x)
+    return gx
+
+
+@pytest.fixture(scope="module")
+def rng():
+    return np.random.default_rng(0)
+
+
+@pytest.fixture(scope="module")
+def box_pair():
+    import trimesh
+
+    mesh = trimesh.creation.box(extents=[0.2, 0.4, 1.0])
+    p, _ = trimesh.sample.sample_surface(mesh, 256, seed=0)
+    p = jnp.asarray(p, jnp.float32)
+    q = random_quaternion(jax.random.PRNGKey(1))
+    moved = apply_pose(p, jnp.array([0.3, -0.2, 0.1]), q)
+    return np.asarray(p), np.asarray(moved)
+
+
+# ------------------------------------------------------------------------------- Chamfer
+
+
+@pytest.mark.parametrize("n,m", [(1000, 777), (5, 3), (129, 300)])
+def test_chamfer_matches_bruteforce(rng, n, m):
+    # Offset far from the origin: the centring inside the NN search must keep selection exact.
+    x, y = _cloud(rng, n, offset=50.0), _cloud(rng, m, offset=50.0)
+    value, gx, gy = _chamfer_ref(x, y)
+    ours = losses.chamfer_distance(x, y)
+    assert ours.shape == ()
+    np.testing.assert_allclose(float(ours), value, rtol=1e-4)
+    g = jax.grad(losses.chamfer_distance, argnums=(0, 1))(x, y)
+    np.testing.assert_allclose(np.asarray(g[0]), gx, atol=1e-6 * np.abs(gx).max() + 1e-7)
+    np.testing.assert_allclose(np.asarray(g[1]), gy, atol=1e-6 * np.abs(gy).max() + 1e-7)
+
+
+def test_chamfer_padded_equals_unpadded(rng):
+    x, y = _cloud(rng, 100), _cloud(rng, 80)
+    garbage = np.full((37, 3), 1e6, np.float32)
+    garbage[::2] = np.nan  # masked NaN padding must not leak
+    xp, yp = np.concatenate([x, garbage]), np.concatenate([y, garbage[:20]])
+    xm = np.arange(137) < 100
+    ym = np.arange(100) < 80
+    f = jax.value_and_grad(losses.chamfer_distance, argnums=(0, 1))
+    (v, (gx, gy)), (vp, (gxp, gyp)) = f(x, y), f(xp, yp, xm, ym)
+    np.testing.assert_allclose(float(vp), float(v), rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(gxp[:100]), np.asarray(gx), rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(gyp[:80]), np.asarray(gy), rtol=1e-5, atol=1e-9)
+    assert np.all(np.asarray(gxp[100:]) == 0) and np.all(np.asarray(gyp[80:]) == 0)
+
+
+def test_chamfer_central_difference():
+    rng = np.random.default_rng(5)  # fixed draw: no NN pair switches within +-h
+    x, y = _cloud(rng, 24), _cloud(rng, 17)
+    v = rng.standard_normal(x.shape).astype(np.float32)
+    g = np.asarray(jax.grad(losses.chamfer_distance)(x, y))
+    h = 1e-3  # piecewise quadratic: central differences are exact while the NN pairs hold
+    fd = (losses.chamfer_distance(x + h * v, y) - losses.chamfer_distance(x - h * v, y)) / (2 * h)
+    np.testing.assert_allclose(float(fd), float(np.sum(g * v)), rtol=2e-3)
+
+
+def test_chamfer_jit_batched_and_parts(rng):
+    x = rng.random((3, 2, 64, 3), dtype=np.float32)
+    y = rng.random((3, 2, 50, 3), dtype=np.float32)
+    xm = rng.random((3, 2, 64)) < 0.8
+    ym = rng.random((3, 2, 50)) < 0.8
+    batched = jax.jit(losses.chamfer_distance_batched)(x, y, xm, ym)
+    assert batched.shape == (3, 2)
+    loop = np.array(
+        [
+            [losses.chamfer_distance(x[b, p], y[b, p], xm[b, p], ym[b, p]) for p in range(2)]
+            for b in range(3)
+        ]
+    )
+    np.testing.assert_allclose(np.asarray(batched), loop, rtol=1e-6)
+    eager = losses.chamfer_distance_batched(x, y, xm, ym)
+    np.testing.assert_allclose(np.asarray(eager), np.asarray(batched), rtol=1e-6)
+
+
+def test_chamfer_fully_masked_is_zero(rng):
+    x, y = _cloud(rng, 10), _cloud(rng, 12)
+    none_x = np.zeros(10, bool)
+    f = jax.value_and_grad(losses.chamfer_distance, argnums=(0, 1))
+    v, (gx, gy) = f(x, y, none_x, None)
+    assert float(v) == 0.0
+    assert np.all(np.asarray(gx) == 0) and np.all(np.asarray(gy) == 0)
+
+
+# ------------------------------------------------------------------------------- Sinkhorn
+
+
+@pytest.mark.parametrize("kind", ["random", "box"])
+def test_sinkhorn_close_to_exact(rng, box_pair, kind):
+    x, y = (_cloud(rng, 256), _cloud(rng, 256)) if kind == "random" else box_pair
+    exact = losses.exact_emd(x, y)
+    value, info = jax.jit(losses.sinkhorn_emd_with_info)(x, y)
+    assert abs(float(value) / exact - 1) < 0.01
+    assert float(info["marginal_error"]) < 1e-2  # the plan is (nearly) feasible
+    # An unconverged plan is reported as such.
+    _, bad = losses.sinkhorn_emd_with_info(x, y, num_iters=3, num_stages=1, stage_iters=1)
+    assert float(bad["marginal_error"]) > 10 * float(info["marginal_error"])
+
+
+def test_sinkhorn_gradient_is_exact_emd_gradient(rng):
+    # Envelope theorem: the gradient of <P, C> with P fixed tends to the exact EMD gradient.
+    x, y = _cloud(rng, 32), _cloud(rng, 32) + 0.3
+    g = np.asarray(jax.grad(losses.sinkhorn_emd)(x, y, epsilon=1e-4, num_iters=400))
+    ref = _emd_ref_grad(x, y)
+    assert np.linalg.norm(g - ref) < 0.05 * np.linalg.norm(ref)
+
+
+def test_sinkhorn_central_difference(rng):
+    x, y = _cloud(rng, 16), _cloud(rng, 16) + 0.2
+    v = rng.standard_normal(x.shape).astype(np.float32)
+    f = jax.jit(losses.sinkhorn_emd)
+    g = np.asarray(jax.grad(losses.sinkhorn_emd)(x, y))
+    h = 2e-3
+    fd = (float(f(x + h * v, y)) - float(f(x - h * v, y))) / (2 * h)
+    np.testing.assert_allclose(fd, float(np.sum(g * v)), rtol=0.03)
+
+
+def test_sinkhorn_padded_equals_unpadded(rng):
+    x, y = _cloud(rng, 60), _cloud(rng, 60)
+    xp = np.concatenate([x, np.full((20, 3), 1e4, np.float32)])
+    yp = np.concatenate([y, np.full((4, 3), np.nan, np.float32)])
+    xm, ym = np.arange(80) < 60, np.arange(64) < 60
+    f = jax.value_and_grad(losses.sinkhorn_emd, argnums=(0, 1))
+    (v, (gx, gy)), (vp, (gxp, gyp)) = f(x, y), f(xp, yp, xm, ym)
+    np.testing.assert_allclose(float(vp), float(v), rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(gxp[:60]), np.asarray(gx), atol=1e-4 / 60)
+    np.testing.assert_allclose(np.asarray(gyp[:60]), np.asarray(gy), atol=1e-4 / 60)
+    assert np.all(np.asarray(gxp[60:]) == 0) and np.all(np.asarray(gyp[60:]) == 0)
+
+
+def test_sinkhorn_jit_equals_eager_and_batched(rng):
+    x = rng.random((3, 40, 3), dtype=np.float32)
+    y = rng.random((3, 40, 3), dtype=np.float32)
+    batched = jax.jit(losses.sinkhorn_emd_batched)(x, y)
+    assert batched.shape == (3,)
+    loop = np.array([losses.sinkhorn_emd(x[i], y[i]) for i in range(3)])
+    np.testing.assert_allclose(np.asarray(batched), loop, rtol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "case", ["far_apart", "tiny_epsilon", "fully_masked", "identical", "huge_scale"]
+)
+def test_sinkhorn_finite(rng, case):
+    x, y = _cloud(rng, 50), _cloud(rng, 50)
+    kw, xm = {}, None
+    if case == "far_apart":
+        y = y + 1e4
+    elif case == "tiny_epsilon":
+        kw = dict(epsilon=1e-7)
+    elif case == "fully_masked":
+        xm = np.zeros(50, bool)
+    elif case == "identical":
+        y = x.copy()
+    elif case == "huge_scale":
+        x, y = x * 1e6, y * 1e6
+    (v, info), (gx, gy) = jax.value_and_grad(
+        lambda a, b: losses.sinkhorn_emd_with_info(a, b, xm, **kw), argnums=(0, 1), has_aux=True
+    )(x, y)
+    assert np.isfinite(float(v)) and np.isfinite(float(info["marginal_error"]))
+    assert np.all(np.isfinite(np.asarray(gx))) and np.all(np.isfinite(np.asarray(gy)))
+    if case == "fully_masked":
+        assert float(v) == 0.0 and np.all(np.asarray(gx) == 0) and np.all(np.asarray(gy) == 0)
+    if case == "far_apart":  # EMD ~ the offset's length
+        assert abs(float(v) / losses.exact_emd(x, y) - 1) < 0.01
+
+
+# ------------------------------------------------------------------------------- shared
+
+
+def test_no_recompilation_across_batches(rng):
+    traces = []
+
+    @jax.jit
+    def step(x, y, xm, ym):
+        traces.append(1)  # Python side effect: runs once per trace
+        c = losses.chamfer_distance_batched(x, y, xm, ym)
+        e = losses.sinkhorn_emd_batched(x, y, xm, ym, num_iters=20, num_stages=2, stage_iters=5)
+        return c, e
+
+    for _ in range(2):  # two batches of the same budget, different contents and masks
+        x, y = rng.random((2, 32, 3), dtype=np.float32), rng.random((2, 32, 3), dtype=np.float32)
+        xm, ym = rng.random((2, 32)) < 0.9, rng.random((2, 32)) < 0.9
+        jax.block_until_ready(step(x, y, xm, ym))
+    assert len(traces) == 1
+
+
+def test_bad_input_raises(rng):
+    x = _cloud(rng, 8)
+    with pytest.raises(ValueError, match="shape"):
+        losses.chamfer_distance(x[:, :2], x)
+    with pytest.raises(ValueError, match="one example"):
+        losses.sinkhorn_emd(x[None], x[None])
+    with pytest.raises(ValueError, match="empty"):
+        losses.chamfer_distance(x[:0], x)
+    with pytest.raises(ValueError, match="x_mask"):
+        losses.chamfer_distance(x, x, np.ones(3, bool))
+    bad = x.copy()
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        losses.sinkhorn_emd(bad, x)
+    with pytest.raises(ValueError, match="NaN"):
+        losses.exact_emd(bad, x)
+    # Under jit a NaN point cannot raise: it is treated as padding (documented), never NaN.
+    v = jax.jit(losses.chamfer_distance)(bad, x)
+    mask = np.arange(8) != 2
+    np.testing.assert_allclose(float(v), float(losses.chamfer_distance(x, x, mask)), rtol=1e-6)
+
+
+def test_exact_emd_permutation(rng):
+    x = _cloud(rng, 30)
+    perm = rng.permutation(30)
+    assert losses.exact_emd(x, x[perm]) == pytest.approx(0.0, abs=1e-12)
+    assert losses.exact_emd(x, x + np.float32(0.25)) == pytest.approx(0.25 * np.sqrt(3), rel=1e-6)
