@@ -91,6 +91,10 @@ class CoacdConfig:
         ``None`` turns the merge off.
       split_components: split segments into the pieces left when their concave neighbour pairs
         are cut (:func:`split_concave_components`), before merging.
+      nearest_boundary: assign a point to the hull whose boundary is nearest rather than the
+        one it is deepest in (see :func:`assign_points`).
+      wall_margin: a crease wall acts on points whose projection falls in its rectangle grown by
+        this many point spacings (negative: shrunk, so a wall does not cut the part it ends at).
       crease_angle_deg: a fold counts as a crease when the normals differ by more than this.
       neighbours: nearest neighbours per point in the contact graph.
     """
@@ -108,6 +112,8 @@ class CoacdConfig:
     max_concave_fraction: float | None = 0.1
     crease_angle_deg: float = 30.0
     split_components: bool = False
+    wall_margin: float = -0.5
+    nearest_boundary: bool = True
     neighbours: int = 8
 
 
@@ -232,16 +238,25 @@ def signed_distances(points: np.ndarray, planes: list[np.ndarray]) -> np.ndarray
 
 
 def assign_points(
-    points: np.ndarray, hulls: list[np.ndarray], *, min_points: int = 1
+    points: np.ndarray,
+    hulls: list[np.ndarray],
+    *,
+    min_points: int = 1,
+    nearest_boundary: bool = False,
 ) -> np.ndarray:
     """Assign each point to the hull it is in (or nearest to); merge hulls with few points.
 
     ``points: [N, 3]``, ``hulls[h]: [V_h, 3]`` hull vertices. A hull that ends up with fewer than
     ``min_points`` points is dropped (smallest first) and its points go to their next-nearest
-    hull. Returns ``[N] int32`` hull indices (not yet contiguous).
+    hull. With ``nearest_boundary`` a point goes to the hull whose boundary is nearest
+    (``|signed distance|``): surface points lie on their own hull's boundary, while points on a
+    part's hidden faces (a leg's top inside the seat) lie inside the other part's hull but on
+    the boundary of their own. Returns ``[N] int32`` hull indices (not yet contiguous).
     """
     planes = [hull_planes(h) for h in hulls]
     dist = signed_distances(points, planes)
+    if nearest_boundary:
+        dist = np.abs(dist)
     alive = np.array([len(p) > 0 for p in planes])
     if not alive.any():
         return np.zeros(len(points), np.int32)
@@ -537,14 +552,18 @@ def segment_coacd(
     if not hulls:
         return np.zeros(len(pts), np.int32)
     min_points = max(1, int(np.ceil(config.min_part_fraction * len(pts))))
-    ids = relabel_contiguous(assign_points(pts, hulls, min_points=min_points))
+    ids = relabel_contiguous(
+        assign_points(
+            pts, hulls, min_points=min_points, nearest_boundary=config.nearest_boundary
+        )
+    )
     scale = float(np.linalg.norm(np.ptp(pts, axis=0)))
     eps = 1e-4 * scale
     spacing = float(np.sqrt(mesh.area / len(pts)))
     separated = None
     if config.split_creases:
         walls = crease_planes(mesh, min_angle_deg=config.crease_angle_deg)
-        separated = walls.sides(pts, eps=eps, margin=2.0 * spacing)
+        separated = walls.sides(pts, eps=eps, margin=config.wall_margin * spacing)
         ids = split_by_planes(ids, separated, min_points=min_points)
     if config.max_concave_fraction is not None or config.split_creases:
         pairs = neighbour_pairs(pts, config.neighbours, 4.0 * spacing)
