@@ -5,8 +5,11 @@ Conventions
 * ``chamfer_distance``: squared nearest-neighbour distances, a masked mean in each direction,
   the two directions summed (PyTorch3D / DGL part-assembly convention).
 * ``sinkhorn_emd``: the seed's eq. 6.1, the mean matched *euclidean* (not squared) distance of
-  the optimal bijection, approximated by log-domain Sinkhorn with epsilon scaling and a fixed
-  iteration budget. Gradient by the envelope theorem (the final plan is a constant).
+  the optimal bijection, approximated by Sinkhorn with epsilon scaling and a fixed iteration
+  budget: log-domain potentials absorbed once per stage (stabilised kernel), over-relaxed
+  kernel-domain scaling iterations inside a stage. Gradient by the envelope theorem (the final
+  plan is a constant). The value is ``<P, C>`` of the final plan; ``sinkhorn_emd_with_info``
+  also returns its marginal error (a small value with a large marginal error is not converged).
 * ``exact_emd``: scipy's optimal assignment, the reference (host only, not jittable).
 
 Masks are ``[N]`` / ``[M]`` bool, ``True`` for a real point. A fully masked side gives 0 (and a
@@ -14,7 +17,15 @@ zero gradient). Non-finite points: eager calls raise ``ValueError``; under ``jit
 a NaN/inf coordinate is treated as padding (documented finite result).
 
 Batching: ``*_batched`` take ``x: [..., N, 3]``, ``y: [..., M, 3]`` with any leading dims (e.g.
-``[B, P, N, 3]`` part tensors with ``[B, P, N]`` masks) and return ``[...]``.
+``[B, P, N, 3]`` part tensors with ``[B, P, N]`` masks) and return ``[...]``. They run the
+examples one after another with ``lax.map`` (the benchmark shows this faster than ``vmap`` on
+CPU: a vmapped dense matrix becomes ``B x N x M``). A fully padded part gives 0 and zero
+gradient, so a per-object mean over parts is ``sum(loss * part_mask) / sum(part_mask)``.
+
+Chamfer's neighbour search packs each squared distance and its index into one int32 key (low
+``ceil(log2 M)`` mantissa bits replaced by the index), so the neighbour chosen is within a
+relative ``2**-(23 - bits)`` (1.2e-4 for 1024 points) of the nearest in squared distance; the
+value and gradient are then exact for the chosen pairs.
 """
 
 from __future__ import annotations
