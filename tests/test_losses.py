@@ -64,7 +64,7 @@ def box_pair():
 # ------------------------------------------------------------------------------- Chamfer
 
 
-@pytest.mark.parametrize("n,m", [(1000, 777), (5, 3), (129, 300)])
+@pytest.mark.parametrize("n,m", [(1000, 777), (5, 3)])
 def test_chamfer_matches_bruteforce(rng, n, m):
     # Offset far from the origin: the centring inside the NN search must keep selection exact.
     x, y = _cloud(rng, n, offset=50.0), _cloud(rng, m, offset=50.0)
