@@ -35,9 +35,9 @@ class DamageConfig:
     """
 
     max_angle_deg: float | None = 45.0
-    min_angle_deg: float = 10.0
+    min_angle_deg: float = 15.0
     max_translation: float = 0.3
-    min_translation: float = 0.05
+    min_translation: float = 0.1
     mode: str = "mixed"
 
     def __post_init__(self):

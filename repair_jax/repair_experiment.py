@@ -1,0 +1,504 @@
+"""The object-repair experiment (seed 6.3.2): data, training, baselines, evaluation, figures.
+
+``experiments/repair.py`` only parses flags and picks a :class:`RepairConfig`; everything it runs
+is here so it can be tested and reused:
+
+1. training data: a cached :func:`repair_jax.datasets.build_dataset` of undamaged, segmented
+   objects, damaged afresh at every step by :class:`repair_jax.repair.DamageSampler`;
+2. models: the part-graph model, the global baseline (one PointNet for the whole cloud) and the
+   identity baseline, trained with the same loss, steps and schedule;
+3. test sets built by the full protocol (damage first, then segment the damaged object) with
+   ``gt`` and ``coacd`` segmentation, and an out-of-distribution set (redundant legs/handles),
+   cached under the cache folder;
+4. ``results.json``, ``results.md``, ``curves.png`` and ``repairs.png`` in the output folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import multiprocessing
+import os
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from repair_jax import datasets, repair, shapes, train
+from repair_jax.damage import DamageConfig
+from repair_jax.inference import build_model, save_checkpoint
+from repair_jax.part_graph import identity_poses
+
+FORMAT = "repair-testset-v1"
+
+
+@dataclasses.dataclass(frozen=True)
+class RepairConfig:
+    """Everything one run of the repair experiment depends on (saved beside its results)."""
+
+    split: str = "chairs"
+    train_objects: int = 512
+    train_segmentation: str = "gt"
+    steps: int = 1500
+    batch_size: int = 16
+    learning_rate: float = 1e-3
+    warmup_steps: int = 100
+    loss: str = "chamfer"
+    object_weight: float = 0.5
+    num_points: int = 4096
+    max_parts: int = 16
+    points_per_part: int = 256
+    adjacency: str = "full"
+    feature_dim: int = 256
+    backbone: tuple[int, ...] = (64, 64, 128)
+    node_dim: int = 256
+    graph_layers: int = 2
+    hidden: tuple[int, ...] = (256, 128)
+    rotation: str = "6d"
+    models: tuple[str, ...] = ("graph", "global", "identity")
+    test_objects: int = 128
+    coacd_test_objects: int = 64
+    ood_test_objects: int = 64
+    damage: DamageConfig = DamageConfig()
+    seed: int = 0
+    checkpoint_every: int = 250
+    workers: int | None = None
+
+    @property
+    def budgets(self) -> repair.RepairBudgets:
+        return repair.RepairBudgets(
+            num_points=self.num_points,
+            max_parts=self.max_parts,
+            points_per_part=self.points_per_part,
+            adjacency=self.adjacency,
+        )
+
+    def to_json(self) -> dict:
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+
+def model_spec(config: RepairConfig, kind: str) -> dict:
+    """``{"class", "kwargs"}`` of a model kind (``"graph"``, ``"nograph"`` or ``"global"``)."""
+    common = dict(
+        feature_dim=config.feature_dim,
+        backbone=list(config.backbone),
+        hidden=list(config.hidden),
+        rotation=config.rotation,
+    )
+    if kind in ("graph", "nograph"):
+        layers = config.graph_layers if kind == "graph" else 0
+        return {
+            "class": "PartGraphPose",
+            "kwargs": dict(common, node_dim=config.node_dim, graph_layers=layers),
+        }
+    if kind == "global":
+        return {"class": "GlobalPose", "kwargs": dict(common, num_parts=config.max_parts)}
+    raise ValueError(f"unknown model kind {kind!r} (graph, nograph, global, identity)")
+
+
+# --------------------------------------------------------------------------------------------
+# Data
+# --------------------------------------------------------------------------------------------
+
+
+def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
+    """The stored training objects (built once, cached) as arrays for the DamageSampler."""
+    b = datasets.Budgets(
+        num_points=config.num_points,
+        max_parts=config.max_parts,
+        points_per_part=config.points_per_part,
+        adjacency="full",
+        merge_excess=True,
+    )
+    folder = datasets.build_dataset(
+        config.split,
+        config.train_objects,
+        config.seed,
+        config.train_segmentation,
+        b,
+        cache_dir=cache_dir,
+        workers=config.workers,
+        progress=progress,
+    )
+    arrays = datasets.load_dataset(folder)._asdict()
+    arrays.update(datasets.load_dataset_extras(folder))
+    return arrays
+
+
+def _test_example(job) -> repair.RepairBatch:
+    split, index, seed, ood, segmentation, budgets, damage = job
+    label, obj_seed, extra = datasets.object_spec(split, index, seed, ood)
+    obj = shapes.generate(label, obj_seed, extra_parts=extra)
+    return repair.make_repair_example(
+        obj, obj_seed % (2**31), budgets=budgets, segmentation=segmentation, damage=damage
+    )
+
+
+def test_set(
+    config: RepairConfig,
+    segmentation: str,
+    count: int,
+    *,
+    ood: bool,
+    cache_dir,
+    progress: bool = True,
+) -> repair.RepairBatch:
+    """A held-out test set by the full protocol, cached by every parameter it depends on.
+
+    Objects come from seed ``config.seed + 1000`` (disjoint from training); object ``i``'s
+    damage is fixed by its own seed, so every model is scored on the same damaged objects.
+    """
+    seed = config.seed + 1000 + (500 if ood else 0)
+    params = dict(
+        format=FORMAT,
+        split=config.split,
+        count=count,
+        seed=seed,
+        ood=ood,
+        segmentation=segmentation,
+        budgets=dataclasses.asdict(config.budgets),
+        damage=dataclasses.asdict(config.damage),
+    )
+    key = hashlib.sha256(json.dumps(params, sort_keys=True).encode()).hexdigest()[:16]
+    path = Path(cache_dir) / f"repair-test-{config.split}-{segmentation}-{key}.npz"
+    if path.exists():
+        with np.load(path) as data:
+            return repair.RepairBatch(*(data[f] for f in repair.RepairBatch._fields))
+    jobs = [
+        (config.split, i, seed, ood, segmentation, config.budgets, config.damage)
+        for i in range(count)
+    ]
+    workers = config.workers or os.cpu_count() or 1
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=count,
+            desc=f"test set {segmentation}{' ood' if ood else ''}",
+            unit="obj",
+            leave=False,
+        )
+    examples = []
+    if workers > 1 and count > 1:
+        with multiprocessing.get_context("spawn").Pool(min(workers, count)) as pool:
+            for ex in pool.imap(_test_example, jobs):
+                examples.append(ex)
+                if bar is not None:
+                    bar.update(1)
+    else:
+        for job in jobs:
+            examples.append(_test_example(job))
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    batch = repair.stack(examples)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    datasets.write_npz_deterministic(path, batch._asdict())
+    return batch
+
+
+def batches(batch: repair.RepairBatch, size: int):
+    """Split a stacked batch into chunks of ``size`` (the last padded with empty objects)."""
+    total = batch.points.shape[0]
+    for start in range(0, total, size):
+        chunk = [f[start : start + size] for f in batch]
+        short = size - chunk[0].shape[0]
+        if short:
+            chunk = [np.concatenate([c, np.zeros((short, *c.shape[1:]), c.dtype)]) for c in chunk]
+        yield repair.RepairBatch(*chunk), size - short
+
+
+def evaluate(predict_fn, batch: repair.RepairBatch, size: int) -> dict:
+    """Mean metrics over the real objects of a stacked batch."""
+    rows = []
+    for chunk, real in batches(batch, size):
+        t, q = predict_fn(chunk)
+        m = jax.device_get(
+            repair._metrics(
+                chunk.points, chunk.target, chunk.point_mask, chunk.part_mask, chunk.centers, t, q
+            )
+        )
+        rows.append({k: np.asarray(v)[:real] for k, v in m.items()})
+    out = {k: float(np.mean(np.concatenate([r[k] for r in rows]))) for k in rows[0]}
+    out["count"] = int(batch.points.shape[0])
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------
+
+
+def train_model(
+    config: RepairConfig,
+    kind: str,
+    arrays: dict,
+    workdir,
+    *,
+    eval_batch: repair.RepairBatch | None = None,
+    progress: bool = True,
+):
+    """Train one model kind; resumes from ``workdir``. Returns ``(model, params, history)``."""
+    spec = model_spec(config, kind)
+    model = build_model(spec)
+    sampler = repair.DamageSampler(
+        arrays, config.batch_size, config.seed, config.damage, config.budgets
+    )
+    example = sampler(0)
+    params = model.init(jax.random.key(config.seed), *repair.model_inputs(example))
+    opt = train.make_optimizer(
+        config.learning_rate,
+        schedule="warmup_cosine",
+        total_steps=config.steps,
+        warmup_steps=config.warmup_steps,
+        clip_norm=1.0,
+    )
+    step = train.make_train_step(
+        model, repair.repair_loss(config.loss, object_weight=config.object_weight), opt
+    )
+    state = train.create_train_state(params, opt)
+    eval_fn = None
+    if eval_batch is not None:
+        apply = jax.jit(model.apply)
+
+        def eval_fn(state):
+            m = evaluate(
+                lambda b: apply(state.params, *repair.model_inputs(b)),
+                eval_batch,
+                config.batch_size,
+            )
+            return {k: m[k] for k in ("cd_after", "part_accuracy", "moved_success")}
+
+    state, history = train.fit(
+        train_step=step,
+        state=state,
+        batch_fn=sampler,
+        rng=jax.random.key(config.seed),
+        num_steps=config.steps,
+        workdir=str(workdir),
+        checkpoint_every=config.checkpoint_every,
+        log_every=10,
+        eval_fn=eval_fn,
+        eval_every=max(config.steps // 5, 1),
+        config={"repair": config.to_json(), "model": spec},
+        progress=progress,
+        desc=f"{config.split}/{kind}",
+    )
+    return model, state.params, history
+
+
+# --------------------------------------------------------------------------------------------
+# The whole run
+# --------------------------------------------------------------------------------------------
+
+
+def run(
+    config: RepairConfig,
+    out,
+    *,
+    cache_dir="cache",
+    progress: bool = True,
+    command: str = "",
+    machine: str = "",
+) -> dict:
+    """Train every model of ``config.models``, evaluate them, write results and figures."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    arrays = training_arrays(config, Path(cache_dir) / "datasets", progress=progress)
+    tests = {
+        "gt": test_set(
+            config, "gt", config.test_objects, ood=False, cache_dir=cache_dir, progress=progress
+        )
+    }
+    if config.coacd_test_objects:
+        tests["coacd"] = test_set(
+            config,
+            "coacd",
+            config.coacd_test_objects,
+            ood=False,
+            cache_dir=cache_dir,
+            progress=progress,
+        )
+    if config.ood_test_objects:
+        tests["ood_gt"] = test_set(
+            config, "gt", config.ood_test_objects, ood=True, cache_dir=cache_dir, progress=progress
+        )
+    data_s = time.perf_counter() - t0
+    results = {
+        "config": config.to_json(),
+        "machine": machine,
+        "command": command,
+        "data_seconds": data_s,
+        "models": {},
+    }
+    predictors, histories = {}, {}
+    for kind in config.models:
+        t1 = time.perf_counter()
+        if kind == "identity":
+            predictors[kind] = lambda b: identity_poses(jnp.asarray(b.part_mask))
+            train_s = 0.0
+        else:
+            small_eval = repair.RepairBatch(*(f[: config.batch_size] for f in tests["gt"]))
+            model, params, history = train_model(
+                config,
+                kind,
+                arrays,
+                out / f"train_{kind}",
+                eval_batch=small_eval,
+                progress=progress,
+            )
+            apply = jax.jit(model.apply)
+            predictors[kind] = (lambda a, p: lambda b: a(p, *repair.model_inputs(b)))(apply, params)
+            histories[kind] = history
+            train_s = time.perf_counter() - t1
+            if kind == config.models[0]:
+                results["export"] = {"spec": model_spec(config, kind)}
+                _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
+        entry = {"train_seconds": train_s}
+        for name, batch in tests.items():
+            entry[name] = evaluate(predictors[kind], batch, config.batch_size)
+        results["models"][kind] = entry
+    results["total_seconds"] = time.perf_counter() - t0
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out / "results.md").write_text(results_markdown(results))
+    if histories:
+        plot_curves(histories, out / "curves.png")
+    main_kind = next((k for k in config.models if k != "identity"), None)
+    if main_kind is not None:
+        render_repairs(predictors[main_kind], tests["gt"], out / "repairs.png")
+    return results
+
+
+def _save_params(workdir: Path, spec: dict, params, config: RepairConfig) -> None:
+    """Keep the final parameters as a repair checkpoint beside the training folder."""
+    path = workdir.parent / f"checkpoint_{workdir.name.removeprefix('train_')}"
+    if path.exists():
+        import shutil
+
+        shutil.rmtree(path)
+    save_checkpoint(
+        path,
+        model_spec=spec,
+        params=params,
+        budgets=config.budgets,
+        extra={"repair_config": config.to_json()},
+    )
+
+
+_METRIC_COLUMNS = [
+    ("cd_before", "CD before", "{:.4f}"),
+    ("cd_after", "CD after", "{:.4f}"),
+    ("part_accuracy", "part acc.", "{:.1%}"),
+    ("shape_success", "shape succ.", "{:.1%}"),
+    ("moved_success", "moved part succ.", "{:.1%}"),
+    ("untouched_success", "untouched ok", "{:.1%}"),
+    ("untouched_displacement", "untouched disp.", "{:.4f}"),
+    ("rotation_error_deg", "rot. err (deg)", "{:.1f}"),
+    ("translation_error", "trans. err", "{:.4f}"),
+    ("detected", "moved part detected", "{:.1%}"),
+]
+
+
+def results_markdown(results: dict) -> str:
+    """The Markdown table of a run's results."""
+    cfg = results["config"]
+    lines = [
+        f"# Object repair: {cfg['split']}",
+        "",
+        f"Command: `{results.get('command') or 'python -m experiments.repair'}`  ",
+        f"Machine: {results['machine']}  ",
+        f"Training: {cfg['steps']} steps x batch {cfg['batch_size']}, {cfg['loss']} loss, "
+        f"{cfg['train_objects']} stored objects ({cfg['train_segmentation']} segmentation) "
+        f"damaged afresh every step; budgets {cfg['max_parts']} parts x "
+        f"{cfg['points_per_part']} points. Total {results['total_seconds'] / 60:.1f} min.",
+        "",
+        "CD: Chamfer distance of the whole object to the undamaged one (squared NN, mean each "
+        "way, summed). A part is placed when its own CD is below 0.01 (DGL part accuracy).",
+        "",
+    ]
+    header = "| model | test set | objects | " + " | ".join(c[1] for c in _METRIC_COLUMNS) + " |"
+    lines += [header, "|" + " --- |" * (3 + len(_METRIC_COLUMNS))]
+    for kind, entry in results["models"].items():
+        for name, m in entry.items():
+            if not isinstance(m, dict):
+                continue
+            cells = [fmt.format(m[key]) for key, _, fmt in _METRIC_COLUMNS]
+            lines.append(f"| {kind} | {name} | {m['count']} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "Training time per model (s): "
+        + ", ".join(f"{k} {v['train_seconds']:.0f}" for k, v in results["models"].items()),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def plot_curves(histories: dict, path) -> None:
+    """Training loss and held-out metrics per model."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for kind, hist in histories.items():
+        tr = [r for r in hist if r.get("kind") == "train"]
+        ev = [r for r in hist if r.get("kind") == "eval"]
+        axes[0].plot([r["step"] for r in tr], [r["loss"] for r in tr], label=kind)
+        if ev:
+            axes[1].plot([r["step"] for r in ev], [r["cd_after"] for r in ev], "o-", label=kind)
+            axes[2].plot(
+                [r["step"] for r in ev], [r["moved_success"] for r in ev], "o-", label=kind
+            )
+    for ax, title in zip(
+        axes, ("train loss", "held-out CD after repair", "held-out moved-part success"), strict=True
+    ):
+        ax.set_title(title)
+        ax.set_xlabel("step")
+        ax.legend()
+    axes[0].set_yscale("log")
+    axes[1].set_yscale("log")
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def render_repairs(predict_fn, batch: repair.RepairBatch, path, count: int = 4) -> None:
+    """Before / after / undamaged scatter renders of the first test objects, coloured by part."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from repair_jax import geometry
+
+    count = min(count, batch.points.shape[0])
+    sub = repair.RepairBatch(*(f[:count] for f in batch))
+    t, q = predict_fn(sub)
+    repaired = np.asarray(geometry.apply_pose_about(sub.points, sub.centers, t, q))
+    fig = plt.figure(figsize=(9, 3 * count))
+    cmap = plt.get_cmap("tab20")
+    for i in range(count):
+        mask = sub.point_mask[i] & sub.part_mask[i][:, None]
+        colours = cmap(np.broadcast_to(np.arange(mask.shape[0])[:, None], mask.shape)[mask] % 20)
+        for j, (pts, title) in enumerate(
+            ((sub.points[i], "damaged"), (repaired[i], "repaired"), (sub.target[i], "undamaged"))
+        ):
+            ax = fig.add_subplot(count, 3, 3 * i + j + 1, projection="3d")
+            p = pts[mask]
+            ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=1, c=colours)
+            ax.set_title(title, fontsize=9)
+            ax.set_axis_off()
+            lim = np.abs(sub.target[i][mask]).max()
+            ax.set_xlim(-lim, lim)
+            ax.set_ylim(-lim, lim)
+            ax.set_zlim(0, 2 * lim)
+    fig.tight_layout()
+    fig.savefig(path, dpi=70)
+    plt.close(fig)

@@ -1,0 +1,42 @@
+"""The repair experiment end to end on the smoke preset: files, checkpoint, resume."""
+
+import dataclasses
+import json
+
+import numpy as np
+
+from experiments.repair import PRESETS
+from repair_jax import inference
+from repair_jax.repair_experiment import run
+
+
+def test_smoke_run_writes_results_and_resumes(tmp_path):
+    config = dataclasses.replace(
+        PRESETS["smoke"],
+        workers=1,
+        models=("graph", "identity"),
+        test_objects=2,
+        coacd_test_objects=1,
+        ood_test_objects=1,
+    )
+    out = tmp_path / "out"
+    first = run(config, out, cache_dir=tmp_path / "cache", progress=False)
+    for name in ("results.json", "results.md", "curves.png", "repairs.png"):
+        assert (out / name).stat().st_size > 0, name
+    graph = first["models"]["graph"]
+    assert set(graph) >= {"gt", "coacd", "ood_gt"}
+    assert graph["gt"]["count"] == 2 and 0.0 <= graph["gt"]["part_accuracy"] <= 1.0
+    ident = first["models"]["identity"]["gt"]
+    np.testing.assert_allclose(ident["cd_after"], ident["cd_before"], rtol=1e-6)
+    assert "| graph | gt | 2 |" in (out / "results.md").read_text()
+    # The exported checkpoint loads and predicts.
+    rep = inference.Repairer.from_pretrained(out / "checkpoint_graph")
+    assert rep.budgets == config.budgets
+    # A second run resumes from the finished checkpoint: no new training, same numbers.
+    again = run(config, out, cache_dir=tmp_path / "cache", progress=False)
+    assert again["models"]["graph"]["gt"] == graph["gt"]
+    steps = [
+        json.loads(line)["step"]
+        for line in (out / "train_graph" / "metrics.jsonl").read_text().splitlines()
+    ]
+    assert max(steps) == config.steps
