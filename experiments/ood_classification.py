@@ -24,7 +24,9 @@ def main(argv=None) -> dict:
     preset = classify.make_preset(args.preset)
     if args.workers is not None:
         preset = classify.dataclasses.replace(preset, workers=args.workers)
-    report = classify.run_ood_experiment(preset, seeds=args.seeds, log=lambda s: print(s, flush=True))
+    report = classify.run_ood_experiment(
+        preset, seeds=args.seeds, log=lambda s: print(s, flush=True)
+    )
     paths = classify.write_report(report, args.out)
     print(classify.results_markdown(report))
     print("wrote", ", ".join(paths.values()))

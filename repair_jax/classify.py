@@ -34,6 +34,7 @@ Classifiers:
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from typing import Any
@@ -53,7 +54,7 @@ from repair_jax.models import PointNet
 from repair_jax.part_graph import GraphConv
 from repair_jax.segment import segment
 from repair_jax.shapes import PartedObject, validate_mesh
-from repair_jax.train import create_train_state, fit, make_optimizer, make_train_step
+from repair_jax.train import create_train_state, fit, make_train_step
 
 DESCRIPTORS = ("esf", "vfh", "foldingnet")
 GRAPH_KERNELS = ("graphhopper", "shortest_path", "wwl")
@@ -84,7 +85,9 @@ def sample_object(
     e1, e2 = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     cdf = np.cumsum(0.5 * np.linalg.norm(np.cross(e1, e2), axis=1))
     rng = np.random.default_rng(seed)
-    face = np.minimum(np.searchsorted(cdf, rng.random(num_points) * cdf[-1], side="right"), len(cdf) - 1)
+    face = np.minimum(
+        np.searchsorted(cdf, rng.random(num_points) * cdf[-1], side="right"), len(cdf) - 1
+    )
     uv = rng.random((num_points, 2))
     flip = uv.sum(1) > 1
     uv[flip] = 1 - uv[flip]
@@ -134,7 +137,9 @@ def contact_adjacency(
     pts = np.asarray(points, np.float64)
     ids = np.asarray(segment_ids).reshape(-1)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) != len(ids):
-        raise ValueError(f"points [N, 3] and segment_ids [N] expected, got {pts.shape}, {ids.shape}")
+        raise ValueError(
+            f"points [N, 3] and segment_ids [N] expected, got {pts.shape}, {ids.shape}"
+        )
     if not np.all(np.isfinite(pts)):
         raise ValueError("points contain NaN or inf")
     k = len(split_parts(ids))
@@ -262,7 +267,9 @@ def describe_parts(
 ) -> SegmentedObject:
     """Contact graph, ESF/VFH descriptors and padded clouds of the segments of one cloud."""
     parts = split_parts(segment_ids)
-    adj = contact_adjacency(points, segment_ids, tolerance=contact_tolerance(points, settings.contact_factor))
+    adj = contact_adjacency(
+        points, segment_ids, tolerance=contact_tolerance(points, settings.contact_factor)
+    )
     rng = np.random.default_rng((seed, 1))
     esf, vfh, clouds, masks = [], [], [], []
     for i, idx in enumerate(parts):
@@ -642,6 +649,14 @@ def _classifier_loss(model, params, batch, rng):
     return jnp.mean(ce), {"accuracy": acc}
 
 
+@functools.lru_cache(maxsize=32)
+def _classifier_step(model, learning_rate: float, weight_decay: float):
+    """One jitted step per model and optimiser settings, so retraining with another seed on
+    batches of the same shapes does not compile again."""
+    optimizer = optax.adamw(learning_rate, weight_decay=weight_decay)
+    return make_train_step(model, _classifier_loss, optimizer), optimizer
+
+
 @partial(jax.jit, static_argnames=("model",))
 def _logits(model, params, nodes, adj, pm, ptm):
     return model.apply(params, nodes, adj, pm, ptm)
@@ -678,9 +693,8 @@ def train_graph_network(
         jnp.asarray(train.part_mask[:1]),
         None if ptm is None else jnp.asarray(ptm[:1]),
     )
-    optimizer = optax.adamw(config.learning_rate, weight_decay=config.weight_decay)
+    step, optimizer = _classifier_step(model, config.learning_rate, config.weight_decay)
     state = create_train_state(params, optimizer)
-    step = make_train_step(model, _classifier_loss, optimizer)
     n = len(train.labels)
     bs = min(config.batch_size, n)
 
@@ -714,14 +728,22 @@ def predict_graph_network(model, params, batch: GraphBatch, chunk: int = 64) -> 
         sl = slice(s, min(s + chunk, n))
         k = sl.stop - sl.start
 
-        def pad(x, k=k):
+        def pad(x, k=k, sl=sl):
             if x is None:
                 return None
             x = x[sl]
-            return np.concatenate([x, np.zeros((chunk - k, *x.shape[1:]), x.dtype)]) if k < chunk else x
+            return (
+                np.concatenate([x, np.zeros((chunk - k, *x.shape[1:]), x.dtype)])
+                if k < chunk
+                else x
+            )
 
         logits = _logits(
-            model, params, pad(batch.nodes), pad(batch.adjacency), pad(batch.part_mask),
+            model,
+            params,
+            pad(batch.nodes),
+            pad(batch.adjacency),
+            pad(batch.part_mask),
             pad(batch.point_mask),
         )
         out.append(np.asarray(jnp.argmax(logits, -1))[:k])
@@ -812,7 +834,7 @@ def make_preset(name: str) -> OODPreset:
             ood_large_count=150,
             folding_per_class=10,
             segmentations=("gt", "coacd"),
-            prepare=PrepareSettings(num_points=2048, part_points=128, esf_samples=4000),
+            prepare=PrepareSettings(num_points=2048, part_points=128, esf_samples=2500),
             folding=FoldingConfig(),
             gnn=GraphNetConfig(),
             seeds=(0, 1, 2),
@@ -838,7 +860,10 @@ def make_datasets(preset: OODPreset, classes: Sequence[str] = ("chair", "table",
     for ci, label in enumerate(classes):
         out["id"] += generate_many(label, preset.id_per_class, 1000 + ci)
         out["folding"] += generate_many(label, preset.folding_per_class, 4000 + ci)
-    for key, total, base in (("ood", preset.ood_count, 2000), ("ood_large", preset.ood_large_count, 3000)):
+    for key, total, base in (
+        ("ood", preset.ood_count, 2000),
+        ("ood_large", preset.ood_large_count, 3000),
+    ):
         for ci, (label, n) in enumerate(zip(classes, _per_class(total, classes), strict=True)):
             out[key] += generate_many(label, n, base + ci, ood=True)
     return out
@@ -860,17 +885,26 @@ def foldingnet_training_clouds(records: Sequence[ObjectRecord]) -> tuple[np.ndar
 
 
 def add_foldingnet_codes(records: Sequence[ObjectRecord], params, model) -> dict:
-    """FoldingNet codes ``{id(record): (global [code], {seg: parts [K, code]})}``."""
+    """FoldingNet codes ``{id(record): (global [code], {seg: parts [K, code]})}``.
+
+    All clouds are normalised and encoded in one call (fixed chunks: one compilation).
+    """
     from repair_jax.foldingnet import encode, normalize_clouds
 
     glob = np.stack([r.global_points for r in records])
-    g_codes = encode(params, normalize_clouds(glob), model=model)
-    out = {}
-    for r, g in zip(records, g_codes, strict=True):
-        parts = {}
+    clouds, masks, index = [glob], [np.ones(glob.shape[:2], bool)], []
+    offset = len(records)
+    for r in records:
         for seg, s in r.segmentations.items():
-            parts[seg] = encode(params, normalize_clouds(s.part_points, s.part_mask), s.part_mask, model=model)
-        out[id(r)] = (g, parts)
+            index.append((id(r), seg, offset, offset + s.num_parts))
+            offset += s.num_parts
+            clouds.append(s.part_points)
+            masks.append(s.part_mask)
+    pts, m = np.concatenate(clouds), np.concatenate(masks)
+    codes = encode(params, normalize_clouds(pts, m), m, model=model)
+    out = {id(r): (codes[i], {}) for i, r in enumerate(records)}
+    for key, seg, a, b in index:
+        out[key][1][seg] = codes[a:b]
     return out
 
 
@@ -883,7 +917,9 @@ def _descriptor(record: ObjectRecord, desc: str, seg: str | None, codes: dict) -
     return getattr(record.segmentations[seg], desc)
 
 
-def split_indices(labels: Sequence[str], train_per_class: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def split_indices(
+    labels: Sequence[str], train_per_class: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Stratified split of the ID pool: ``train_per_class`` of every class to train, the rest to
     test, drawn by ``default_rng((seed, 17))``."""
     y = np.asarray(labels)
@@ -925,12 +961,18 @@ def run_ood_experiment(
         f"[{preset.name}] objects: id {len(data['id'])}, ood {len(data['ood'])}, "
         f"ood_large {len(data['ood_large'])}, foldingnet {len(data['folding'])}"
     )
-    full = preset.prepare.__class__(**{**dataclasses.asdict(preset.prepare), "segmentations": preset.segmentations})
-    gt_only = preset.prepare.__class__(**{**dataclasses.asdict(preset.prepare), "segmentations": ("gt",)})
+    full = preset.prepare.__class__(
+        **{**dataclasses.asdict(preset.prepare), "segmentations": preset.segmentations}
+    )
+    gt_only = preset.prepare.__class__(
+        **{**dataclasses.asdict(preset.prepare), "segmentations": ("gt",)}
+    )
     t = time.perf_counter()
     recs = {
         "id": prepare_objects(data["id"], full, seed=1, workers=preset.workers, log=log, desc="id"),
-        "ood": prepare_objects(data["ood"], full, seed=2, workers=preset.workers, log=log, desc="ood"),
+        "ood": prepare_objects(
+            data["ood"], full, seed=2, workers=preset.workers, log=log, desc="ood"
+        ),
         "ood_large": prepare_objects(
             data["ood_large"], gt_only, seed=3, workers=preset.workers, log=log, desc="ood_large"
         ),
@@ -964,7 +1006,9 @@ def run_ood_experiment(
 
     def record(seg, desc, method, set_name, seed, y_true, y_pred):
         acc = float(np.mean(np.asarray(y_true) == np.asarray(y_pred)))
-        results.setdefault(seg, {}).setdefault(desc, {}).setdefault(method, {}).setdefault(set_name, []).append(acc)
+        results.setdefault(seg, {}).setdefault(desc, {}).setdefault(method, {}).setdefault(
+            set_name, []
+        ).append(acc)
         key = (seg, desc, method, set_name)
         confusions[key] = confusions.get(key, 0) + confusion_matrix(y_true, y_pred, classes)
 
@@ -996,23 +1040,37 @@ def run_ood_experiment(
             g0 = 1.0 / median_sq_distance(np.concatenate([feats[i] for i in where["id"]]))
             kernels = {
                 "graphhopper": {
-                    f: graph_kernel_matrix(graphs, "graphhopper", gamma=f * g0, num_blocks=preset.kernel_blocks)
+                    f: graph_kernel_matrix(
+                        graphs, "graphhopper", gamma=f * g0, num_blocks=preset.kernel_blocks
+                    )
                     for f in preset.gamma_factors
                 },
                 "shortest_path": {
-                    f: graph_kernel_matrix(graphs, "shortest_path", gamma=f * g0, num_blocks=preset.kernel_blocks)
+                    f: graph_kernel_matrix(
+                        graphs, "shortest_path", gamma=f * g0, num_blocks=preset.kernel_blocks
+                    )
                     for f in preset.gamma_factors
                 },
             }
             dist = graph_kernel_matrix(graphs, "wwl_distance", num_blocks=preset.kernel_blocks)
-            med_d = float(np.median(dist[np.ix_(where["id"], where["id"])][np.triu_indices(len(where["id"]), 1)]))
+            med_d = float(
+                np.median(
+                    dist[np.ix_(where["id"], where["id"])][np.triu_indices(len(where["id"]), 1)]
+                )
+            )
             kernels["wwl"] = {
-                f: graph_kernels.wwl_kernel(dist, f / max(med_d, 1e-12)) for f in preset.wwl_gamma_factors
+                f: graph_kernels.wwl_kernel(dist, f / max(med_d, 1e-12))
+                for f in preset.wwl_gamma_factors
             }
             glob = np.stack([_descriptor(r, desc, None, codes) for r in pool]).astype(np.float64)
             rg0 = 1.0 / median_sq_distance(glob[where["id"]])
-            kernels["global_svm"] = {f: rbf_kernel(glob, glob, f * rg0) for f in preset.rbf_gamma_factors}
-            log(f"  [{seg}/{desc}] kernels for {len(pool)} graphs in {time.perf_counter() - tk:.0f} s")
+            kernels["global_svm"] = {
+                f: rbf_kernel(glob, glob, f * rg0) for f in preset.rbf_gamma_factors
+            }
+            log(
+                f"  [{seg}/{desc}] kernels for {len(pool)} graphs "
+                f"in {time.perf_counter() - tk:.0f} s"
+            )
             for seed in seeds:
                 tr_id, te_id = splits[seed]
                 tr = where["id"][tr_id]
@@ -1023,17 +1081,37 @@ def run_ood_experiment(
                     ks = kernels[method]
                     fitted = fit_precomputed_svm(
                         {f: k[np.ix_(tr, tr)] for f, k in ks.items()},
-                        labels[tr], Cs=preset.Cs, n_splits=preset.cv_splits, seed=seed,
+                        labels[tr],
+                        Cs=preset.Cs,
+                        n_splits=preset.cv_splits,
+                        seed=seed,
                     )
                     selections.append(
-                        {"segmentation": seg, "descriptor": desc, "method": method, "seed": seed,
-                         "gamma_factor": fitted.param, "C": fitted.C, "cv_accuracy": fitted.cv_accuracy}
+                        {
+                            "segmentation": seg,
+                            "descriptor": desc,
+                            "method": method,
+                            "seed": seed,
+                            "gamma_factor": fitted.param,
+                            "C": fitted.C,
+                            "cv_accuracy": fitted.cv_accuracy,
+                        }
                     )
                     for set_name, idx in evals.items():
                         pred = predict_precomputed_svm(fitted, ks[fitted.param][np.ix_(idx, tr)])
-                        record(seg if method != "global_svm" else "global", desc, method, set_name, seed, labels[idx], pred)
+                        record(
+                            seg if method != "global_svm" else "global",
+                            desc,
+                            method,
+                            set_name,
+                            seed,
+                            labels[idx],
+                            pred,
+                        )
                 # graph network on standardised descriptors
-                node_sets = _standardize([feats[i] for i in tr], *[[feats[i] for i in idx] for idx in evals.values()])
+                node_sets = _standardize(
+                    [feats[i] for i in tr], *[[feats[i] for i in idx] for idx in evals.values()]
+                )
                 adj = [r.segmentations[seg].adjacency for r in pool]
                 y = np.array([classes.index(c) for c in labels])
                 train_b = pad_graphs(node_sets[0], [adj[i] for i in tr], y[tr], max_parts=max_parts)
@@ -1043,7 +1121,15 @@ def run_ood_experiment(
                 for (set_name, idx), nodes in zip(evals.items(), node_sets[1:], strict=True):
                     b = pad_graphs(nodes, [adj[i] for i in idx], y[idx], max_parts=max_parts)
                     pred = predict_graph_network(model, params, b)
-                    record(seg, desc, "graph_network", set_name, seed, labels[idx], np.array(classes)[pred])
+                    record(
+                        seg,
+                        desc,
+                        "graph_network",
+                        set_name,
+                        seed,
+                        labels[idx],
+                        np.array(classes)[pred],
+                    )
             log(f"  [{seg}/{desc}] done ({time.perf_counter() - tk:.0f} s)")
         # end-to-end PointNet-per-part graph network (no hand-made descriptor)
         tk = time.perf_counter()
@@ -1056,16 +1142,33 @@ def run_ood_experiment(
             tr = where["id"][tr_id]
             evals = {"id": where["id"][te_id], **{k: where[k] for k in names if k != "id"}}
 
-            def batch(idx):
-                return pad_graphs([pts[i] for i in idx], [adj[i] for i in idx], y[idx],
-                                  max_parts=max_parts, point_masks=[pms[i] for i in idx])
+            def batch(idx, pts=pts, pms=pms, adj=adj, y=y, max_parts=max_parts):
+                return pad_graphs(
+                    [pts[i] for i in idx],
+                    [adj[i] for i in idx],
+                    y[idx],
+                    max_parts=max_parts,
+                    point_masks=[pms[i] for i in idx],
+                )
 
             model, params, _ = train_graph_network(
-                batch(tr), num_classes=len(classes), node_encoder="pointnet", config=preset.gnn, seed=seed
+                batch(tr),
+                num_classes=len(classes),
+                node_encoder="pointnet",
+                config=preset.gnn,
+                seed=seed,
             )
             for set_name, idx in evals.items():
                 pred = predict_graph_network(model, params, batch(idx))
-                record(seg, "pointnet", "graph_network", set_name, seed, labels[idx], np.array(classes)[pred])
+                record(
+                    seg,
+                    "pointnet",
+                    "graph_network",
+                    set_name,
+                    seed,
+                    labels[idx],
+                    np.array(classes)[pred],
+                )
         log(f"  [{seg}/pointnet] graph network done ({time.perf_counter() - tk:.0f} s)")
     timings["classify_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start
@@ -1074,7 +1177,8 @@ def run_ood_experiment(
         "preset": dataclasses.asdict(preset),
         "seeds": list(seeds),
         "classes": list(classes),
-        "sizes": {k: len(v) for k, v in data.items()} | {"train": len(classes) * preset.train_per_class},
+        "sizes": {k: len(v) for k, v in data.items()}
+        | {"train": len(classes) * preset.train_per_class},
         "timings_s": timings,
         "foldingnet_curve": fold_curve,
         "segment_stats": seg_stats,
@@ -1096,8 +1200,11 @@ def results_markdown(report: dict) -> str:
     """The Markdown tables of a report (accuracy in %, mean ± std over seeds)."""
     acc = report["accuracy"]
     sets = ["id", "ood"] + (["ood_large"] if report["sizes"].get("ood_large") else [])
-    set_titles = {"id": "in-distribution test", "ood": f"OOD ({report['sizes']['ood']} objects, the seed's set)",
-                  "ood_large": f"OOD large ({report['sizes'].get('ood_large', 0)} objects, gt only)"}
+    set_titles = {
+        "id": "in-distribution test",
+        "ood": f"OOD ({report['sizes']['ood']} objects, the seed's set)",
+        "ood_large": f"OOD large ({report['sizes'].get('ood_large', 0)} objects, gt only)",
+    }
     lines = [
         f"# Out-of-distribution part-graph classification (preset `{report['preset']['name']}`)",
         "",
@@ -1111,7 +1218,9 @@ def results_markdown(report: dict) -> str:
     methods = METHODS
     for seg in [s for s in acc if s != "global"]:
         for set_name in sets:
-            if not any(set_name in acc[seg].get(d, {}).get(m, {}) for d in acc[seg] for m in methods):
+            if not any(
+                set_name in acc[seg].get(d, {}).get(m, {}) for d in acc[seg] for m in methods
+            ):
                 continue
             lines += [f"## Segmentation `{seg}`, {set_titles[set_name]}", ""]
             lines.append("| descriptor | " + " | ".join(methods) + " |")
@@ -1133,7 +1242,9 @@ def best_graph_method(report: dict, seg: str, desc: str, set_name: str = "ood") 
     return max(cands, key=lambda m: float(np.mean(acc[m][set_name])))
 
 
-def plot_confusion_difference(report: dict, path: str, *, seg: str | None = None, set_name: str = "ood") -> None:
+def plot_confusion_difference(
+    report: dict, path: str, *, seg: str | None = None, set_name: str = "ood"
+) -> None:
     """PNG of ``confusion(global SVM) - confusion(best graph method)`` per descriptor, summed over
     seeds (the seed's Fig. 5.10): on the diagonal negative = the graph method is better, off the
     diagonal positive = the global SVM makes more of that mistake."""
@@ -1160,7 +1271,10 @@ def plot_confusion_difference(report: dict, path: str, *, seg: str | None = None
         ax.set_yticks(range(len(classes)), classes)
         ax.set_xlabel("predicted")
         ax.set_ylabel("true")
-        ax.set_title(f"{desc}: global SVM - {best}\n({seg}, {set_name}, {len(report['seeds'])} seeds)", fontsize=9)
+        ax.set_title(
+            f"{desc}: global SVM - {best}\n({seg}, {set_name}, {len(report['seeds'])} seeds)",
+            fontsize=9,
+        )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -222,12 +222,13 @@ def encode(
     mask=None,
     *,
     model: FoldingNet | None = None,
-    chunk: int = 512,
+    chunk: int = 256,
 ) -> np.ndarray:
     """The learned descriptor of clouds ``points: [..., N, 3]`` (``mask: [..., N]`` bool).
 
     Invariant to the order of the points and to padding (masked points change nothing). Clouds
-    are encoded in chunks of ``chunk`` (the last chunk is padded, so one shape compiles once).
+    are encoded in chunks of exactly ``chunk`` clouds (the last one padded), so every call with
+    the same ``(chunk, N)`` reuses one compiled function.
     Pass the clouds normalised (:func:`normalize_clouds`) as in training.
 
     Returns:
@@ -245,7 +246,7 @@ def encode(
     rows = flat.shape[0]
     if rows == 0:
         return np.zeros((*lead, model.code), np.float32)
-    size = min(chunk, rows)
+    size = chunk  # always full chunks: one compiled shape per (chunk, N)
     out = []
     for start in range(0, rows, size):
         x, xm = flat[start : start + size], fm[start : start + size]

@@ -1,0 +1,168 @@
+"""Part graphs, precomputed-kernel SVMs with CV, the part-graph network, and bad input."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from repair_jax import classify, graph_kernels
+from repair_jax.graph_kernels import AttributedGraph
+
+
+def _two_boxes(gap: float, n: int = 800, seed: int = 0):
+    a = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    b = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    b.apply_translation((1.0 + gap, 0.0, 0.0))
+    pa, _ = trimesh.sample.sample_surface(a, n, seed=seed)
+    pb, _ = trimesh.sample.sample_surface(b, n, seed=seed + 1)
+    points = np.concatenate([pa, pb]).astype(np.float32)
+    ids = np.repeat([0, 1], n)
+    return points, ids
+
+
+def test_contact_graph_touching_vs_separated():
+    pts, ids = _two_boxes(0.0)
+    adj = classify.contact_adjacency(pts, ids)
+    assert adj.shape == (2, 2) and adj[0, 1] and adj[1, 0] and not adj.diagonal().any()
+    pts, ids = _two_boxes(0.3)
+    tol = classify.contact_tolerance(pts)
+    assert tol < 0.3
+    assert not classify.contact_adjacency(pts, ids).any()
+    # an explicit tolerance larger than the gap joins them again
+    assert classify.contact_adjacency(pts, ids, tolerance=0.35)[0, 1]
+
+
+def test_part_graph_errors():
+    adj = np.zeros((1, 1), bool)
+    with pytest.raises(ValueError, match="at least 2"):
+        classify.build_part_graph(adj, np.ones((1, 4)), name="one-part")
+    adj2 = np.array([[False, True], [True, False]])
+    feats = np.ones((2, 4))
+    feats[1, 2] = np.nan
+    with pytest.raises(ValueError, match=r"part\(s\) \[1\].*NaN"):
+        classify.build_part_graph(adj2, feats)
+    g = classify.build_part_graph(adj2, np.ones((2, 4)))
+    assert g.features.shape == (2, 4)
+    with pytest.raises(ValueError, match="no points"):
+        classify.split_parts(np.array([0, 0, 2, 2]))  # part 1 is empty
+    with pytest.raises(ValueError, match="no points"):
+        classify.split_parts(np.array([0, 1]), num_segments=3)
+    # shortest-path kernel: a graph without edges has self-kernel 0
+    lonely = AttributedGraph(np.zeros((2, 2), bool), np.ones((2, 3)))
+    with pytest.raises(ValueError, match="no edges"):
+        classify.graph_kernel_matrix([lonely, lonely], "shortest_path")
+    with pytest.raises(ValueError, match="graph 1.*at least 2"):
+        classify.graph_kernel_matrix([g, AttributedGraph(adj, np.ones((1, 4)))], "graphhopper")
+
+
+def _random_graphs(count, seed=0, d=3):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        n = int(rng.integers(2, 9))
+        a = np.triu(rng.random((n, n)) < 0.5, 1)
+        a[np.arange(n - 1), np.arange(1, n)] = True  # a path, so there are edges
+        out.append(AttributedGraph(a | a.T, rng.normal(size=(n, d))))
+    return out
+
+
+@pytest.mark.parametrize("kernel", ["graphhopper", "shortest_path", "wwl_distance"])
+def test_blocked_kernel_matrix_equals_direct(kernel):
+    graphs = _random_graphs(9)
+    blocked = classify.graph_kernel_matrix(graphs, kernel, gamma=0.5, num_blocks=3)
+    if kernel == "graphhopper":
+        direct = classify.normalize_kernel(graph_kernels.graphhopper_kernel(graphs, gamma=0.5))
+    elif kernel == "shortest_path":
+        direct = classify.normalize_kernel(
+            graph_kernels.shortest_path_attr_kernel(graphs, gamma=0.5)
+        )
+    else:
+        direct = graph_kernels.wwl_distance_matrix(graphs)
+    np.testing.assert_allclose(blocked, direct, rtol=1e-9, atol=1e-12)
+    if kernel != "wwl_distance":
+        np.testing.assert_allclose(np.diag(blocked), 1.0)
+
+
+def _blobs(n_per, seed, sep=3.0):
+    rng = np.random.default_rng(seed)
+    x = np.concatenate([rng.normal(size=(n_per, 5)), rng.normal(size=(n_per, 5)) + sep])
+    y = np.repeat(["a", "b"], n_per)
+    return x, y
+
+
+def test_svm_learns_separable_data():
+    x_tr, y_tr = _blobs(15, 0)
+    x_te, y_te = _blobs(30, 1)
+    g0 = 1.0 / classify.median_sq_distance(x_tr)
+    kernels = {f: classify.rbf_kernel(x_tr, x_tr, f * g0) for f in (0.5, 1.0)}
+    fit = classify.fit_precomputed_svm(kernels, y_tr, Cs=(0.1, 1.0, 10.0), n_splits=3)
+    pred = classify.predict_precomputed_svm(fit, classify.rbf_kernel(x_te, x_tr, fit.param * g0))
+    assert np.mean(pred == y_te) > 0.9  # chance is 0.5
+
+
+def test_cv_chooses_informative_kernel_from_grid():
+    x, y = _blobs(12, 2)
+    noise = np.random.default_rng(3).normal(size=(len(y), 50))
+    kernels = {
+        "noise": classify.rbf_kernel(noise, noise, 1.0 / classify.median_sq_distance(noise)),
+        "signal": classify.rbf_kernel(x, x, 1.0 / classify.median_sq_distance(x)),
+    }
+    Cs = (0.01, 1.0, 100.0)
+    fit = classify.fit_precomputed_svm(kernels, y, Cs=Cs, n_splits=3)
+    assert fit.param == "signal"
+    assert set(fit.cv_table) == {(p, c) for p in kernels for c in Cs}
+    assert fit.cv_accuracy == fit.cv_table[("signal", fit.C)] == max(fit.cv_table.values()) > 0.9
+    assert max(v for (p, _), v in fit.cv_table.items() if p == "noise") < fit.cv_accuracy
+    # ties go to the first C of the grid; the refitted model uses the chosen C
+    tied = [c for c in Cs if fit.cv_table[("signal", c)] == fit.cv_accuracy]
+    assert fit.C == tied[0] and fit.model.C == fit.C
+    with pytest.raises(ValueError, match="NaN"):
+        classify.fit_precomputed_svm({"x": np.full((len(y), len(y)), np.nan)}, y)
+
+
+def test_confusion_matrix():
+    cm = classify.confusion_matrix(["a", "a", "b"], ["a", "b", "b"], ["a", "b"])
+    np.testing.assert_array_equal(cm, [[1, 1], [0, 1]])
+
+
+def _graph_problem(count, seed):
+    """Class 1 graphs contain a node with a large first feature; class 0 graphs do not."""
+    rng = np.random.default_rng(seed)
+    nodes, adjs, labels = [], [], []
+    for i in range(count):
+        n = int(rng.integers(2, 6))
+        x = rng.normal(size=(n, 4)) * 0.3
+        label = i % 2
+        if label:
+            x[rng.integers(n), 0] += 3.0
+        a = np.zeros((n, n), bool)
+        a[np.arange(n - 1), np.arange(1, n)] = True
+        nodes.append(x)
+        adjs.append(a | a.T)
+        labels.append(label)
+    return nodes, adjs, labels
+
+
+def test_graph_network_learns_and_ignores_padding():
+    cfg = classify.GraphNetConfig(
+        hidden=16, layers=1, num_steps=60, learning_rate=1e-2, batch_size=32
+    )
+    nodes, adjs, labels = _graph_problem(32, 0)
+    train = classify.pad_graphs(nodes, adjs, labels, max_parts=6)
+    model, params, history = classify.train_graph_network(train, num_classes=2, config=cfg)
+    tn, ta, tl = _graph_problem(40, 1)
+    test = classify.pad_graphs(tn, ta, tl, max_parts=6)
+    pred = classify.predict_graph_network(model, params, test, chunk=16)
+    assert np.mean(pred == np.asarray(tl)) > 0.8
+    # a bigger part budget (more padding) gives the same logits
+    import jax.numpy as jnp
+
+    big = classify.pad_graphs(tn, ta, tl, max_parts=9)
+    a = model.apply(params, jnp.asarray(test.nodes), test.adjacency, test.part_mask)
+    b = model.apply(params, jnp.asarray(big.nodes), big.adjacency, big.part_mask)
+    np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="more than max_parts"):
+        classify.pad_graphs(tn, ta, tl, max_parts=3)
+    bad = [x.copy() for x in tn]
+    bad[0][0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        classify.pad_graphs(bad, ta, tl, max_parts=6)
