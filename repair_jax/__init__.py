@@ -1,3 +1,38 @@
-"""repair-jax: repairing 3D objects from point clouds with part graphs and Flax pose prediction."""
+"""repair-jax: repairing 3D objects from point clouds with part graphs and Flax pose prediction.
+
+Batched pose inference::
+
+    import repair_jax
+
+    repairer = repair_jax.Repairer.from_pretrained("chairs")   # or a checkpoint folder
+    translations, quaternions = repairer.predict_poses(batch)  # [B, P, 3], [B, P, 4]
+    results = repairer.repair(objects)                         # meshes, clouds or part lists
+
+The modules: ``geometry`` (quaternions, poses), ``losses`` (Chamfer, Sinkhorn EMD), ``models``
+and ``part_graph`` (Flax models), ``train`` (jitted step, resumable loop), ``shapes``,
+``meshio``, ``sampling``, ``segment``, ``parts``, ``datasets`` (data), ``damage``, ``repair``,
+``metrics``, ``inference`` (the repair task), ``descriptors``, ``graph_kernels``, ``classify``
+(part-graph classification).
+"""
 
 __version__ = "0.1.0"
+
+_LAZY = {
+    "Repairer": "repair_jax.inference",
+    "RepairResult": "repair_jax.inference",
+    "CheckpointError": "repair_jax.inference",
+    "available_checkpoints": "repair_jax.inference",
+    "RepairBatch": "repair_jax.repair",
+    "PartedObject": "repair_jax.shapes",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name):
+    """Import the inference API on first use, so ``import repair_jax`` stays cheap."""
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'repair_jax' has no attribute {name!r}")
