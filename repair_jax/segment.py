@@ -93,6 +93,8 @@ class CoacdConfig:
         are cut (:func:`split_concave_components`), before merging.
       nearest_boundary: assign a point to the hull whose boundary is nearest rather than the
         one it is deepest in (see :func:`assign_points`).
+      min_convexity: finally merge touching segments whose union is nearly convex
+        (:func:`merge_convex_neighbours`); ``None``: off.
       wall_margin: a crease wall acts on points whose projection falls in its rectangle grown by
         this many point spacings (negative: shrunk, so a wall does not cut the part it ends at).
       crease_angle_deg: a fold counts as a crease when the normals differ by more than this.
@@ -114,6 +116,7 @@ class CoacdConfig:
     split_components: bool = False
     wall_margin: float = -0.5
     nearest_boundary: bool = True
+    min_convexity: float | None = 0.9
     neighbours: int = 8
 
 
@@ -123,6 +126,9 @@ CLASS_CONFIGS: dict[str, CoacdConfig] = {
     # have no flat crease walls: no plane split, and pieces merge up to a larger crease fraction
     # (the inside of the bottom meets the wall at a concave fold, the outside at a convex one).
     "mug": CoacdConfig(split_creases=False, max_concave_fraction=0.3),
+    # Furniture: finer hulls (threshold 0.05) give the crease split and the merges more room.
+    "chair": CoacdConfig(threshold=0.05, min_convexity=0.8),
+    "table": CoacdConfig(threshold=0.05, min_convexity=0.8),
 }
 
 
@@ -535,6 +541,64 @@ def merge_small_segments(ids: np.ndarray, pairs: np.ndarray, min_points: int) ->
             return ids
 
 
+def hull_volume(points: np.ndarray) -> float:
+    """Volume of the convex hull of ``points: [V, 3]`` (0.0 for a flat or tiny set)."""
+    if len(points) < 4:
+        return 0.0
+    hull = _hull(np.asarray(points, np.float64))
+    return 0.0 if hull is None else float(hull.volume)
+
+
+def _majority_sides(ids: np.ndarray, separated: np.ndarray, k: int) -> np.ndarray:
+    cols = [np.bincount(ids, weights=s.astype(np.float64), minlength=k) for s in separated.T]
+    return np.sign(np.stack(cols, axis=1)) if cols else np.zeros((k, 0))
+
+
+def merge_convex_neighbours(
+    points: np.ndarray,
+    ids: np.ndarray,
+    pairs: np.ndarray,
+    *,
+    min_convexity: float,
+    separated: np.ndarray | None = None,
+) -> np.ndarray:
+    """Greedily merge touching segments whose union is nearly convex.
+
+    ``points: [N, 3]``, ``ids: [N]``, ``pairs: [M, 2]`` neighbour pairs. The convexity of two
+    segments is ``(vol(hull a) + vol(hull b)) / vol(hull(a u b))`` over their points: about 1 for
+    two pieces of one box, small for a seat and a back. The most convex touching pair is merged
+    while its convexity is ``>= min_convexity``; segments on opposite sides of a crease wall
+    (``separated``, see :func:`merge_smooth_neighbours`) are never merged.
+    Returns contiguous ``[N] int32``.
+    """
+    ids = relabel_contiguous(ids)
+    cache: dict[tuple, float] = {}
+    while True:
+        k = int(ids.max()) + 1
+        a, b = ids[pairs[:, 0]], ids[pairs[:, 1]]
+        cross = a != b
+        if k < 2 or not cross.any():
+            return ids
+        touching = np.unique(np.stack([np.minimum(a, b), np.maximum(a, b)], 1)[cross], axis=0)
+        side = _majority_sides(ids, separated, k) if separated is not None else None
+        groups = [points[ids == i] for i in range(k)]
+        keys = [tuple(np.flatnonzero(ids == i)[:3]) + (len(g),) for i, g in enumerate(groups)]
+        best, best_pair = -1.0, None
+        for lo, hi in touching:
+            if side is not None and np.any(side[lo] * side[hi] < 0):
+                continue
+            key = (keys[lo], keys[hi])
+            if key not in cache:
+                joint = hull_volume(np.concatenate([groups[lo], groups[hi]]))
+                parts = hull_volume(groups[lo]) + hull_volume(groups[hi])
+                cache[key] = parts / joint if joint > 0 else 0.0
+            if cache[key] > best:
+                best, best_pair = cache[key], (lo, hi)
+        if best_pair is None or best < min_convexity:
+            return ids
+        ids = relabel_contiguous(np.where(ids == best_pair[1], best_pair[0], ids))
+
+
 def segment_coacd(
     obj_or_mesh: Any, points: np.ndarray, config: CoacdConfig | None = None
 ) -> np.ndarray:
@@ -553,9 +617,7 @@ def segment_coacd(
         return np.zeros(len(pts), np.int32)
     min_points = max(1, int(np.ceil(config.min_part_fraction * len(pts))))
     ids = relabel_contiguous(
-        assign_points(
-            pts, hulls, min_points=min_points, nearest_boundary=config.nearest_boundary
-        )
+        assign_points(pts, hulls, min_points=min_points, nearest_boundary=config.nearest_boundary)
     )
     scale = float(np.linalg.norm(np.ptp(pts, axis=0)))
     eps = 1e-4 * scale
@@ -580,6 +642,10 @@ def segment_coacd(
                 concave,
                 max_concave_fraction=config.max_concave_fraction,
                 separated=separated,
+            )
+        if config.min_convexity is not None:
+            ids = merge_convex_neighbours(
+                pts, ids, pairs, min_convexity=config.min_convexity, separated=separated
             )
     return ids
 
@@ -631,7 +697,9 @@ def segment(
 # Evaluation against the ground truth
 
 #: The settings measured in the issue (union + light CoACD, no crease split, no merge): "before".
-BASELINE_CONFIG = CoacdConfig(split_creases=False, max_concave_fraction=None)
+BASELINE_CONFIG = CoacdConfig(
+    split_creases=False, max_concave_fraction=None, min_convexity=None, nearest_boundary=False
+)
 
 
 def evaluate_segmentation(
