@@ -93,3 +93,20 @@ def test_two_worker_processes_give_the_same_bytes(built, tmp_path):
         "chairs", 5, 0, "gt", BUDGETS, cache_dir=tmp_path, workers=2, progress=False, shard_size=2
     )
     assert _shard_bytes(other) == _shard_bytes(path)
+
+
+def test_coacd_dataset_one_table(tmp_path):
+    path = datasets.build_dataset(
+        "tables", 1, 0, "coacd", BUDGETS, cache_dir=tmp_path, workers=1, progress=False
+    )
+    params = json.loads((path / "params.json").read_text())
+    assert (
+        params["coacd"]["table"]["threshold"] == datasets.segment_lib.config_for("table").threshold
+    )
+    b = datasets.load_dataset(path)
+    extras = datasets.load_dataset_extras(path)
+    k = int(b.num_parts[0])
+    assert k == extras["cloud_seg_ids"][0].max() + 1
+    assert b.part_mask[0].sum() == k
+    # Every slot's ground-truth id is recorded even when a segment straddles true parts.
+    assert np.all(extras["part_gt_ids"][0][b.part_mask[0]] >= 0)

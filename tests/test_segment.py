@@ -110,3 +110,21 @@ def test_bad_meshes():
         segment.union_mesh([box, bad])
     with pytest.raises(ValueError, match="empty"):
         segment.union_mesh([trimesh.Trimesh()])
+
+
+def test_config_for_classes():
+    assert segment.config_for("mug").split_creases is False
+    assert segment.config_for("chair") == segment.CLASS_CONFIGS["chair"]
+    assert segment.config_for(None) == segment.CoacdConfig()
+    assert segment.config_for("sofa") == segment.CoacdConfig()
+
+
+def test_evaluate_segmentation_one_table():
+    res = segment.evaluate_segmentation(["table"], 1, 0, num_points=512)
+    assert set(res) == {"baseline", "tuned"}
+    for name in res:
+        r = res[name]["table"]
+        assert -1.0 <= r["ari_min"] <= r["ari_mean"] <= 1.0
+        assert r["parts_gt"] >= 2 and r["parts_pred"] >= 1 and r["seconds_per_object"] > 0
+    table = segment.segmentation_table(res)
+    assert table.count("\n") == 4 and "| tuned | table |" in table
