@@ -172,6 +172,11 @@ def _build_shard(job: tuple) -> tuple[int, int]:
     return shard, stop - start
 
 
+def _worker_init() -> None:
+    # One process per core: keep CoACD's (OpenMP) threads from oversubscribing the cores.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
 def _sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
@@ -242,7 +247,7 @@ def build_dataset(
                     bar.update(n)
         else:
             ctx = multiprocessing.get_context("spawn")
-            with ctx.Pool(min(workers, len(jobs))) as pool:
+            with ctx.Pool(min(workers, len(jobs)), initializer=_worker_init) as pool:
                 for _, n in pool.imap_unordered(_build_shard, jobs):
                     if bar is not None:
                         bar.update(n)
