@@ -48,10 +48,11 @@ PRESETS = {"smoke": SMOKE, "default": DEFAULT}
 
 def machine_line() -> str:
     """Platform, CPU count and load average of the machine the numbers were taken on."""
-    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",) * 3
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    shared = " (shared: other jobs were running, timings inflated)" if load > os.cpu_count() else ""
     return (
         f"{platform.platform()}; {platform.processor() or platform.machine()}; "
-        f"nproc {os.cpu_count()}; load average at start {load[0]:.2f} (1 min)"
+        f"nproc {os.cpu_count()}; load average at start {load:.2f} (1 min){shared}"
     )
 
 
