@@ -469,7 +469,8 @@ def plot_curves(results: list[dict], path: str) -> None:
                 continue
             steps = [c["step"] for c in r["curves"]]
             for i, metric in enumerate(("cd", "emd", "l2")):
-                axes[i, j].plot(steps, [c[metric] for c in r["curves"]], label=r["config"], lw=1.2)
+                values = [max(c[metric], 1e-8) for c in r["curves"]]  # log axis: clip zeros
+                axes[i, j].plot(steps, values, label=r["config"], lw=1.2)
         for i, metric in enumerate(("CD", "EMD", "l2")):
             ax = axes[i, j]
             ax.set_yscale("log")

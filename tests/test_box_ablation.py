@@ -1,0 +1,67 @@
+"""End-to-end smoke test of experiments.box_ablation and checks of the box protocol."""
+
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from experiments import box_ablation
+from repair_jax import box
+from repair_jax.geometry import apply_pose, box_symmetries, quat_multiply
+
+
+def test_smoke_preset_writes_results_and_figures(tmp_path):
+    out = str(tmp_path / "box")
+    report = box_ablation.main(
+        ["--preset", "smoke", "--configs", "translation_rotation", "--out", out, "--no-progress"]
+    )
+    for name in ("results.json", "results.md", "curves.png", "reconstructions.png"):
+        assert os.path.getsize(os.path.join(out, name)) > 0, name
+    with open(os.path.join(out, "results.json")) as f:
+        data = json.load(f)
+    assert data["complete"] and len(data["runs"]) == 1
+    s = data["runs"][0]["summary"]
+    assert set(s) >= {"cd_input", "cd_recon", "emd", "l2", "rot_err_deg_median", "trans_err"}
+    assert s["cd_input"] > 0.05 and np.isfinite(s["cd_recon"])
+    assert data["runs"][0]["curves"], "no training curve points"
+    md = open(os.path.join(out, "results.md")).read()
+    assert "0.1624" in md and "translation_rotation" in md and data["machine"] in md
+    assert report["runs"][0]["summary"] == s
+
+
+def test_manipulated_input_matches_pose_and_translate_then_rotate_order():
+    ref = box.box_reference_cloud(64, seed=0)
+    key = jax.random.PRNGKey(0)
+    t, q = box.sample_poses(key, "translation_rotation", (5,))
+    t0, _ = box.sample_poses(key, "translation", (5,))  # same key -> same raw translation
+    from repair_jax.geometry import rotate_points
+
+    direct = rotate_points(jnp.asarray(ref)[None] + t0[:, None, :], q)
+    np.testing.assert_allclose(apply_pose(jnp.asarray(ref), t, q), direct, atol=1e-5)
+    assert float(jnp.abs(t0).max()) <= 0.5
+    tn, qn = box.sample_poses(key, "none", (3,))
+    np.testing.assert_array_equal(tn, 0.0)
+    np.testing.assert_array_equal(qn, jnp.tile(jnp.array([1.0, 0, 0, 0]), (3, 1)))
+
+
+def test_metrics_are_zero_for_the_true_pose_and_symmetric_poses():
+    ref = box.box_reference_cloud(256, seed=0)
+    t, q, _ = box.make_eval_set(ref, "translation_rotation", 4, 256, seed=0)
+    t, q = np.asarray(t), np.asarray(q)
+    per = box.evaluate_poses(ref, t, q, t, q, emd_examples=2)
+    assert np.all(per["cd_input"] > 0)
+    np.testing.assert_allclose(per["cd_recon"], 0.0, atol=1e-8)
+    np.testing.assert_allclose(per["rot_err_deg"], 0.0, atol=0.1)
+    # A box symmetry (half-turn about the long axis) is not counted as a rotation error.
+    q_sym = np.asarray(quat_multiply(jnp.asarray(q), box_symmetries()[3]))
+    per_sym = box.evaluate_poses(ref, t, q, t, q_sym, emd_examples=0)
+    np.testing.assert_allclose(per_sym["rot_err_deg"], 0.0, atol=0.1)
+    assert np.all(per_sym["cd_recon"] < 0.01)  # the sampled box is only nearly symmetric
+
+
+def test_bad_config_raises():
+    with pytest.raises(ValueError, match="config must be one of"):
+        box.sample_poses(jax.random.PRNGKey(0), "shear", (2,))
