@@ -95,6 +95,8 @@ class CoacdConfig:
         one it is deepest in (see :func:`assign_points`).
       min_convexity: finally merge touching segments whose union is nearly convex
         (:func:`merge_convex_neighbours`); ``None``: off.
+      ignore_hidden: leave points that are not on the union's surface (sampled on a part's
+        hidden faces) out of the neighbour graph that drives the merges.
       wall_margin: a crease wall acts on points whose projection falls in its rectangle grown by
         this many point spacings (negative: shrunk, so a wall does not cut the part it ends at).
       crease_angle_deg: a fold counts as a crease when the normals differ by more than this.
@@ -116,6 +118,7 @@ class CoacdConfig:
     split_components: bool = False
     wall_margin: float = -0.5
     nearest_boundary: bool = True
+    ignore_hidden: bool = True
     min_convexity: float | None = 0.9
     neighbours: int = 8
 
@@ -124,8 +127,9 @@ class CoacdConfig:
 CLASS_CONFIGS: dict[str, CoacdConfig] = {
     # A mug's body is one hollow part that CoACD cuts into many hulls and whose curved walls
     # have no flat crease walls: no plane split, and pieces merge up to a larger crease fraction
-    # (the inside of the bottom meets the wall at a concave fold, the outside at a convex one).
-    "mug": CoacdConfig(split_creases=False, max_concave_fraction=0.3),
+    # (the inside of the bottom meets the wall at a concave fold, the outside at a convex one);
+    # no convex-union merge (the hull of the handle's points overlaps the body's).
+    "mug": CoacdConfig(split_creases=False, max_concave_fraction=0.3, min_convexity=None),
     # Furniture: finer hulls (threshold 0.05) give the crease split and the merges more room.
     "chair": CoacdConfig(threshold=0.05, min_convexity=0.8),
     "table": CoacdConfig(threshold=0.05, min_convexity=0.8),
@@ -391,19 +395,34 @@ def split_by_planes(ids: np.ndarray, sides: np.ndarray, *, min_points: int) -> n
     return relabel_contiguous(ids)
 
 
-def point_normals(
-    mesh: trimesh.Trimesh, points: np.ndarray, *, samples: int = 20000, seed: int = 0
-) -> np.ndarray:
-    """Outward normal of ``mesh`` near each of ``points: [N, 3]``. ``[N, 3]`` float64.
+def surface_distance_and_normals(
+    mesh: trimesh.Trimesh,
+    points: np.ndarray,
+    *,
+    samples: int = 20000,
+    candidates: int = 4,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of ``points: [N, 3]`` to the surface of ``mesh`` and the normal there.
 
-    The normal of the face under the nearest of ``samples`` dense surface samples (exact away
-    from edges; needs no spatial index beyond scipy's k-d tree).
+    The candidate faces of a point are those under its ``candidates`` nearest of ``samples``
+    dense surface samples; the exact point-triangle distance to each is taken (no spatial index
+    beyond scipy's k-d tree). Returns ``distance: [N]`` and the outward normal of the nearest
+    face ``[N, 3]``. A point sampled on a part's hidden face (a leg's top inside the seat, the
+    part of a handle inside a mug's wall) is off the union's surface: its distance is > 0.
     """
     from scipy.spatial import cKDTree
 
+    pts = np.asarray(points, np.float64)
     dense, face = trimesh.sample.sample_surface(mesh, samples, seed=seed)
-    _, nearest = cKDTree(dense).query(points)
-    return np.asarray(mesh.face_normals[face[nearest]], np.float64)
+    k = min(candidates, samples)
+    _, nearest = cKDTree(dense).query(pts, k=k)
+    cand = face[nearest.reshape(len(pts), k)]  # [N, k]
+    rep = np.repeat(pts, k, axis=0)
+    closest = trimesh.triangles.closest_point(mesh.triangles[cand.reshape(-1)], rep)
+    dist = np.linalg.norm(closest - rep, axis=1).reshape(len(pts), k)
+    best = cand[np.arange(len(pts)), np.argmin(dist, axis=1)]
+    return dist.min(axis=1), np.asarray(mesh.face_normals[best], np.float64)
 
 
 def neighbour_pairs(points: np.ndarray, k: int, max_dist: float) -> np.ndarray:
@@ -604,10 +623,13 @@ def segment_coacd(
 ) -> np.ndarray:
     """CoACD segmentation of ``points: [N, 3]`` sampled on ``obj_or_mesh``. ``[N] int32``.
 
-    Steps: union of the parts; CoACD hulls; each point to its hull; hulls cut along crease
-    planes (:func:`crease_planes`, when ``config.split_creases``); small pieces merged into
-    neighbours; touching pieces without a concave crease between them merged
-    (:func:`merge_smooth_neighbours`, when ``config.max_concave_fraction`` is set).
+    Steps: union of the parts; CoACD hulls; each point to the hull whose boundary is nearest;
+    hulls cut along crease walls (:func:`crease_planes`, when ``config.split_creases``); a
+    neighbour graph over the points on the union's surface (hidden points left out); small
+    pieces merged into neighbours; touching pieces without a concave crease between them merged
+    (:func:`merge_smooth_neighbours`, when ``config.max_concave_fraction`` is set); touching
+    pieces whose union is nearly convex merged (:func:`merge_convex_neighbours`). Pieces on
+    opposite sides of a crease wall are never merged.
     """
     config = config_for(getattr(obj_or_mesh, "label", None)) if config is None else config
     pts = np.asarray(points, np.float64)
@@ -629,11 +651,15 @@ def segment_coacd(
         ids = split_by_planes(ids, separated, min_points=min_points)
     if config.max_concave_fraction is not None or config.split_creases:
         pairs = neighbour_pairs(pts, config.neighbours, 4.0 * spacing)
+        dist, normals = surface_distance_and_normals(mesh, pts)
+        if config.ignore_hidden:
+            # Points on hidden faces sit inside the other part: they would join the two parts
+            # smoothly. They keep the label of their hull but take no part in the merges.
+            visible = dist <= eps
+            pairs = pairs[visible[pairs[:, 0]] & visible[pairs[:, 1]]]
         ids = merge_small_segments(ids, pairs, min_points)
         if config.max_concave_fraction is not None:
-            concave = concave_pairs(
-                pts, point_normals(mesh, pts), pairs, min_angle_deg=config.crease_angle_deg
-            )
+            concave = concave_pairs(pts, normals, pairs, min_angle_deg=config.crease_angle_deg)
             if config.split_components:
                 ids = split_concave_components(ids, pairs, concave, min_points=min_points)
             ids = merge_smooth_neighbours(
