@@ -6,11 +6,12 @@
 * ``"gt"``: the ground-truth ids that came with the sampled points (relabelled contiguous).
 * ``"coacd"``: approximate convex decomposition. The parts are first fused into one watertight
   mesh with a boolean union (manifold engine), CoACD cuts it into convex hulls with light search
-  settings (:class:`CoacdConfig`), every point goes to the hull it lies in (or nearest to), hulls
-  holding few points are merged into their neighbours. CoACD's convex pieces need not end where
-  parts meet, so the pieces are then cut along crease planes (where one part's flat wall meets
-  another part at a concave fold) and touching pieces that meet without a concave crease are
-  merged again (see :func:`segment_coacd`).
+  settings (:class:`CoacdConfig`, per class: :func:`config_for`), every point goes to the hull
+  whose boundary is nearest, hulls holding few points are merged into their neighbours.
+  CoACD's convex pieces need not end where parts meet, so the pieces are then cut along crease
+  walls (where one part's flat wall meets another part at a concave fold) and touching pieces
+  that meet without a concave crease, or whose union is nearly convex, are merged again (see
+  :func:`segment_coacd`).
 
 Also :func:`adjusted_rand_index`, the agreement measure used to score a segmentation against
 the ground truth (numpy, no scikit-learn).

@@ -128,3 +128,14 @@ def test_evaluate_segmentation_one_table():
         assert r["parts_gt"] >= 2 and r["parts_pred"] >= 1 and r["seconds_per_object"] > 0
     table = segment.segmentation_table(res)
     assert table.count("\n") == 4 and "| tuned | table |" in table
+
+
+def test_split_concave_components():
+    ids = np.zeros(4, int)
+    pairs = np.array([[0, 1], [1, 2], [2, 3]])
+    concave = np.array([False, True, False])
+    out = segment.split_concave_components(ids, pairs, concave, min_points=2)
+    np.testing.assert_array_equal(out, [0, 0, 1, 1])
+    # Pieces smaller than min_points stay with their segment.
+    out = segment.split_concave_components(ids, pairs, concave, min_points=3)
+    np.testing.assert_array_equal(out, [0, 0, 0, 0])
