@@ -10,6 +10,7 @@ lives in :mod:`repair_jax.classify` (presets: :func:`repair_jax.classify.make_pr
 from __future__ import annotations
 
 import argparse
+import json
 
 from repair_jax import classify
 
@@ -18,9 +19,20 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
     parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument(
+        "--rewrite",
+        default=None,
+        help="only re-render results.md and the PNG from this results.json (no new run)",
+    )
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
     parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
     args = parser.parse_args(argv)
+    if args.rewrite:
+        with open(args.rewrite) as f:
+            report = json.load(f)
+        paths = classify.write_report(report, args.out)
+        print("wrote", ", ".join(paths.values()))
+        return report
     preset = classify.make_preset(args.preset)
     if args.workers is not None:
         preset = classify.dataclasses.replace(preset, workers=args.workers)

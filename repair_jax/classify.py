@@ -1197,41 +1197,89 @@ def _fmt(values: Sequence[float] | None) -> str:
 
 
 def results_markdown(report: dict) -> str:
-    """The Markdown tables of a report (accuracy in %, mean ± std over seeds)."""
+    """The Markdown report: setup, one table per (segmentation, test set) with rows = node
+    descriptors and columns = methods (accuracy in %, mean ± std over seeds), and the gap between
+    the global SVM and the best graph-based method."""
     acc = report["accuracy"]
-    sets = ["id", "ood"] + (["ood_large"] if report["sizes"].get("ood_large") else [])
+    pre = report["preset"]
+    sizes = report["sizes"]
+    sets = ["id", "ood"] + (["ood_large"] if sizes.get("ood_large") else [])
     set_titles = {
         "id": "in-distribution test",
-        "ood": f"OOD ({report['sizes']['ood']} objects, the seed's set)",
-        "ood_large": f"OOD large ({report['sizes'].get('ood_large', 0)} objects, gt only)",
+        "ood": f"OOD ({sizes['ood']} objects, the seed's set)",
+        "ood_large": f"OOD large ({sizes.get('ood_large', 0)} objects, gt only)",
     }
+    t = report["timings_s"]
+    timing = ", ".join(f"{k} {v:.0f}" for k, v in t.items() if isinstance(v, (int, float)))
+    prep = pre["prepare"]
     lines = [
-        f"# Out-of-distribution part-graph classification (preset `{report['preset']['name']}`)",
+        f"# Out-of-distribution part-graph classification (preset `{pre['name']}`)",
         "",
-        f"Seeds {report['seeds']}; train {report['sizes']['train']} objects, ID pool "
-        f"{report['sizes']['id']}; accuracy in %, mean ± std over seeds. Run time "
-        f"{report['timings_s']['total_s']:.0f} s ({report['timings_s']}).",
+        f"Seeds {report['seeds']} (each: its own stratified train/test split of the ID pool, CV "
+        f"folds and network initialisation). Train {sizes['train']} objects "
+        f"({pre['train_per_class']} per class) out of an ID pool of {sizes['id']}; ID test = the "
+        f"rest of the pool. OOD: {sizes['ood']} objects with 1-6 redundant legs (chairs, tables) "
+        f"or handles (mugs); OOD large: {sizes.get('ood_large', 0)} such objects, `gt` "
+        f"segmentation only. FoldingNet trained once on the gt parts and whole clouds of "
+        f"{sizes['folding']} further objects. {prep['num_points']} points per object, ESF "
+        f"{prep['esf_samples']} triplets, {prep['part_points']} points per FoldingNet/PointNet "
+        f"part cloud, contact tolerance {prep['contact_factor']}x median point spacing.",
         "",
-        "Seed (section 5.5.2, FoldingNet descriptor, OOD): global SVM 84%, graph kernels 96-98%.",
+        f"SVMs: `SVC(kernel='precomputed')`, C in {pre['Cs']} and the kernel's gamma chosen by "
+        f"{pre['cv_splits']}-fold stratified CV on the training objects only. GraphHopper and "
+        f"shortest path: gaussian node kernel, gamma = f / median squared distance of the ID "
+        f"pool's node descriptors, f in {pre['gamma_factors']}, cosine-normalised. WWL: 3 "
+        f"iterations, exact EMD, exp(-f D / median D), f in {pre['wwl_gamma_factors']}. Global: "
+        f"RBF on the whole-cloud descriptor, f in {pre['rbf_gamma_factors']}. Graph network: "
+        f"descriptors (z-scored on the training nodes) -> MLP -> {pre['gnn']['layers']} "
+        f"GraphConv -> masked max -> class head; row `pointnet` is the same network with a "
+        f"PointNet per part on the raw part points instead of a descriptor.",
+        "",
+        f"Measured run time (s): {timing}.",
+        "",
+        "Seed (section 5.5.2, OOD, FoldingNet descriptor): global SVM 84%, graph-based 96-98%; "
+        "with VFH, GraphHopper and shortest path beat WWL.",
+        "",
+        "Accuracy in %, mean ± std over seeds.",
         "",
     ]
-    methods = METHODS
-    for seg in [s for s in acc if s != "global"]:
+    segs = [s for s in acc if s != "global"]
+    for seg in segs:
         for set_name in sets:
             if not any(
-                set_name in acc[seg].get(d, {}).get(m, {}) for d in acc[seg] for m in methods
+                set_name in acc[seg].get(d, {}).get(m, {}) for d in acc[seg] for m in METHODS
             ):
                 continue
             lines += [f"## Segmentation `{seg}`, {set_titles[set_name]}", ""]
-            lines.append("| descriptor | " + " | ".join(methods) + " |")
-            lines.append("|---" * (len(methods) + 1) + "|")
+            lines.append("| descriptor | " + " | ".join(METHODS) + " |")
+            lines.append("|---" * (len(METHODS) + 1) + "|")
             for desc in (*DESCRIPTORS, "pointnet"):
                 cells = []
-                for m in methods:
+                for m in METHODS:
                     src = acc.get("global", {}) if m == "global_svm" else acc.get(seg, {})
                     cells.append(_fmt(src.get(desc, {}).get(m, {}).get(set_name)))
                 lines.append(f"| {desc} | " + " | ".join(cells) + " |")
             lines.append("")
+    lines += [
+        "## Gap: best graph-based method minus global SVM (percentage points)",
+        "",
+        "| segmentation | test set | descriptor | global SVM | best graph method | gap |",
+        "|---|---|---|---|---|---|",
+    ]
+    for seg in segs:
+        for set_name in sets:
+            for desc in DESCRIPTORS:
+                glob = acc.get("global", {}).get(desc, {}).get("global_svm", {}).get(set_name)
+                if not glob or set_name not in acc[seg].get(desc, {}).get("graphhopper", {}):
+                    continue
+                best = best_graph_method(report, seg, desc, set_name)
+                b = acc[seg][desc][best][set_name]
+                gap = 100 * (np.mean(b) - np.mean(glob))
+                lines.append(
+                    f"| {seg} | {set_name} | {desc} | {_fmt(glob)} | {best} {_fmt(b)} | "
+                    f"{gap:+.1f} |"
+                )
+    lines.append("")
     return "\n".join(lines)
 
 
