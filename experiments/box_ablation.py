@@ -71,8 +71,10 @@ SMOKE = Preset(
 )
 
 DEFAULT = Preset(
-    # The whole ablation (4 configs x 2 losses x 2 variants = 16 runs) on a 2-core CPU (Xeon,
-    # see docs/box_ablation/results.md for the measured time): under 30 minutes.
+    # The whole ablation (4 configs x 2 losses x 2 variants = 16 runs) on a 2-core CPU (Xeon).
+    # Target: under 30 minutes. NOT yet verified end to end: a chamfer step (32 x 256) took
+    # 115 ms at load ~3 (600 steps: ~1.2-2 min per run); on the shared machine at load ~11 a run
+    # took ~6 min, and only 4 of 16 runs finished (docs/box_ablation/results.md).
     chamfer=box.RunSettings(iterations=600, batch_size=32, model_points=256),
     emd=box.RunSettings(iterations=600, batch_size=16, model_points=128, sinkhorn_iters=30),
     variants=("improved", "faithful"),

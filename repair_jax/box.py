@@ -580,5 +580,45 @@ def results_markdown(report: dict) -> str:
             f"| {p['config']} | {p['rotation']} | {p['translation']} | {p['convention']} | "
             f"{p['value']:.4f} | {p['value'] / seeds[p['config']]:.2f} |"
         )
+    lines += ["", *protocol_explanation(report["protocol_check"])]
     lines += ["", "![curves](curves.png)", "", "![reconstructions](reconstructions.png)", ""]
     return "\n".join(lines)
+
+
+def protocol_explanation(rows: list[dict]) -> list[str]:
+    """Markdown lines interpreting :func:`cd_input_conventions` against the seed's CD input."""
+    seeds = {k: v["cd_input"] for k, v in SEED_TABLE_6_7.items()}
+    out = ["**Which convention explains the gap?**", ""]
+    for config in ("translation", "rotation", "translation_rotation"):
+        cand = [r for r in rows if r["config"] == config]
+        best = min(cand, key=lambda r: abs(np.log(r["value"] / seeds[config])))
+        out.append(
+            f"- {config}: closest is {best['convention']} (rotation {best['rotation']}, "
+            f"translation {best['translation']}): {best['value']:.4f} vs seed {seeds[config]:.4f}."
+        )
+
+    def ours(config, conv="squared, sum of directional means (ours)"):
+        for r in rows:
+            ok_rot = r["rotation"] in ("haar", "-")
+            ok_tr = r["translation"] in ("U[-0.5,0.5]", "-")
+            if r["config"] == config and r["convention"] == conv and ok_rot and ok_tr:
+                return r["value"]
+        return float("nan")
+
+    t, r, b = ours("translation"), ours("rotation"), ours("translation_rotation")
+    st, sr, sb = seeds["translation"], seeds["rotation"], seeds["translation_rotation"]
+    out += [
+        "",
+        f"Ratios between configurations do not depend on a constant factor (sum vs average of "
+        f"the two directions, or any other rescaling): seed rotation/translation "
+        f"{sr / st:.2f} and both/translation {sb / st:.2f}; ours {r / t:.2f} and {b / t:.2f}. "
+        f"So no reduction convention alone reconciles all three values; the per-config "
+        f"closest matches above need different conventions or rotation/translation "
+        f"distributions for different rows. Our protocol follows the issue text (uniform SO(3) "
+        f"rotations, U[-0.5, 0.5] translations, squared CD with the two directional means "
+        f"summed; this check uses its own random draws, so it differs from the table by sampling "
+        f"noise). The seed does not "
+        f"state its convention, so the comparable figure is the ratio CD recon / CD input, "
+        f"each measured in one convention.",
+    ]
+    return out

@@ -22,7 +22,7 @@ from repair_jax.train import (
     read_metrics,
 )
 
-STEPS = 8
+STEPS = 6
 
 
 @pytest.fixture(scope="module")
@@ -84,14 +84,14 @@ def test_loss_falls_on_a_smoke_run():
 
 def test_resume_after_kill_equals_uninterrupted_run(setup, tmp_path):
     straight, _ = _fit(setup, str(tmp_path / "a"), STEPS)
-    # "Kill" after 3 steps (checkpoint at step 2), then run again to the end.
-    killed, _ = _fit(setup, str(tmp_path / "b"), STEPS, stop_after=3)
-    assert int(killed.step) == 3
+    # "Kill" after 4 steps (checkpoint at step 3), then run again to the end.
+    killed, _ = _fit(setup, str(tmp_path / "b"), STEPS, stop_after=4)
+    assert int(killed.step) == 4
     resumed, hist = _fit(setup, str(tmp_path / "b"), STEPS)
     assert int(resumed.step) == STEPS
     for a, b in zip(jax.tree.leaves(straight.params), jax.tree.leaves(resumed.params), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    # The history survives the resume: every step logged once (re-logged step 3 deduplicated).
+    # The history survives the resume: every step logged once (re-logged step 4 deduplicated).
     steps = [h["step"] for h in hist if h["kind"] == "train"]
     assert steps == list(range(1, STEPS + 1))
     a_hist = read_metrics(str(tmp_path / "a"))
@@ -101,7 +101,7 @@ def test_resume_after_kill_equals_uninterrupted_run(setup, tmp_path):
 def test_resume_differs_from_fresh_start(setup, tmp_path):
     # Guard against a resume test that passes because nothing was restored: a fresh state
     # trained from step 2 (rather than restored) would give different params.
-    s_full, _ = _fit(setup, str(tmp_path / "a"), 4)
+    s_full, _ = _fit(setup, str(tmp_path / "a"), 4)  # checkpoint at 3, final 4
     _, _, _, train_step, batch_fn = setup
     state = _fresh(setup)
     for k in range(2):
@@ -115,14 +115,14 @@ def test_resume_differs_from_fresh_start(setup, tmp_path):
 
 def test_corrupt_checkpoint_gives_clear_error(setup, tmp_path):
     workdir = str(tmp_path / "w")
-    _fit(setup, workdir, 2)
-    ckpt = os.path.join(workdir, "checkpoints", "2")
+    _fit(setup, workdir, 3)
+    ckpt = os.path.join(workdir, "checkpoints", "3")
     assert os.path.isdir(ckpt)
     for root, _, files in os.walk(ckpt):
         for name in files:
             with open(os.path.join(root, name), "wb") as f:
                 f.write(b"garbage")
-    with pytest.raises(CheckpointError, match="checkpoints/2"):
+    with pytest.raises(CheckpointError, match="checkpoints/3"):
         _fit(setup, workdir, 4)
 
 
