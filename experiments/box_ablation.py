@@ -71,12 +71,12 @@ SMOKE = Preset(
 )
 
 DEFAULT = Preset(
-    # The whole ablation (4 configs x 2 losses x 2 variants = 16 runs) on a 2-core CPU (Xeon).
-    # Target: under 30 minutes. NOT yet verified end to end: a chamfer step (32 x 256) took
-    # 115 ms at load ~3 (600 steps: ~1.2-2 min per run); on the shared machine at load ~11 a run
-    # took ~6 min, and only 4 of 16 runs finished (docs/box_ablation/results.md).
-    chamfer=box.RunSettings(iterations=600, batch_size=32, model_points=256),
-    emd=box.RunSettings(iterations=600, batch_size=16, model_points=128, sinkhorn_iters=30),
+    # The whole ablation (4 configs x 2 losses x 2 rows = 16 runs) on a 2-core CPU (Xeon).
+    # Runtime: see docs/box_ablation/results.md (measured on a shared, loaded machine).
+    chamfer=box.RunSettings(iterations=300, batch_size=32, model_points=128, emd_eval_examples=32),
+    emd=box.RunSettings(
+        iterations=300, batch_size=16, model_points=128, sinkhorn_iters=30, emd_eval_examples=32
+    ),
     variants=("improved", "faithful"),
 )
 
@@ -132,6 +132,14 @@ def main(argv=None) -> dict:
 
     args = parse_args(argv)
     preset = PRESETS[args.preset]
+    # The runs of one loss and row share their train/eval programs (the configuration only
+    # changes the data), so a persistent compilation cache skips their recompiles.
+    import jax
+
+    jax.config.update(
+        "jax_compilation_cache_dir", os.path.abspath(os.path.join(args.out, "jax_cache"))
+    )
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     losses = (
         preset.losses
         if args.loss is None

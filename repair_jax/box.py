@@ -128,20 +128,104 @@ def make_eval_set(reference: np.ndarray, config: str, count: int, model_points: 
     return _eval_set(key, config, count, model_points, reference.shape[0])
 
 
+def hypothesis_distances(dist, t, q, points, mask, reference, reference_mask) -> jax.Array:
+    """Distance of each pose hypothesis' reconstruction to the input.
+
+    Args:
+      dist: batched cloud distance ``fn(x, y, x_mask, y_mask) -> [...]``.
+      t, q: ``[..., K, 3]``, ``[..., K, 4]`` hypotheses.
+      points, mask: ``[..., N, 3]``, ``[..., N]`` the input.
+      reference, reference_mask: ``[..., M, 3]``, ``[..., M]`` the cloud the poses move.
+
+    Returns:
+      ``[..., K]``: ``dist(apply_pose(reference, t_k, q_k), points)``.
+    """
+    recon = apply_pose(reference[..., None, :, :], t, q)  # [..., K, M, 3]
+    lead = recon.shape[:-2]
+    pts = jnp.broadcast_to(points[..., None, :, :], (*lead, *points.shape[-2:]))
+    pm = jnp.broadcast_to(mask[..., None, :], (*lead, mask.shape[-1]))
+    rm = jnp.broadcast_to(reference_mask[..., None, :], (*lead, reference_mask.shape[-1]))
+    return dist(recon, pts, rm, pm)
+
+
+def select_hypothesis(t, q, d) -> tuple[jax.Array, jax.Array]:
+    """The hypothesis with the smallest ``d`` per example: ``[..., K, 3], [..., K, 4], [..., K]``
+    -> ``(t [..., 3], q [..., 4])``."""
+    k = jnp.argmin(d, axis=-1)[..., None, None]
+    return (
+        jnp.take_along_axis(t, k, axis=-2)[..., 0, :],
+        jnp.take_along_axis(q, k, axis=-2)[..., 0, :],
+    )
+
+
+def multi_hypothesis_loss(name: str, mean_weight: float = 0.05, **kwargs):
+    """Winner-takes-all reconstruction loss for a ``hypotheses = K > 1`` pose model.
+
+    Per example ``min_k D_k + mean_weight * mean_k D_k`` with ``D_k`` the distance (named as in
+    :func:`repair_jax.train.distance_fn`) between the reference posed by hypothesis ``k`` and the
+    input; the small mean term keeps the losing hypotheses trained. Metrics: ``l2`` of the
+    winning hypothesis (centroid distance, as :func:`repair_jax.train.pose_loss`).
+    Returns ``loss_fn(model, params, batch, rng) -> (loss, metrics)`` for ``make_train_step``.
+    """
+    from repair_jax.models import masked_centroid
+    from repair_jax.train import distance_fn
+
+    if mean_weight < 0:
+        raise ValueError(f"mean_weight must be >= 0, got {mean_weight}")
+    dist = distance_fn(name, **kwargs)
+
+    def loss_fn(model, params, batch: PoseBatch, rng):
+        del rng
+        t, q = predict_pose(model, params, batch)  # [B, K, 3], [B, K, 4]
+        d = hypothesis_distances(
+            dist, t, q, batch.points, batch.mask, batch.reference, batch.reference_mask
+        )
+        per = jnp.min(d, axis=-1) + mean_weight * jnp.mean(d, axis=-1)
+        valid = batch.valid.astype(per.dtype)
+        count = jnp.maximum(jnp.sum(valid), 1.0)
+        tw, qw = select_hypothesis(t, q, jax.lax.stop_gradient(d))
+        recon = apply_pose(batch.reference, tw, qw)
+        c_recon = masked_centroid(recon, batch.reference_mask)
+        c_in = masked_centroid(batch.points, batch.mask)
+        l2 = jnp.sqrt(jnp.sum((c_recon - c_in) ** 2, axis=-1) + 1e-20)
+        return jnp.sum(per * valid) / count, {"l2": jnp.sum(l2 * valid) / count}
+
+    return loss_fn
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _predict_chunk(model, params, ref, t, q, idx):
+    # params are an argument (not a closure constant): one compile per model and chunk shape.
+    sub = ref[idx]
+    pts = apply_pose(sub, t, q)
+    mask = jnp.ones(pts.shape[:-1], bool)
+    batch = PoseBatch(pts, mask, sub, mask, jnp.ones(pts.shape[:1], bool))
+    tp, qp = predict_pose(model, params, batch)
+    if getattr(model, "hypotheses", 1) > 1:
+        full = jnp.broadcast_to(ref, (pts.shape[0], *ref.shape))
+        d = hypothesis_distances(
+            losses.chamfer_distance_batched,
+            tp,
+            qp,
+            pts,
+            mask,
+            full,
+            jnp.ones(full.shape[:-1], bool),
+        )
+        tp, qp = select_hypothesis(tp, qp, d)
+    return tp, qp
+
+
 def predict_eval(model, params, reference, t, q, idx, chunk: int = 64):
-    """Predicted poses for an eval set (model fed the ``idx`` subsets). -> ``(t, q)`` numpy."""
+    """Predicted poses for an eval set (model fed the ``idx`` subsets). -> ``(t, q)`` numpy.
+
+    A multi-hypothesis model (``model.hypotheses > 1``) returns, per example, the hypothesis
+    whose posed *full* reference cloud has the smallest Chamfer distance to the input the model
+    saw: a function of the input (and the fixed reference) only, never of the true pose.
+    """
     ref = jnp.asarray(reference, jnp.float32)
-
-    @jax.jit
-    def pred(t, q, idx):
-        sub = ref[idx]
-        pts = apply_pose(sub, t, q)
-        mask = jnp.ones(pts.shape[:-1], bool)
-        batch = PoseBatch(pts, mask, sub, mask, jnp.ones(pts.shape[:1], bool))
-        return predict_pose(model, params, batch)
-
     outs = [
-        pred(t[i : i + chunk], q[i : i + chunk], idx[i : i + chunk])
+        _predict_chunk(model, params, ref, t[i : i + chunk], q[i : i + chunk], idx[i : i + chunk])
         for i in range(0, len(t), chunk)
     ]
     return (
@@ -224,17 +308,30 @@ class Variant:
       rotation: ``"quat"`` or ``"6d"`` head.
       translation_mode: ``"absolute"`` or ``"centroid"``.
       schedule: ``"constant"`` or ``"warmup_cosine"`` learning rate.
+      hypotheses: pose hypotheses ``K`` (1: one pose). ``K > 1``: trained with
+        :func:`multi_hypothesis_loss`, the best-fitting one picked at inference
+        (:func:`predict_eval`).
+      mean_weight: weight of the mean over hypotheses in :func:`multi_hypothesis_loss`.
     """
 
     name: str
     rotation: str
     translation_mode: str
     schedule: str
+    hypotheses: int = 1
+    mean_weight: float = 0.05
 
 
+# The seed's plain architecture: quaternion head, absolute translation, constant learning rate.
 FAITHFUL = Variant("faithful", "quat", "absolute", "constant")
-IMPROVED = Variant("improved", "6d", "centroid", "warmup_cosine")
-VARIANTS = {v.name: v for v in (FAITHFUL, IMPROVED)}
+# Our row: 6D rotations, translation relative to the input's centroid, warmup+cosine learning
+# rate, and 6 pose hypotheses (initialised at the 6 axis assignments of the box, trained
+# winner-takes-all, the best-fitting one to the input picked at inference). Measured on the
+# rotation configuration (Chamfer, 250 steps, batch 32 x 128 points, seed 0): ratio 15.5% and
+# median rotation error 39 deg with one hypothesis ("improved_single"), 5.6% and 15 deg with 6.
+IMPROVED = Variant("improved", "6d", "centroid", "warmup_cosine", hypotheses=6)
+IMPROVED_SINGLE = Variant("improved_single", "6d", "centroid", "warmup_cosine")
+VARIANTS = {v.name: v for v in (FAITHFUL, IMPROVED, IMPROVED_SINGLE)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -318,6 +415,7 @@ def run_box(
         rotation=variant.rotation,
         translation_mode=variant.translation_mode,
         feature_dim=settings.feature_dim,
+        hypotheses=variant.hypotheses,
     )
     batch_fn = make_batch_fn(reference, config, settings.batch_size, settings.model_points, seed)
     first = batch_fn(0)
@@ -329,7 +427,11 @@ def run_box(
         warmup_steps=max(settings.iterations // 20, 1),
     )
     loss_kw = {"num_iters": settings.sinkhorn_iters} if loss == "emd" else {}
-    train_step = make_train_step(model, pose_loss(loss, **loss_kw), optimizer)
+    if variant.hypotheses > 1:
+        loss_fn = multi_hypothesis_loss(loss, variant.mean_weight, **loss_kw)
+    else:
+        loss_fn = pose_loss(loss, **loss_kw)
+    train_step = make_train_step(model, loss_fn, optimizer)
     run_config = {
         "config": config,
         "loss": loss,

@@ -36,6 +36,19 @@ from repair_jax.geometry import (
 )
 
 _IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # first two columns of the identity matrix
+_H = 0.5**0.5
+# Initial rotations of a multi-hypothesis head, quaternions (w, x, y, z): one representative of
+# each coset of the box's symmetry group (identity and the half-turns) in the 24 rotations of the
+# cube, i.e. the 6 ways to assign the box's axes to the world's: identity, 90 deg about z, x and
+# y, and 120 / 240 deg about (1, 1, 1). The first hypothesis is the identity.
+HYPOTHESIS_ROTATIONS = (
+    (1.0, 0.0, 0.0, 0.0),
+    (_H, 0.0, 0.0, _H),
+    (_H, _H, 0.0, 0.0),
+    (_H, 0.0, _H, 0.0),
+    (0.5, 0.5, 0.5, 0.5),
+    (0.5, -0.5, -0.5, -0.5),
+)
 
 
 def _dense_max_pool_impl(x, kernel, mask):
@@ -182,6 +195,14 @@ class MLP(nn.Module):
         )(x)
 
 
+def _quat_to_6d(q) -> tuple[float, ...]:
+    """The 6D representation (first two matrix columns) of a quaternion, as Python floats."""
+    w, x, y, z = q
+    col0 = (1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y))
+    col1 = (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x))
+    return tuple(float(v) for v in (*col0, *col1))
+
+
 class PointNetPose(nn.Module):
     """PointNet backbone with a translation head and a rotation head.
 
@@ -194,6 +215,11 @@ class PointNetPose(nn.Module):
       translation_mode: ``"absolute"`` (the head outputs ``t``; the seed) or ``"centroid"``
         (``t = centroid(input) - R @ reference_centroid + head``, i.e. the head predicts a
         correction relative to the input's centroid).
+      hypotheses: ``K``, the number of pose hypotheses (1: the seed's single pose). With
+        ``K > 1`` (at most ``len(HYPOTHESIS_ROTATIONS)``) both heads output ``K`` poses; the
+        rotation of hypothesis ``k`` starts at ``HYPOTHESIS_ROTATIONS[k]`` (spread over the
+        box's symmetry cosets, the first the identity), every translation at 0. Train with a
+        min over hypotheses and pick one per example at inference (``repair_jax.box``).
     """
 
     rotation: str = "quat"
@@ -201,6 +227,7 @@ class PointNetPose(nn.Module):
     backbone: Sequence[int] = (64, 64, 64, 128)
     hidden: Sequence[int] = (512, 256)
     translation_mode: str = "absolute"
+    hypotheses: int = 1
 
     def setup(self):
         if self.rotation not in ("quat", "6d"):
@@ -209,9 +236,17 @@ class PointNetPose(nn.Module):
             raise ValueError(
                 f"translation_mode must be 'absolute' or 'centroid', got {self.translation_mode!r}"
             )
+        k = self.hypotheses
+        if not isinstance(k, int) or not 1 <= k <= len(HYPOTHESIS_ROTATIONS):
+            raise ValueError(
+                f"hypotheses must be an int in [1, {len(HYPOTHESIS_ROTATIONS)}], got {k!r}"
+            )
         self.encoder = PointNet(features=(*self.backbone, self.feature_dim))
-        self.translation_head = MLP(self.hidden, (0.0, 0.0, 0.0))
-        out = (1.0, 0.0, 0.0, 0.0) if self.rotation == "quat" else _IDENTITY_6D
+        self.translation_head = MLP(self.hidden, (0.0, 0.0, 0.0) * k)
+        if self.rotation == "quat":
+            out = sum(HYPOTHESIS_ROTATIONS[:k], ())
+        else:
+            out = sum((_quat_to_6d(q) for q in HYPOTHESIS_ROTATIONS[:k]), ())
         self.rotation_head = MLP(self.hidden, out)
 
     def __call__(
@@ -229,11 +264,19 @@ class PointNetPose(nn.Module):
             pose will be applied to; only used with ``translation_mode="centroid"``; default 0.
 
         Returns:
-          ``(translation [..., 3], quaternion [..., 4])`` with a unit quaternion ``(w, x, y, z)``.
+          ``(translation [..., 3], quaternion [..., 4])`` with a unit quaternion ``(w, x, y, z)``;
+          with ``hypotheses = K > 1``: ``(translation [..., K, 3], quaternion [..., K, 4])``.
         """
         feature = self.encoder(points, mask)
         raw_t = self.translation_head(feature)
         raw_r = self.rotation_head(feature)
+        if self.hypotheses > 1:
+            k = self.hypotheses
+            raw_t = raw_t.reshape(*raw_t.shape[:-1], k, 3)
+            raw_r = raw_r.reshape(*raw_r.shape[:-1], k, raw_r.shape[-1] // k)
+            points, mask = points[..., None, :, :], None if mask is None else mask[..., None, :]
+            if reference_centroid is not None:
+                reference_centroid = jnp.asarray(reference_centroid)[..., None, :]
         if self.rotation == "quat":
             quaternion = quat_normalize(raw_r)
             matrix = None
@@ -246,6 +289,7 @@ class PointNetPose(nn.Module):
         if reference_centroid is not None:
             if matrix is None:
                 matrix = quat_to_matrix(quaternion)
+            centre = jnp.broadcast_to(centre, raw_t.shape)
             ref = jnp.broadcast_to(reference_centroid, centre.shape)
             centre = centre - jnp.einsum("...ij,...j->...i", matrix, ref)
         return centre + raw_t, quaternion

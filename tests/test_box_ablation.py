@@ -65,3 +65,56 @@ def test_metrics_are_zero_for_the_true_pose_and_symmetric_poses():
 def test_bad_config_raises():
     with pytest.raises(ValueError, match="config must be one of"):
         box.sample_poses(jax.random.PRNGKey(0), "shear", (2,))
+
+
+class _FixedHypotheses:
+    """A stand-in pose model: the same ``K`` hypotheses for every input (``apply`` like Flax)."""
+
+    def __init__(self, t, q):
+        self.t, self.q, self.hypotheses = jnp.asarray(t), jnp.asarray(q), len(q)
+
+    def apply(self, params, points, mask, ref_centroid=None):
+        lead = points.shape[:-2]
+        t = jnp.broadcast_to(self.t, (*lead, *self.t.shape)) + params
+        return t, jnp.broadcast_to(self.q, (*lead, *self.q.shape))
+
+
+_H = 0.5**0.5
+_QS = [[_H, 0.0, 0.0, _H], [1.0, 0.0, 0.0, 0.0], [_H, _H, 0.0, 0.0]]  # Rz90, identity, Rx90
+
+
+def test_predict_eval_picks_the_hypothesis_that_fits_the_input():
+    ref = box.box_reference_cloud(128, seed=0)
+    t, q, idx = box.make_eval_set(ref, "translation", 3, 64, seed=0)
+    # Hypothesis 1 is the true pose of example 0 only; the others are far off.
+    hyp_t = jnp.stack([t[0] + 0.3, t[0], t[0] - 0.3])
+    model = _FixedHypotheses(hyp_t, jnp.asarray(_QS))
+    tp, qp = box.predict_eval(model, 0.0, ref, t[:1], q[:1], idx[:1])
+    np.testing.assert_allclose(tp[0], t[0], atol=1e-6)
+    np.testing.assert_allclose(np.abs(qp[0]), [1.0, 0, 0, 0], atol=1e-6)
+
+
+def test_multi_hypothesis_loss_is_min_plus_weighted_mean():
+    ref = box.box_reference_cloud(64, seed=0)
+    batch = box.make_batch_fn(ref, "none", 2, 32, seed=0)(0)
+    model = _FixedHypotheses(jnp.zeros((3, 3)), jnp.asarray(_QS))
+    loss_fn = box.multi_hypothesis_loss("chamfer", mean_weight=0.1)
+    loss, metrics = loss_fn(model, 0.0, batch, None)
+    from repair_jax.losses import chamfer_distance_batched
+
+    d = [
+        chamfer_distance_batched(
+            apply_pose(batch.reference, jnp.zeros(3), jnp.asarray(qk)), batch.points
+        )
+        for qk in _QS
+    ]
+    d = jnp.stack(d, -1)  # [B, K]; hypothesis 1 (identity) is exact
+    np.testing.assert_allclose(d[:, 1], 0.0, atol=1e-7)
+    expected = jnp.mean(jnp.min(d, -1) + 0.1 * jnp.mean(d, -1))
+    np.testing.assert_allclose(loss, expected, rtol=1e-5)
+    assert float(metrics["l2"]) < 1e-6
+    # The gradient reaches the winning hypothesis (here via the shared translation offset).
+    g = jax.grad(lambda p: loss_fn(model, p, batch, None)[0])(0.01)
+    assert np.isfinite(g) and g > 0
+    with pytest.raises(ValueError, match="mean_weight"):
+        box.multi_hypothesis_loss("chamfer", mean_weight=-1.0)

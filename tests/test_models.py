@@ -5,8 +5,20 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from repair_jax.geometry import apply_pose, quat_to_matrix, random_quaternion
-from repair_jax.models import PointNet, PointNetPose, dense_max_pool, masked_centroid
+from repair_jax.geometry import (
+    apply_pose,
+    box_symmetries,
+    quat_to_matrix,
+    random_quaternion,
+    symmetric_quat_angle,
+)
+from repair_jax.models import (
+    HYPOTHESIS_ROTATIONS,
+    PointNet,
+    PointNetPose,
+    dense_max_pool,
+    masked_centroid,
+)
 
 SMALL = dict(feature_dim=32, backbone=(8, 16), hidden=(16,))
 
@@ -151,3 +163,45 @@ def test_bad_shapes_raise_clear_errors():
         net.init(jax.random.PRNGKey(0), jnp.zeros((2, 4, 3)), jnp.ones((2, 5), bool))
     with pytest.raises(ValueError, match="rotation"):
         PointNetPose(rotation="euler").init(jax.random.PRNGKey(0), jnp.zeros((1, 4, 3)))
+
+
+@pytest.mark.parametrize("rotation", ["quat", "6d"])
+def test_multi_hypothesis_head_starts_at_distinct_box_cosets(rotation):
+    k = len(HYPOTHESIS_ROTATIONS)
+    model = PointNetPose(rotation=rotation, translation_mode="centroid", hypotheses=k, **SMALL)
+    x = _points((2, 3, 9)) + 1.0  # [B, P, N, 3]
+    mask = jnp.arange(9) < 6
+    mask = jnp.broadcast_to(mask, (2, 3, 9))
+    params = model.init(jax.random.PRNGKey(0), x, mask)
+    t, q = model.apply(params, x, mask)
+    assert t.shape == (2, 3, k, 3) and q.shape == (2, 3, k, 4)
+    # At init: the listed rotations (up to sign) and the input's masked centroid.
+    expected = jnp.asarray(HYPOTHESIS_ROTATIONS)
+    dots = jnp.abs(jnp.sum(q * expected, axis=-1))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-5)
+    np.testing.assert_allclose(
+        t, jnp.broadcast_to(masked_centroid(x, mask)[..., None, :], t.shape), atol=1e-6
+    )
+    # Spread out: no two initial hypotheses coincide modulo the box's symmetries.
+    h = expected
+    ang = symmetric_quat_angle(h[:, None, :], h[None, :, :], box_symmetries())
+    off = ang[~np.eye(k, dtype=bool)]
+    assert float(jnp.min(off)) > 1.0  # radians; distinct cosets are >= 90 deg apart
+
+
+def test_multi_hypothesis_centroid_mode_uses_each_hypothesis_rotation():
+    model = PointNetPose(rotation="6d", translation_mode="centroid", hypotheses=3, **SMALL)
+    x = _points((2, 8))
+    params = model.init(jax.random.PRNGKey(0), x)
+    ref_c = jnp.array([0.3, -0.1, 0.2])
+    t, q = model.apply(params, x, None, ref_c)
+    r = quat_to_matrix(q)  # [2, 3, 3, 3]
+    expected = x.mean(-2)[:, None, :] - jnp.einsum("bkij,j->bki", r, ref_c)
+    np.testing.assert_allclose(t, expected, atol=1e-5)
+
+
+@pytest.mark.parametrize("k", [0, 7, 2.0])
+def test_bad_hypothesis_count_raises(k):
+    model = PointNetPose(hypotheses=k, **SMALL)
+    with pytest.raises(ValueError, match="hypotheses must be"):
+        model.init(jax.random.PRNGKey(0), _points((1, 4)))
