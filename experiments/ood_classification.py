@@ -26,6 +26,7 @@ def main(argv=None) -> dict:
     )
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
     parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
+    parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
     args = parser.parse_args(argv)
     if args.rewrite:
         with open(args.rewrite) as f:
@@ -37,7 +38,11 @@ def main(argv=None) -> dict:
     if args.workers is not None:
         preset = classify.dataclasses.replace(preset, workers=args.workers)
     report = classify.run_ood_experiment(
-        preset, seeds=args.seeds, log=lambda s: print(s, flush=True)
+        preset,
+        seeds=args.seeds,
+        log=lambda s: print(s, flush=True),
+        cache_dir=args.cache,
+        on_partial=lambda r: classify.write_report(r, args.out),
     )
     paths = classify.write_report(report, args.out)
     print(classify.results_markdown(report))

@@ -57,6 +57,7 @@ from repair_jax.shapes import PartedObject, validate_mesh
 from repair_jax.train import create_train_state, fit, make_train_step
 
 DESCRIPTORS = ("esf", "vfh", "foldingnet")
+UNCLASSIFIED = "<unclassified>"  # the prediction for an object whose part graph is unusable
 GRAPH_KERNELS = ("graphhopper", "shortest_path", "wwl")
 
 # ---------------------------------------------------------------------------------------------
@@ -519,12 +520,23 @@ def predict_precomputed_svm(fit_result: SVMFit, test_kernel: np.ndarray) -> np.n
 
 
 def confusion_matrix(y_true, y_pred, classes: Sequence[str]) -> np.ndarray:
-    """``[C, C] int``: row = true class, column = predicted class."""
+    """``[C, C] int``: row = true class, column = predicted class. Predictions that are not a
+    class (:data:`UNCLASSIFIED`) are left out of the matrix (they still count as errors in the
+    accuracy)."""
     index = {c: i for i, c in enumerate(classes)}
     out = np.zeros((len(classes), len(classes)), np.int64)
     for t, p in zip(y_true, y_pred, strict=True):
-        out[index[t], index[p]] += 1
+        if p in index:
+            out[index[t], index[p]] += 1
     return out
+
+
+def graph_is_classifiable(seg: SegmentedObject) -> bool:
+    """Whether the graph methods can use a segmentation: at least two parts and one contact
+    edge (:func:`build_part_graph`'s and the shortest-path kernel's requirements). The experiment
+    counts an object whose graph is not classifiable as an error of every graph-based method (and
+    leaves it out of their training sets); :func:`build_part_graph` itself raises."""
+    return seg.num_parts >= 2 and bool(np.any(seg.adjacency))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -946,8 +958,17 @@ def run_ood_experiment(
     *,
     seeds: Sequence[int] | None = None,
     log: Callable[[str], None] = print,
+    cache_dir: str | None = None,
+    on_partial: Callable[[dict], None] | None = None,
 ) -> dict:
-    """Run the whole experiment; returns the report (see :func:`write_report`)."""
+    """Run the whole experiment; returns the report (see :func:`write_report`).
+
+    Args:
+      cache_dir: folder for pickled prepared objects (sampling, segmentation, ESF/VFH), keyed
+        by the settings and object names, so a rerun skips the preparation. None: no cache.
+      on_partial: called with the report so far after every (segmentation, descriptor) stage
+        (e.g. to write partial results of a long run).
+    """
     import time
 
     from repair_jax.foldingnet import train_foldingnet
@@ -968,17 +989,35 @@ def run_ood_experiment(
         **{**dataclasses.asdict(preset.prepare), "segmentations": ("gt",)}
     )
     t = time.perf_counter()
+
+    def prepared(key, settings, seed):
+        path = None
+        if cache_dir is not None:
+            import hashlib
+            import os
+            import pickle
+
+            os.makedirs(cache_dir, exist_ok=True)
+            tag = repr((key, dataclasses.asdict(settings), seed, [o.name for o in data[key]]))
+            digest = hashlib.sha1(tag.encode()).hexdigest()[:12]
+            path = os.path.join(cache_dir, f"{preset.name}-{key}-{digest}.pkl")
+            if os.path.exists(path):
+                log(f"  {key}: loaded from {path}")
+                with open(path, "rb") as f:
+                    return pickle.load(f)
+        out = prepare_objects(
+            data[key], settings, seed=seed, workers=preset.workers, log=log, desc=key
+        )
+        if path is not None:
+            with open(path, "wb") as f:
+                pickle.dump(out, f)
+        return out
+
     recs = {
-        "id": prepare_objects(data["id"], full, seed=1, workers=preset.workers, log=log, desc="id"),
-        "ood": prepare_objects(
-            data["ood"], full, seed=2, workers=preset.workers, log=log, desc="ood"
-        ),
-        "ood_large": prepare_objects(
-            data["ood_large"], gt_only, seed=3, workers=preset.workers, log=log, desc="ood_large"
-        ),
-        "folding": prepare_objects(
-            data["folding"], gt_only, seed=4, workers=preset.workers, log=log, desc="foldingnet"
-        ),
+        "id": prepared("id", full, 1),
+        "ood": prepared("ood", full, 2),
+        "ood_large": prepared("ood_large", gt_only, 3),
+        "folding": prepared("folding", gt_only, 4),
     }
     timings["prepare_s"] = time.perf_counter() - t
     log(f"  prepared in {timings['prepare_s']:.0f} s")
@@ -1003,6 +1042,7 @@ def run_ood_experiment(
     confusions: dict = {}
     selections: list = []
     seg_stats: dict = {}
+    unclassifiable: dict = {}
 
     def record(seg, desc, method, set_name, seed, y_true, y_pred):
         acc = float(np.mean(np.asarray(y_true) == np.asarray(y_pred)))
@@ -1011,6 +1051,23 @@ def run_ood_experiment(
         ).append(acc)
         key = (seg, desc, method, set_name)
         confusions[key] = confusions.get(key, 0) + confusion_matrix(y_true, y_pred, classes)
+
+    def make_report() -> dict:
+        return {
+            "preset": dataclasses.asdict(preset),
+            "seeds": list(seeds),
+            "classes": list(classes),
+            "sizes": {k: len(v) for k, v in data.items()}
+            | {"train": len(classes) * preset.train_per_class},
+            "timings_s": timings,
+            "foldingnet_curve": fold_curve,
+            "segment_stats": seg_stats,
+            "unclassifiable": unclassifiable,
+            "accuracy": results,
+            "confusion": {"|".join(k): v.tolist() for k, v in confusions.items()},
+            "selections": selections,
+            "seed_reported": SEED_REPORTED,
+        }
 
     t = time.perf_counter()
     for seg in preset.segmentations:
@@ -1029,35 +1086,52 @@ def run_ood_experiment(
             for k in names
         }
         log(f"  [{seg}] parts per object: {seg_stats[seg]}")
+        ok = np.array([graph_is_classifiable(r.segmentations[seg]) for r in pool])
+        ok_idx = np.flatnonzero(ok)
+        unclassifiable[seg] = {k: [pool[i].name for i in where[k] if not ok[i]] for k in names}
+        if not ok.all():
+            log(
+                f"  [{seg}] part graphs with < 2 nodes or no edges (counted wrong): "
+                f"{unclassifiable[seg]}"
+            )
         max_parts = max(r.segmentations[seg].num_parts for r in pool)
         for desc in DESCRIPTORS:
             tk = time.perf_counter()
             feats = [_descriptor(r, desc, seg, codes) for r in pool]
             graphs = [
-                build_part_graph(r.segmentations[seg].adjacency, f, name=r.name)
-                for r, f in zip(pool, feats, strict=True)
+                build_part_graph(pool[i].segmentations[seg].adjacency, feats[i], name=pool[i].name)
+                for i in ok_idx
             ]
+
+            def embed(k, pool=pool, ok_idx=ok_idx):
+                full = np.full((len(pool), len(pool)), np.nan)
+                full[np.ix_(ok_idx, ok_idx)] = k
+                return full
+
             g0 = 1.0 / median_sq_distance(np.concatenate([feats[i] for i in where["id"]]))
             kernels = {
                 "graphhopper": {
-                    f: graph_kernel_matrix(
-                        graphs, "graphhopper", gamma=f * g0, num_blocks=preset.kernel_blocks
+                    f: embed(
+                        graph_kernel_matrix(
+                            graphs, "graphhopper", gamma=f * g0, num_blocks=preset.kernel_blocks
+                        )
                     )
                     for f in preset.gamma_factors
                 },
                 "shortest_path": {
-                    f: graph_kernel_matrix(
-                        graphs, "shortest_path", gamma=f * g0, num_blocks=preset.kernel_blocks
+                    f: embed(
+                        graph_kernel_matrix(
+                            graphs, "shortest_path", gamma=f * g0, num_blocks=preset.kernel_blocks
+                        )
                     )
                     for f in preset.gamma_factors
                 },
             }
-            dist = graph_kernel_matrix(graphs, "wwl_distance", num_blocks=preset.kernel_blocks)
-            med_d = float(
-                np.median(
-                    dist[np.ix_(where["id"], where["id"])][np.triu_indices(len(where["id"]), 1)]
-                )
+            dist = embed(
+                graph_kernel_matrix(graphs, "wwl_distance", num_blocks=preset.kernel_blocks)
             )
+            id_ok = where["id"][ok[where["id"]]]
+            med_d = float(np.median(dist[np.ix_(id_ok, id_ok)][np.triu_indices(len(id_ok), 1)]))
             kernels["wwl"] = {
                 f: graph_kernels.wwl_kernel(dist, f / max(med_d, 1e-12))
                 for f in preset.wwl_gamma_factors
@@ -1079,9 +1153,10 @@ def run_ood_experiment(
                     if method == "global_svm" and seg != preset.segmentations[0]:
                         continue  # global SVM does not depend on the segmentation
                     ks = kernels[method]
+                    trm = tr if method == "global_svm" else tr[ok[tr]]
                     fitted = fit_precomputed_svm(
-                        {f: k[np.ix_(tr, tr)] for f, k in ks.items()},
-                        labels[tr],
+                        {f: k[np.ix_(trm, trm)] for f, k in ks.items()},
+                        labels[trm],
                         Cs=preset.Cs,
                         n_splits=preset.cv_splits,
                         seed=seed,
@@ -1098,7 +1173,11 @@ def run_ood_experiment(
                         }
                     )
                     for set_name, idx in evals.items():
-                        pred = predict_precomputed_svm(fitted, ks[fitted.param][np.ix_(idx, tr)])
+                        use = idx if method == "global_svm" else idx[ok[idx]]
+                        pred = np.full(len(idx), UNCLASSIFIED, dtype=object)
+                        pred[np.isin(idx, use)] = predict_precomputed_svm(
+                            fitted, ks[fitted.param][np.ix_(use, trm)]
+                        )
                         record(
                             seg if method != "global_svm" else "global",
                             desc,
@@ -1108,9 +1187,11 @@ def run_ood_experiment(
                             labels[idx],
                             pred,
                         )
-                # graph network on standardised descriptors
+                # graph network on standardised descriptors (same classifiable objects)
+                tr = tr[ok[tr]]
+                evals_ok = {k: idx[ok[idx]] for k, idx in evals.items()}
                 node_sets = _standardize(
-                    [feats[i] for i in tr], *[[feats[i] for i in idx] for idx in evals.values()]
+                    [feats[i] for i in tr], *[[feats[i] for i in idx] for idx in evals_ok.values()]
                 )
                 adj = [r.segmentations[seg].adjacency for r in pool]
                 y = np.array([classes.index(c) for c in labels])
@@ -1118,19 +1199,17 @@ def run_ood_experiment(
                 model, params, _ = train_graph_network(
                     train_b, num_classes=len(classes), config=preset.gnn, seed=seed
                 )
-                for (set_name, idx), nodes in zip(evals.items(), node_sets[1:], strict=True):
+                for (set_name, idx), nodes in zip(evals_ok.items(), node_sets[1:], strict=True):
                     b = pad_graphs(nodes, [adj[i] for i in idx], y[idx], max_parts=max_parts)
-                    pred = predict_graph_network(model, params, b)
-                    record(
-                        seg,
-                        desc,
-                        "graph_network",
-                        set_name,
-                        seed,
-                        labels[idx],
-                        np.array(classes)[pred],
-                    )
+                    full_idx = evals[set_name]
+                    pred = np.full(len(full_idx), UNCLASSIFIED, dtype=object)
+                    pred[np.isin(full_idx, idx)] = np.array(classes)[
+                        predict_graph_network(model, params, b)
+                    ]
+                    record(seg, desc, "graph_network", set_name, seed, labels[full_idx], pred)
             log(f"  [{seg}/{desc}] done ({time.perf_counter() - tk:.0f} s)")
+            if on_partial is not None:
+                on_partial(make_report())
         # end-to-end PointNet-per-part graph network (no hand-made descriptor)
         tk = time.perf_counter()
         pts = [r.segmentations[seg].part_points for r in pool]
@@ -1140,6 +1219,7 @@ def run_ood_experiment(
         for seed in seeds:
             tr_id, te_id = splits[seed]
             tr = where["id"][tr_id]
+            tr = tr[ok[tr]]
             evals = {"id": where["id"][te_id], **{k: where[k] for k in names if k != "id"}}
 
             def batch(idx, pts=pts, pms=pms, adj=adj, y=y, max_parts=max_parts):
@@ -1159,34 +1239,15 @@ def run_ood_experiment(
                 seed=seed,
             )
             for set_name, idx in evals.items():
-                pred = predict_graph_network(model, params, batch(idx))
-                record(
-                    seg,
-                    "pointnet",
-                    "graph_network",
-                    set_name,
-                    seed,
-                    labels[idx],
-                    np.array(classes)[pred],
-                )
+                use = idx[ok[idx]]
+                pred = np.full(len(idx), UNCLASSIFIED, dtype=object)
+                pred[ok[idx]] = np.array(classes)[predict_graph_network(model, params, batch(use))]
+                record(seg, "pointnet", "graph_network", set_name, seed, labels[idx], pred)
         log(f"  [{seg}/pointnet] graph network done ({time.perf_counter() - tk:.0f} s)")
     timings["classify_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start
     log(f"[{preset.name}] total {timings['total_s']:.0f} s")
-    return {
-        "preset": dataclasses.asdict(preset),
-        "seeds": list(seeds),
-        "classes": list(classes),
-        "sizes": {k: len(v) for k, v in data.items()}
-        | {"train": len(classes) * preset.train_per_class},
-        "timings_s": timings,
-        "foldingnet_curve": fold_curve,
-        "segment_stats": seg_stats,
-        "accuracy": results,
-        "confusion": {"|".join(k): v.tolist() for k, v in confusions.items()},
-        "selections": selections,
-        "seed_reported": SEED_REPORTED,
-    }
+    return make_report()
 
 
 def _fmt(values: Sequence[float] | None) -> str:
@@ -1306,6 +1367,9 @@ def plot_confusion_difference(
     classes = report["classes"]
     fig, axes = plt.subplots(1, len(DESCRIPTORS), figsize=(4.2 * len(DESCRIPTORS), 4))
     for ax, desc in zip(np.atleast_1d(axes), DESCRIPTORS, strict=True):
+        if desc not in report["accuracy"].get(seg, {}):  # a partial report
+            ax.axis("off")
+            continue
         best = best_graph_method(report, seg, desc, set_name)
         g = np.array(report["confusion"][f"global|{desc}|global_svm|{set_name}"])
         b = np.array(report["confusion"][f"{seg}|{desc}|{best}|{set_name}"])
