@@ -1,12 +1,20 @@
-"""Segmentation quality: CoACD parts against the ground truth, per class, before and after tuning.
+"""Segmentation quality: backends against the ground-truth parts, per class, before and after.
 
-    python -m experiments.segmentation --preset smoke --out /tmp/seg   # ~1 min on 2 cores
-    python -m experiments.segmentation                                 # default: ~10 min, 2 cores
+    python -m experiments.segmentation --preset smoke --out /tmp/seg   # ~20 s on 2 cores
+    python -m experiments.segmentation --preset default --out docs/segmentation  # ~4 min
 
 Writes ``results.json`` and ``results.md`` into ``--out`` (default ``results/segmentation``):
-per class the adjusted Rand index of the CoACD segmentation against the ground-truth parts,
-part counts and seconds per object, for the issue's baseline settings (``baseline``) and the
-per-class settings of ``repair_jax.segment.config_for`` (``tuned``). The logic lives in
+per class the adjusted Rand index of each segmentation against the ground-truth parts, part
+counts and seconds per object, on held-out objects (``seed``, not used for tuning):
+
+* ``coacd-tuned`` (before): CoACD with the per-class settings of
+  ``repair_jax.segment.config_for`` (what ``method="coacd"`` does);
+* ``recommended`` (after): ``method="auto"``, the backend of
+  ``repair_jax.segment.recommended_method`` per class (the crease backend with
+  ``crease_config_for``).
+
+The recommended backend is also scored on the objects its thresholds were tuned on
+(``tuning_seed``), to show how much the tuning overfits. The logic lives in
 ``repair_jax.segment.evaluate_segmentation``.
 """
 
@@ -31,17 +39,19 @@ class Preset:
     Attributes:
       count: objects per class (``shapes.generate_many(label, count, seed)``).
       num_points: points sampled on each object.
-      seed: base seed of the objects.
+      seed: base seed of the held-out objects the before/after table is measured on.
+      tuning_seed: base seed of the objects the crease thresholds were tuned on.
     """
 
     count: int
     num_points: int = 2048
-    seed: int = 0
+    seed: int = 1000
+    tuning_seed: int = 0
 
 
-#: About a minute on a 2-core CPU: 2 objects per class; numbers are only a smoke check.
+#: About 20 s on a 2-core CPU: 2 objects per class; numbers are only a smoke check.
 SMOKE = Preset(count=2)
-#: About 10 minutes on a 2-core CPU (mugs dominate): 20 objects per class.
+#: About 4 minutes on a loaded 2-core CPU (CoACD dominates): 20 objects per class.
 DEFAULT = Preset(count=20)
 PRESETS = {"smoke": SMOKE, "default": DEFAULT}
 
@@ -64,32 +74,57 @@ def main(argv: list[str] | None = None) -> dict:
     preset = PRESETS[args.preset]
     machine = machine_line()
     start = time.perf_counter()
-    results = segment.evaluate_segmentation(
-        shapes.CLASSES, preset.count, preset.seed, num_points=preset.num_points
+    heldout = segment.evaluate_segmentation(
+        shapes.CLASSES,
+        preset.count,
+        preset.seed,
+        num_points=preset.num_points,
+        configs=segment.DEFAULT_COMPARISON,
+    )
+    tuning = segment.evaluate_segmentation(
+        shapes.CLASSES,
+        preset.count,
+        preset.tuning_seed,
+        num_points=preset.num_points,
+        configs={"recommended": "auto"},
     )
     wall = time.perf_counter() - start
+    load_end = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     command = "python -m experiments.segmentation " + " ".join(
         sys.argv[1:] if argv is None else argv
     )
+    methods = {label: segment.recommended_method(label) for label in shapes.CLASSES}
     payload = {
         "command": command.strip(),
         "machine": machine,
+        "load_average_at_end": load_end,
         "preset": dataclasses.asdict(preset),
+        "recommended_methods": methods,
+        "crease_configs": {
+            label: dataclasses.asdict(segment.crease_config_for(label)) for label in shapes.CLASSES
+        },
         "wall_seconds": wall,
-        "results": results,
+        "results": heldout,
+        "results_tuning_objects": tuning,
     }
     (out / "results.json").write_text(json.dumps(payload, indent=1, sort_keys=True) + "\n")
     md = (
-        "# CoACD segmentation against ground-truth parts\n\n"
-        f"Command: `{payload['command']}`  \nMachine: {machine}  \n"
+        "# Segmentation against ground-truth parts\n\n"
+        f"Command: `{payload['command']}`  \nMachine: {machine}; load average at end "
+        f"{load_end:.2f}  \n"
         f"Preset: {args.preset} ({preset.count} objects per class, {preset.num_points} points); "
         f"wall time {wall:.0f} s.\n\n"
-        "`baseline`: union + CoACD with the issue's light settings, points to hulls, small hulls "
-        "merged. `tuned`: `repair_jax.segment.config_for(label)` (crease-plane splitting and "
-        "merging of pieces that meet without a concave crease).\n\n"
-        + segment.segmentation_table(results)
+        f"## Held-out objects (seed {preset.seed})\n\n"
+        '`coacd-tuned` (before): `segment(obj, points, method="coacd")`, union + CoACD with '
+        "the per-class settings of `config_for(label)` (crease-plane splitting and merging). "
+        '`recommended` (after): `segment(obj, points, method="auto")`, per class '
+        + ", ".join(f"{k}: `{v}`" for k, v in methods.items())
+        + " (union's surface cut at concave creases, `crease_config_for(label)`).\n\n"
+        + segment.segmentation_table(heldout)
+        + f"\n## Objects the crease thresholds were tuned on (seed {preset.tuning_seed})\n\n"
+        + segment.segmentation_table(tuning)
     )
     (out / "results.md").write_text(md)
     print(md)

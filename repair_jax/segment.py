@@ -1,4 +1,4 @@
-"""Part segmentation of a sampled object: ground truth or CoACD, behind one function.
+"""Part segmentation of a sampled object: ground truth, CoACD or concave creases, one function.
 
 ``segment(obj, points, method=...)`` returns one part id per point, ``[N] int32`` with ids
 ``0..K-1`` (contiguous, every id used), whatever the backend:
@@ -12,6 +12,12 @@
   walls (where one part's flat wall meets another part at a concave fold) and touching pieces
   that meet without a concave crease, or whose union is nearly convex, are merged again (see
   :func:`segment_coacd`).
+* ``"crease"``: the union's surface cut at its concave creases (where parts of a CAD-like union
+  of primitives meet), small regions, pocket floors and (chairs) thin sheets merged, every point
+  to the region of the face it lies on (:class:`CreaseConfig`, per class:
+  :func:`crease_config_for`; see :func:`segment_crease`). Measured better than ``"coacd"`` on
+  every procedural class and about 50x faster (``docs/segmentation``).
+* ``"auto"``: the backend :func:`recommended_method` names for the object's class.
 
 Also :func:`adjusted_rand_index`, the agreement measure used to score a segmentation against
 the ground truth (numpy, no scikit-learn).
@@ -677,13 +683,319 @@ def segment_coacd(
     return ids
 
 
+# ------------------------------------------------------------------------------------------
+# Crease backend: cut the union's surface at its concave creases
+
+
+@dataclasses.dataclass(frozen=True)
+class CreaseConfig:
+    """Settings of the crease backend (:func:`segment_crease`).
+
+    Attributes:
+      crease_angle_deg: an edge of the union mesh is cut when it is concave and its two faces'
+        normals differ by more than this (a leg meeting a seat: 90; the facets of a 16-sided
+        mug's inner wall: 22.5, which must stay joined).
+      min_area_fraction: a surface component with less than this fraction of the mesh area is
+        merged into the neighbour it shares the longest boundary with.
+      merge_floors: merge pocket floors (flat components that every neighbour stands in front
+        of: a mug's inner bottom, a table top's underside inside its aprons) into a component
+        in the same plane, else into their longest-boundary neighbour
+        (:func:`merge_pocket_floors`).
+      sheet_ratio: merge touching components whose union is a thin sheet, no thicker than this
+        times the thicker of the two (the posts, rails and slats of a chair back;
+        :func:`merge_sheet_components`). ``None``: off.
+      ground_margin: components reaching within this fraction of the object's height of its
+        lowest point (legs) take no part in the sheet merge, so that legs and the stretchers
+        between them do not fuse into frames.
+      samples: dense surface samples that index the mesh's faces for point assignment.
+      hidden_candidates: candidate faces for a point off the union's surface
+        (:func:`nearest_faces`).
+    """
+
+    crease_angle_deg: float = 40.0
+    min_area_fraction: float = 0.005
+    merge_floors: bool = True
+    sheet_ratio: float | None = None
+    ground_margin: float = 0.02
+    samples: int = 20000
+    hidden_candidates: int = 128
+
+
+#: Per-class crease settings (see :func:`crease_config_for`).
+CREASE_CLASS_CONFIGS: dict[str, CreaseConfig] = {
+    # A chair back is posts, rails and slats meeting at creases, one ground-truth part.
+    "chair": CreaseConfig(sheet_ratio=1.6),
+}
+
+
+def crease_config_for(label: str | None) -> CreaseConfig:
+    """The crease settings used for objects of class ``label`` (``None``: the defaults)."""
+    return CREASE_CLASS_CONFIGS.get(label, CreaseConfig()) if label is not None else CreaseConfig()
+
+
+#: The backend recommended per class (measured in ``docs/segmentation``); ``method="auto"``.
+RECOMMENDED_METHODS: dict[str, str] = {"chair": "crease", "table": "crease", "mug": "crease"}
+
+
+def recommended_method(label: str | None) -> str:
+    """The segmentation backend recommended for class ``label`` (``"crease"`` when unknown)."""
+    return RECOMMENDED_METHODS.get(label, "crease") if label is not None else "crease"
+
+
+def _edge_lengths(mesh: trimesh.Trimesh) -> np.ndarray:
+    ev = mesh.face_adjacency_edges
+    return np.linalg.norm(mesh.vertices[ev[:, 0]] - mesh.vertices[ev[:, 1]], axis=1)
+
+
+def crease_components(mesh: trimesh.Trimesh, *, min_angle_deg: float) -> np.ndarray:
+    """Faces of ``mesh`` grouped into the regions left when concave creases are cut.
+
+    An edge is cut when it is concave and sharper than ``min_angle_deg``; the components of the
+    face-adjacency graph without the cut edges are the regions. Returns ``[F] int32``, ids
+    contiguous.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(mesh.faces)
+    adj = mesh.face_adjacency
+    if len(adj) == 0:
+        return np.arange(n, dtype=np.int32)
+    cut = ~mesh.face_adjacency_convex & (mesh.face_adjacency_angles > np.radians(min_angle_deg))
+    keep = adj[~cut]
+    graph = coo_matrix((np.ones(len(keep)), (keep[:, 0], keep[:, 1])), shape=(n, n))
+    _, comp = connected_components(graph, directed=False)
+    return relabel_contiguous(comp)
+
+
+def _shared_boundary(mesh: trimesh.Trimesh, comp: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """``[K, K]`` total length of the mesh edges joining every two components."""
+    k = int(comp.max()) + 1
+    adj = mesh.face_adjacency
+    a, b = comp[adj[:, 0]], comp[adj[:, 1]]
+    cross = a != b
+    shared = np.zeros((k, k))
+    np.add.at(shared, (a[cross], b[cross]), lengths[cross])
+    return shared + shared.T
+
+
+def merge_small_components(
+    mesh: trimesh.Trimesh, comp: np.ndarray, *, min_area: float
+) -> np.ndarray:
+    """Merge components of ``comp: [F]`` with area below ``min_area`` (smallest first) into the
+    neighbour they share the longest boundary with. Returns contiguous ``[F] int32``."""
+    comp = relabel_contiguous(comp)
+    lengths = _edge_lengths(mesh)
+    while True:
+        area = np.bincount(comp, weights=mesh.area_faces)
+        shared = _shared_boundary(mesh, comp, lengths)
+        small = [c for c in np.argsort(area, kind="stable") if area[c] < min_area]
+        small = [c for c in small if shared[c].max() > 0]
+        if not small:
+            return comp
+        c = small[0]
+        comp = relabel_contiguous(np.where(comp == c, int(np.argmax(shared[c])), comp))
+
+
+def merge_pocket_floors(mesh: trimesh.Trimesh, comp: np.ndarray) -> np.ndarray:
+    """Merge flat components that lie at the bottom of a pocket into the part they belong to.
+
+    ``comp: [F]``. A pocket floor is a flat component (one plane) whose every neighbour stands
+    in front of that plane: the inner bottom of a mug (cut from the inner wall by the concave
+    fold between them), the underside of a table top inside the ring of its aprons. It merges
+    into the component with most area in the same plane facing the same way (the rest of the
+    top's underside), or when there is none into its longest-boundary neighbour (the mug's
+    wall). A leg's foot or a seat's top is joined to its sides by convex edges and is never a
+    separate flat component. Returns contiguous ``[F] int32``.
+    """
+    comp = relabel_contiguous(comp)
+    lengths = _edge_lengths(mesh)
+    normals = np.asarray(mesh.face_normals)
+    centres = np.asarray(mesh.triangles_center)
+    area_f = np.asarray(mesh.area_faces)
+    tol = 1e-4 * float(np.linalg.norm(mesh.extents))
+    changed = True
+    while changed:
+        changed = False
+        k = int(comp.max()) + 1
+        if k < 2:
+            return comp
+        shared = _shared_boundary(mesh, comp, lengths)
+        area = np.bincount(comp, weights=area_f, minlength=k)
+        for c in np.argsort(area, kind="stable"):
+            faces = comp == c
+            nsum = (normals[faces] * area_f[faces, None]).sum(axis=0)
+            if np.linalg.norm(nsum) < 0.999 * area[c]:
+                continue  # not flat
+            n = nsum / np.linalg.norm(nsum)
+            p0 = centres[faces][0]
+            nbrs = np.flatnonzero(shared[c] > 0)
+            if nbrs.size == 0:
+                continue
+            offset = (centres - p0) @ n  # [F] height above the floor's plane
+            in_front = all(
+                np.average(offset[comp == j], weights=area_f[comp == j]) > tol for j in nbrs
+            )
+            if not in_front:
+                continue
+            coplanar = (np.abs(offset) <= tol) & (normals @ n > 0.999) & ~faces
+            same_plane = np.bincount(comp[coplanar], weights=area_f[coplanar], minlength=k)
+            if same_plane.max() > 0:
+                target = int(np.argmax(same_plane))
+            else:
+                target = int(nbrs[np.argmax(shared[c, nbrs])])
+            comp = relabel_contiguous(np.where(faces, target, comp))
+            changed = True
+            break
+    return comp
+
+
+def _thickness(vertices: np.ndarray) -> float:
+    """Extent of ``vertices: [V, 3]`` along their least principal axis."""
+    centred = vertices - vertices.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    proj = centred @ vt[-1]
+    return float(proj.max() - proj.min())
+
+
+def merge_sheet_components(
+    mesh: trimesh.Trimesh, comp: np.ndarray, *, ratio: float, ground_margin: float
+) -> np.ndarray:
+    """Greedily merge touching components whose union is a thin sheet.
+
+    ``comp: [F]``. Two touching components merge when the thickness of their union (extent
+    along its least principal axis) is at most ``ratio`` times the larger of their own
+    thicknesses: the posts, top rail and slats of a chair back lie in one slab, while a leg and
+    the seat it meets, or a back and an armrest, do not. The thinnest union goes first.
+    Components reaching within ``ground_margin`` times the object's height of its lowest point
+    (legs standing on the ground) never merge. Returns contiguous ``[F] int32``.
+    """
+    comp = relabel_contiguous(comp)
+    lengths = _edge_lengths(mesh)
+    faces = np.asarray(mesh.faces)
+    verts = np.asarray(mesh.vertices)
+    z = verts[:, 2]
+    ground = z.min() + ground_margin * (z.max() - z.min())
+    cache: dict[tuple[bytes, bytes], float] = {}
+    while True:
+        k = int(comp.max()) + 1
+        if k < 2:
+            return comp
+        shared = _shared_boundary(mesh, comp, lengths)
+        members = [np.unique(faces[comp == c]) for c in range(k)]
+        grounded = [bool(z[m].min() <= ground) for m in members]
+        thick = [_thickness(verts[m]) for m in members]
+        best, best_pair = np.inf, None
+        for a, b in zip(*np.nonzero(np.triu(shared) > 0), strict=True):
+            if grounded[a] or grounded[b]:
+                continue
+            key = (members[a].tobytes(), members[b].tobytes())
+            if key not in cache:
+                joint = _thickness(verts[np.union1d(members[a], members[b])])
+                cache[key] = joint / max(thick[a], thick[b], 1e-12)
+            if cache[key] < best:
+                best, best_pair = cache[key], (a, b)
+        if best_pair is None or best > ratio:
+            return comp
+        comp = relabel_contiguous(np.where(comp == best_pair[1], best_pair[0], comp))
+
+
+def nearest_faces(
+    mesh: trimesh.Trimesh,
+    points: np.ndarray,
+    *,
+    samples: int = 20000,
+    candidates: int = 4,
+    hidden_candidates: int = 128,
+    seed: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The face of ``mesh`` each of ``points: [N, 3]`` lies on, and its distance to the surface.
+
+    Candidate faces are those under a point's nearest of ``samples`` dense surface samples; the
+    exact point-triangle distance picks the nearest. A point off the surface (farther than
+    ``1e-5`` of the mesh size: sampled on a part's face hidden inside another part, like the
+    piece of a leg inside the seat) goes instead to the candidate face (of
+    ``hidden_candidates``) whose plane passes closest to it, ties broken by distance: a hidden
+    piece of a leg's side continues the plane of the leg's visible side, the hidden patch of
+    the seat's underside continues the underside. Returns ``distance: [N] float64`` and
+    ``face: [N] int64``.
+    """
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, np.float64)
+    dense, dense_face = trimesh.sample.sample_surface(mesh, samples, seed=seed)
+    tree = cKDTree(dense)
+
+    def candidate_distances(p: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        k = min(k, samples)
+        _, nearest = tree.query(p, k=k)
+        cand = dense_face[nearest.reshape(len(p), k)]
+        rep = np.repeat(p, k, axis=0)
+        closest = trimesh.triangles.closest_point(mesh.triangles[cand.reshape(-1)], rep)
+        return cand, np.linalg.norm(closest - rep, axis=1).reshape(len(p), k)
+
+    cand, dist = candidate_distances(pts, candidates)
+    rows = np.arange(len(pts))
+    pick = np.argmin(dist, axis=1)
+    face, distance = cand[rows, pick], dist[rows, pick]
+    hidden = np.flatnonzero(distance > 1e-5 * float(np.linalg.norm(mesh.extents)))
+    if hidden.size and hidden_candidates > 0:
+        hp = pts[hidden]
+        cand, dist = candidate_distances(hp, hidden_candidates)
+        normals = mesh.face_normals[cand]  # [H, k, 3]
+        corner = mesh.triangles[cand, 0]  # [H, k, 3]
+        plane = np.abs(np.sum((hp[:, None, :] - corner) * normals, axis=-1))
+        score = plane + 1e-3 * dist
+        face[hidden] = cand[np.arange(len(hidden)), np.argmin(score, axis=1)]
+    return distance, face
+
+
+def crease_face_segments(mesh: trimesh.Trimesh, config: CreaseConfig) -> np.ndarray:
+    """The crease segmentation of the faces of ``mesh``: ``[F] int32`` contiguous ids.
+
+    Concave creases cut (:func:`crease_components`), small components merged
+    (:func:`merge_small_components`), pocket floors merged (:func:`merge_pocket_floors`), thin
+    sheets merged (:func:`merge_sheet_components`), small components merged again.
+    """
+    comp = crease_components(mesh, min_angle_deg=config.crease_angle_deg)
+    min_area = config.min_area_fraction * float(mesh.area)
+    comp = merge_small_components(mesh, comp, min_area=min_area)
+    if config.merge_floors:
+        comp = merge_pocket_floors(mesh, comp)
+    if config.sheet_ratio is not None:
+        comp = merge_sheet_components(
+            mesh, comp, ratio=config.sheet_ratio, ground_margin=config.ground_margin
+        )
+    return comp
+
+
+def segment_crease(
+    obj_or_mesh: Any, points: np.ndarray, config: CreaseConfig | None = None
+) -> np.ndarray:
+    """Crease segmentation of ``points: [N, 3]`` sampled on ``obj_or_mesh``. ``[N] int32``.
+
+    Parts of a CAD-like union of primitives meet at concave creases, while a part's own surface
+    has convex or smooth edges only. Steps: boolean union of the parts (:func:`union_mesh`);
+    faces grouped by cutting concave creases and merging (:func:`crease_face_segments`); every
+    point takes the segment of the face it lies on (:func:`nearest_faces`, which also places
+    points on hidden faces). ``config=None`` uses ``crease_config_for(obj.label)``.
+    """
+    config = crease_config_for(getattr(obj_or_mesh, "label", None)) if config is None else config
+    mesh = union_mesh(obj_or_mesh)
+    comp = crease_face_segments(mesh, config)
+    _, face = nearest_faces(
+        mesh, points, samples=config.samples, hidden_candidates=config.hidden_candidates
+    )
+    return relabel_contiguous(comp[face])
+
+
 def segment(
     obj_or_mesh: Any,
     points: np.ndarray,
     *,
     method: str = "gt",
     gt_part_ids: np.ndarray | None = None,
-    config: CoacdConfig | None = None,
+    config: CoacdConfig | CreaseConfig | None = None,
 ) -> np.ndarray:
     """Part ids for the points of an object. The one entry point for every backend.
 
@@ -691,10 +1003,13 @@ def segment(
       obj_or_mesh: a ``PartedObject`` (its ``meshes`` are used), a list of part meshes or one
         ``trimesh.Trimesh``. Ignored by ``"gt"``.
       points: ``[N, 3]`` float, points sampled on the object's surface.
-      method: ``"gt"`` (needs ``gt_part_ids``) or ``"coacd"``.
+      method: ``"gt"`` (needs ``gt_part_ids``), ``"coacd"``, ``"crease"`` (concave creases of
+        the union, :func:`segment_crease`) or ``"auto"`` (the backend of
+        :func:`recommended_method` for the object's class).
       gt_part_ids: ``[N] int``, the ground-truth part of every point (from sampling).
-      config: :class:`CoacdConfig` for ``"coacd"``; ``None`` uses ``config_for(obj.label)``
-        (the per-class settings) for a PartedObject, else the defaults.
+      config: :class:`CoacdConfig` for ``"coacd"``, :class:`CreaseConfig` for ``"crease"``;
+        ``None`` uses the per-class settings (``config_for(obj.label)``,
+        ``crease_config_for(obj.label)``) for a PartedObject, else the defaults.
 
     Returns:
       ``[N] int32`` part ids ``0..K-1``, contiguous (every id holds at least one point).
@@ -715,9 +1030,20 @@ def segment(
                 f"segment: gt_part_ids has {gt.shape[0]} entries for {pts.shape[0]} points"
             )
         return relabel_contiguous(gt)
+    if method == "auto":
+        method = recommended_method(getattr(obj_or_mesh, "label", None))
+    expected = {"coacd": CoacdConfig, "crease": CreaseConfig}.get(method)
+    if expected is None:
+        raise ValueError(
+            f"segment: unknown method {method!r}; expected 'gt', 'coacd', 'crease' or 'auto'"
+        )
+    if config is not None and not isinstance(config, expected):
+        raise ValueError(
+            f"segment: method={method!r} needs a {expected.__name__}, got {type(config).__name__}"
+        )
     if method == "coacd":
         return segment_coacd(obj_or_mesh, pts, config)
-    raise ValueError(f"segment: unknown method {method!r}; expected 'gt' or 'coacd'")
+    return segment_crease(obj_or_mesh, pts, config)
 
 
 # ------------------------------------------------------------------------------------------
@@ -729,6 +1055,27 @@ BASELINE_CONFIG = CoacdConfig(
 )
 
 
+def _method_and_config(spec: Any) -> tuple[str, Any]:
+    """``(method, config)`` for one entry of ``evaluate_segmentation``'s ``configs``."""
+    if spec is None:
+        return "coacd", None
+    if isinstance(spec, CoacdConfig):
+        return "coacd", spec
+    if isinstance(spec, CreaseConfig):
+        return "crease", spec
+    if isinstance(spec, str) and spec in ("coacd", "crease", "auto"):
+        return spec, None
+    raise ValueError(
+        "evaluate_segmentation: a config must be None, a CoacdConfig, a CreaseConfig or one of "
+        f"'coacd', 'crease', 'auto'; got {spec!r}"
+    )
+
+
+#: What ``evaluate_segmentation`` compares by default: the per-class CoACD settings (before the
+#: crease backend) against the recommended backend per class (after).
+DEFAULT_COMPARISON: dict[str, Any] = {"coacd-tuned": None, "recommended": "auto"}
+
+
 def evaluate_segmentation(
     labels: Sequence[str],
     count: int,
@@ -737,12 +1084,13 @@ def evaluate_segmentation(
     num_points: int = 2048,
     configs: dict[str, Any] | None = None,
 ) -> dict[str, dict[str, dict[str, float]]]:
-    """CoACD segmentations of procedural objects scored against their ground-truth parts.
+    """Segmentations of procedural objects scored against their ground-truth parts.
 
     Object ``i`` of class ``label`` is ``shapes.generate_many(label, count, seed)[i]``, sampled
-    with ``num_points`` points (seed ``i``). ``configs`` maps a name to a :class:`CoacdConfig`,
-    or to ``None`` for the per-class settings of :func:`config_for` (default:
-    ``{"baseline": BASELINE_CONFIG, "tuned": None}``).
+    with ``num_points`` points (seed ``i``). ``configs`` maps a name to what is run: a
+    :class:`CoacdConfig` or :class:`CreaseConfig` (that backend with those settings), ``None``
+    (CoACD with the per-class settings of :func:`config_for`) or a method name ``"coacd"``,
+    ``"crease"``, ``"auto"`` (per-class settings). Default: :data:`DEFAULT_COMPARISON`.
 
     Returns ``{config name: {label: {"ari_mean", "ari_min", "parts_gt", "parts_pred",
     "abs_part_error", "seconds_per_object"}}}`` (part counts are means over objects).
@@ -751,16 +1099,17 @@ def evaluate_segmentation(
 
     from repair_jax import sampling, shapes
 
-    configs = {"baseline": BASELINE_CONFIG, "tuned": None} if configs is None else configs
+    configs = DEFAULT_COMPARISON if configs is None else configs
+    runs = {name: _method_and_config(spec) for name, spec in configs.items()}
     out: dict[str, dict[str, dict[str, float]]] = {name: {} for name in configs}
     for label in labels:
         objects = shapes.generate_many(label, count, seed)
         clouds = [sampling.sample_surface_points(o, num_points, i) for i, o in enumerate(objects)]
-        for name, cfg in configs.items():
+        for name, (method, cfg) in runs.items():
             aris, k_gt, k_pred, secs = [], [], [], []
             for obj, (pts, gt) in zip(objects, clouds, strict=True):
                 start = time.perf_counter()
-                ids = segment(obj, pts, method="coacd", config=cfg)
+                ids = segment(obj, pts, method=method, config=cfg)
                 secs.append(time.perf_counter() - start)
                 aris.append(adjusted_rand_index(gt, ids))
                 k_gt.append(int(gt.max()) + 1)
@@ -779,7 +1128,7 @@ def evaluate_segmentation(
 def segmentation_table(results: dict[str, dict[str, dict[str, float]]]) -> str:
     """A Markdown table of :func:`evaluate_segmentation` results, one row per config and class."""
     lines = [
-        "| settings | class | ARI mean | ARI min | parts gt | parts coacd | abs part error"
+        "| settings | class | ARI mean | ARI min | parts gt | parts found | abs part error"
         " | s/object |",
         "|---|---|---|---|---|---|---|---|",
     ]
