@@ -43,8 +43,10 @@ def _to_quaternion(raw: jax.Array, rotation: str) -> jax.Array:
 class GraphConv(nn.Module):
     """One message-passing layer over a padded part graph, with a residual connection.
 
-    ``h_i' = h_i + relu(W_s h_i + W_m mean_{j ~ i} relu(E [h_i, h_j]))``; padded parts neither
-    send nor receive and come out as zeros.
+    ``h_i' = h_i + relu(W_s h_i + W_m mean_{j ~ i} relu(E [h_i, h_j, e_ij]))`` with optional
+    edge features ``e_ij``; padded parts neither send nor receive and come out as zeros. The
+    edge MLP on the concatenation is computed as ``A h_i + B h_j + C e_ij`` (two ``[P, F]``
+    matmuls instead of one ``[P * P, 2F]``).
 
     Attributes:
       features: width of the node features (input and output).
@@ -53,19 +55,24 @@ class GraphConv(nn.Module):
     features: int
 
     @nn.compact
-    def __call__(self, h: jax.Array, adjacency: jax.Array, part_mask: jax.Array) -> jax.Array:
-        """``h: [..., P, F]``, ``adjacency: [..., P, P]`` bool, ``part_mask: [..., P]`` bool."""
+    def __call__(
+        self,
+        h: jax.Array,
+        adjacency: jax.Array,
+        part_mask: jax.Array,
+        edge_features: jax.Array | None = None,
+    ) -> jax.Array:
+        """Args: ``h: [..., P, F]``, ``adjacency: [..., P, P]`` bool, ``part_mask: [..., P]``
+        bool, ``edge_features: [..., P, P, E]`` or None. Returns ``[..., P, F]``."""
         p = h.shape[-2]
         edges = adjacency & part_mask[..., :, None] & part_mask[..., None, :]
         edges = edges & ~jnp.eye(p, dtype=bool)
-        pair = jnp.concatenate(
-            [
-                jnp.broadcast_to(h[..., :, None, :], (*h.shape[:-1], p, h.shape[-1])),
-                jnp.broadcast_to(h[..., None, :, :], (*h.shape[:-1], p, h.shape[-1])),
-            ],
-            axis=-1,
-        )  # [..., P, P, 2F]: row i, column j is [h_i, h_j]
-        msg = nn.relu(nn.Dense(self.features, name="edge")(pair))
+        receiver = nn.Dense(self.features, name="edge_receiver")(h)  # A h_i (+ bias)
+        sender = nn.Dense(self.features, use_bias=False, name="edge_sender")(h)  # B h_j
+        pre = receiver[..., :, None, :] + sender[..., None, :, :]  # [..., P, P, F]
+        if edge_features is not None:
+            pre = pre + nn.Dense(self.features, use_bias=False, name="edge_geometry")(edge_features)
+        msg = nn.relu(pre)
         w = edges.astype(h.dtype)[..., None]
         agg = jnp.sum(msg * w, axis=-2) / jnp.maximum(jnp.sum(w, axis=-2), 1.0)
         out = h + nn.relu(
@@ -73,6 +80,36 @@ class GraphConv(nn.Module):
             + nn.Dense(self.features, use_bias=False, name="message")(agg)
         )
         return jnp.where(part_mask[..., None], out, 0.0)
+
+
+def edge_geometry(
+    points: jax.Array, point_mask: jax.Array, centers: jax.Array, num_points: int = 32
+) -> jax.Array:
+    """Pairwise part geometry for the graph's edges: ``[c_j - c_i, gap_ij]``.
+
+    ``gap_ij`` is the smallest distance between the first ``num_points`` point slots of parts
+    ``i`` and ``j`` (slots are in random order, so this is a subsample): near 0 for parts in
+    contact, large for a part that was moved away. Pure and cheap: ``P^2 K^2`` distances.
+
+    Args:
+      points: ``[..., P, N, 3]``; point_mask: ``[..., P, N]``; centers: ``[..., P, 3]``.
+
+    Returns:
+      ``[..., P, P, 4]`` float32 (0 where either part has no points).
+    """
+    k = min(num_points, points.shape[-2])
+    sub = points[..., :k, :]
+    m = point_mask[..., :k]
+    diff = sub[..., :, None, :, None, :] - sub[..., None, :, None, :, :]  # [..., P, P, K, K, 3]
+    d2 = jnp.sum(diff * diff, axis=-1)
+    valid = m[..., :, None, :, None] & m[..., None, :, None, :]
+    big = jnp.asarray(1e6, d2.dtype)
+    d2 = jnp.min(jnp.where(valid, d2, big), axis=(-1, -2))  # [..., P, P]
+    any_valid = jnp.any(valid, axis=(-1, -2))
+    gap = jnp.where(any_valid, jnp.sqrt(jnp.where(any_valid, d2, 1.0)), 0.0)
+    rel = centers[..., None, :, :] - centers[..., :, None, :]  # row i, column j: c_j - c_i
+    rel = jnp.where(any_valid[..., None], rel, 0.0)
+    return jnp.concatenate([rel, gap[..., None]], axis=-1)
 
 
 class PartGraphPose(nn.Module):
@@ -88,6 +125,8 @@ class PartGraphPose(nn.Module):
         ``graph_layers=0`` sees the whole object.
       hidden: head hidden widths.
       rotation: ``"quat"`` or ``"6d"``.
+      edge_features: give every edge the parts' relative centre and contact gap
+        (:func:`edge_geometry`), so the graph sees which part no longer touches its neighbours.
     """
 
     feature_dim: int = 256
@@ -97,6 +136,7 @@ class PartGraphPose(nn.Module):
     global_context: bool = True
     hidden: Sequence[int] = (256, 128)
     rotation: str = "6d"
+    edge_features: bool = False
 
     @nn.compact
     def __call__(
@@ -138,8 +178,13 @@ class PartGraphPose(nn.Module):
                 )
             )
             h = jnp.where(part_mask[..., None], h, 0.0)
+        edges = None
+        if self.edge_features and self.graph_layers:
+            edges = edge_geometry(
+                jnp.where(point_mask[..., None], points, 0.0), point_mask, centers
+            )
         for i in range(self.graph_layers):
-            h = GraphConv(self.node_dim, name=f"graph_{i}")(h, adjacency, part_mask)
+            h = GraphConv(self.node_dim, name=f"graph_{i}")(h, adjacency, part_mask, edges)
         t = MLP(self.hidden, (0.0, 0.0, 0.0), name="translation_head")(h)
         raw = MLP(self.hidden, _rotation_out(self.rotation), name="rotation_head")(h)
         q = _to_quaternion(raw, self.rotation)

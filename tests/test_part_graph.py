@@ -41,9 +41,10 @@ def test_identity_at_init_and_shapes(batch, rotation):
     np.testing.assert_allclose(q, qi, atol=1e-6)
 
 
-def test_padded_parts_and_points_do_not_matter(batch):
+@pytest.mark.parametrize("edge_features", [False, True])
+def test_padded_parts_and_points_do_not_matter(batch, edge_features):
     points, point_mask, part_mask, centers, adjacency = batch
-    model = PartGraphPose(**SMALL)
+    model = PartGraphPose(edge_features=edge_features, **SMALL)
     params = _perturbed(model.init(jax.random.key(0), *batch))
     t, q = model.apply(params, *batch)
     garbage = jnp.where(point_mask[..., None], points, 1e3)
@@ -61,8 +62,9 @@ def test_padded_parts_and_points_do_not_matter(batch):
     assert not np.allclose(np.asarray(t)[part_mask], 0)  # the perturbed model does move parts
 
 
-def test_part_permutation_equivariance(batch):
-    model = PartGraphPose(**SMALL)
+@pytest.mark.parametrize("edge_features", [False, True])
+def test_part_permutation_equivariance(batch, edge_features):
+    model = PartGraphPose(edge_features=edge_features, **SMALL)
     params = _perturbed(model.init(jax.random.key(0), *batch))
     perm = jnp.array([2, 0, 3, 1, 4])
     points, point_mask, part_mask, centers, adjacency = batch
@@ -97,7 +99,7 @@ def test_graph_edges_change_the_prediction(batch):
 
 
 def test_jit_equals_no_jit(batch):
-    model = PartGraphPose(**SMALL)
+    model = PartGraphPose(edge_features=True, **SMALL)
     params = _perturbed(model.init(jax.random.key(0), *batch))
     eager = model.apply(params, *batch)
     jitted = jax.jit(model.apply)(params, *batch)
@@ -113,3 +115,18 @@ def test_global_baseline(batch):
     np.testing.assert_allclose(q, identity_poses(batch[2])[1], atol=1e-6)
     with pytest.raises(ValueError, match="built for 5 parts"):
         model.apply(params, *(x[:, :4] if x.ndim > 1 else x for x in batch[:4]), None)
+
+
+def test_edge_geometry_gap_and_offsets():
+    from repair_jax.part_graph import edge_geometry
+
+    a = jnp.zeros((4, 3)).at[:, 0].set(jnp.arange(4.0))  # x = 0..3
+    b = a + jnp.array([5.0, 0.0, 0.0])  # x = 5..8: gap 2 to part a
+    pts = jnp.stack([a, b])[None]
+    mask = jnp.ones((1, 2, 4), bool).at[0, 1, 0].set(False)  # hide x = 5: gap becomes 3
+    centers = jnp.array([[[1.5, 0, 0], [6.5, 0, 0]]])
+    e = edge_geometry(pts, mask, centers)
+    assert e.shape == (1, 2, 2, 4)
+    np.testing.assert_allclose(e[0, 0, 1], [5.0, 0, 0, 3.0], atol=1e-5)
+    np.testing.assert_allclose(e[0, 1, 0], [-5.0, 0, 0, 3.0], atol=1e-5)
+    np.testing.assert_allclose(e[0, 0, 0, 3], 0.0, atol=1e-6)
