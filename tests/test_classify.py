@@ -166,3 +166,19 @@ def test_graph_network_learns_and_ignores_padding():
     bad[0][0, 0] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         classify.pad_graphs(bad, ta, tl, max_parts=6)
+
+
+def test_unclassifiable_graphs_and_confusion():
+    def seg(adj):
+        k = adj.shape[0]
+        z = np.zeros((k, 4), np.float32)
+        return classify.SegmentedObject(
+            np.zeros(4, np.int32), adj, z, z, np.zeros((k, 2, 3)), np.ones((k, 2), bool)
+        )
+
+    assert not classify.graph_is_classifiable(seg(np.zeros((1, 1), bool)))
+    assert not classify.graph_is_classifiable(seg(np.zeros((2, 2), bool)))
+    assert classify.graph_is_classifiable(seg(np.array([[False, True], [True, False]])))
+    # an unclassified prediction is an error but not part of the confusion matrix
+    cm = classify.confusion_matrix(["a", "b"], ["a", classify.UNCLASSIFIED], ["a", "b"])
+    np.testing.assert_array_equal(cm, [[1, 0], [0, 0]])
