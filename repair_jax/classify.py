@@ -1127,13 +1127,12 @@ def run_ood_experiment(
                     for f in preset.gamma_factors
                 },
             }
-            dist = embed(
-                graph_kernel_matrix(graphs, "wwl_distance", num_blocks=preset.kernel_blocks)
-            )
+            dist_ok = graph_kernel_matrix(graphs, "wwl_distance", num_blocks=preset.kernel_blocks)
+            dist = embed(dist_ok)
             id_ok = where["id"][ok[where["id"]]]
             med_d = float(np.median(dist[np.ix_(id_ok, id_ok)][np.triu_indices(len(id_ok), 1)]))
             kernels["wwl"] = {
-                f: graph_kernels.wwl_kernel(dist, f / max(med_d, 1e-12))
+                f: embed(graph_kernels.wwl_kernel(dist_ok, f / max(med_d, 1e-12)))
                 for f in preset.wwl_gamma_factors
             }
             glob = np.stack([_descriptor(r, desc, None, codes) for r in pool]).astype(np.float64)
