@@ -10,7 +10,13 @@ import pytest
 
 from experiments import box_ablation
 from repair_jax import box
-from repair_jax.geometry import apply_pose, box_symmetries, quat_multiply
+from repair_jax.geometry import (
+    apply_pose,
+    box_symmetries,
+    quat_multiply,
+    quat_to_matrix,
+    symmetric_quat_angle,
+)
 
 
 def test_smoke_preset_writes_results_and_figures(tmp_path):
@@ -71,7 +77,8 @@ class _FixedHypotheses:
     """A stand-in pose model: the same ``K`` hypotheses for every input (``apply`` like Flax)."""
 
     def __init__(self, t, q):
-        self.t, self.q, self.hypotheses = jnp.asarray(t), jnp.asarray(q), len(q)
+        self.t, self.q = jnp.asarray(t), jnp.asarray(q)
+        self.hypotheses = 1 if self.q.ndim == 1 else len(q)
 
     def apply(self, params, points, mask, ref_centroid=None):
         lead = points.shape[:-2]
@@ -118,3 +125,30 @@ def test_multi_hypothesis_loss_is_min_plus_weighted_mean():
     assert np.isfinite(g) and g > 0
     with pytest.raises(ValueError, match="mean_weight"):
         box.multi_hypothesis_loss("chamfer", mean_weight=-1.0)
+
+
+def test_cube_rotations_are_the_24_distinct_axis_permutations_with_signs():
+    rots = box.cube_rotations()
+    assert rots.shape == (24, 4)
+    np.testing.assert_allclose(rots[0], [1.0, 0, 0, 0], atol=1e-7)
+    m = np.asarray(quat_to_matrix(jnp.asarray(rots)))
+    np.testing.assert_allclose(np.abs(m), np.round(np.abs(m)), atol=1e-6)  # signed permutations
+    np.testing.assert_allclose(np.linalg.det(m), 1.0, atol=1e-6)
+    flat = np.round(m.reshape(24, 9)).astype(int)
+    assert len({tuple(r) for r in flat}) == 24
+
+
+def test_test_time_rotations_recover_a_cube_rotation_the_model_cannot_see():
+    # A model that always answers "identity" is right only for the view A x = reference.
+    ref = box.box_reference_cloud(128, seed=0)
+    q_true = box.cube_rotations()[7:8]
+    t_true = np.zeros((1, 3), np.float32)
+    idx = np.arange(64)[None]
+    model = _FixedHypotheses(jnp.zeros(3), jnp.array([1.0, 0, 0, 0]))
+    t1, q1 = box.predict_eval(model, 0.0, ref, t_true, q_true, idx, test_rotations=1)
+    t24, q24 = box.predict_eval(model, 0.0, ref, t_true, q_true, idx, test_rotations=24)
+    sym = box_symmetries()
+    assert float(symmetric_quat_angle(jnp.asarray(q1), jnp.asarray(q_true), sym)[0]) > 1.0
+    assert float(symmetric_quat_angle(jnp.asarray(q24), jnp.asarray(q_true), sym)[0]) < 1e-3
+    with pytest.raises(ValueError, match="test_rotations"):
+        box.predict_eval(model, 0.0, ref, t_true, q_true, idx, test_rotations=25)
