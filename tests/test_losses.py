@@ -152,14 +152,19 @@ def test_sinkhorn_gradient_is_exact_emd_gradient(rng):
     assert np.linalg.norm(g - ref) < 0.05 * np.linalg.norm(ref)
 
 
-def test_sinkhorn_central_difference(rng):
-    x, y = _cloud(rng, 16), _cloud(rng, 16) + 0.2
-    v = rng.standard_normal(x.shape).astype(np.float32)
-    f = jax.jit(losses.sinkhorn_emd)
+def test_sinkhorn_gradient_matches_exact_emd_central_difference(rng):
+    """The envelope-theorem gradient of the Sinkhorn EMD against central differences of the
+    exact EMD, on a pair whose optimal bijection is unique and stable (each point's partner is
+    its own shifted copy), where the exact EMD is differentiable."""
+    x = _cloud(rng, 16)
+    y = x + np.array([0.2, 0.0, 0.0], np.float32) + 0.01 * _cloud(rng, 16)
     g = np.asarray(jax.grad(losses.sinkhorn_emd)(x, y))
-    h = 2e-3
-    fd = (float(f(x + h * v, y)) - float(f(x - h * v, y))) / (2 * h)
-    np.testing.assert_allclose(fd, float(np.sum(g * v)), rtol=0.03)
+    h = 1e-4
+    for _ in range(3):
+        v = rng.standard_normal(x.shape)
+        x64 = x.astype(np.float64)
+        fd = (losses.exact_emd(x64 + h * v, y) - losses.exact_emd(x64 - h * v, y)) / (2 * h)
+        np.testing.assert_allclose(float(np.sum(g * v)), fd, rtol=0.03)
 
 
 def test_sinkhorn_padded_equals_unpadded(rng):
