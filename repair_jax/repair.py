@@ -122,7 +122,9 @@ def make_repair_example(
       obj: an undamaged object with at least two parts.
       seed: fixes the sampled cloud, the damage and the resampling.
       budgets: tensor sizes.
-      segmentation: ``"gt"`` (the true parts) or ``"coacd"`` (run on the damaged meshes).
+      segmentation: ``"gt"`` (the true parts) or an automatic backend of
+        :func:`repair_jax.segment.segment` (``"coacd"``, ``"crease"``, ``"auto"``) run on the
+        damaged meshes.
       damage: damage strengths.
 
     Returns:
@@ -135,10 +137,12 @@ def make_repair_example(
     damaged, dmg = damage_points(cloud, gt_ids, rng, damage)
     if segmentation == "gt":
         seg_ids = gt_ids
-    elif segmentation == "coacd":
-        seg_ids = segment_lib.segment(damage_object(obj, dmg), damaged, method="coacd")
+    elif segmentation in ("coacd", "crease", "auto"):
+        seg_ids = segment_lib.segment(damage_object(obj, dmg), damaged, method=segmentation)
     else:
-        raise ValueError(f"segmentation must be 'gt' or 'coacd', got {segmentation!r}")
+        raise ValueError(
+            f"segmentation must be 'gt', 'coacd', 'crease' or 'auto', got {segmentation!r}"
+        )
     pb = parts_lib.pad_parts(
         damaged,
         seg_ids,

@@ -58,9 +58,11 @@ class RepairConfig:
     graph_layers: int = 2
     hidden: tuple[int, ...] = (256, 128)
     rotation: str = "6d"
+    edge_features: bool = True
     models: tuple[str, ...] = ("graph", "global", "identity")
     test_objects: int = 128
     coacd_test_objects: int = 64
+    crease_test_objects: int = 64
     ood_test_objects: int = 64
     damage: DamageConfig = DamageConfig()
     seed: int = 0
@@ -321,6 +323,15 @@ def run(
             config,
             "coacd",
             config.coacd_test_objects,
+            ood=False,
+            cache_dir=cache_dir,
+            progress=progress,
+        )
+    if config.crease_test_objects:
+        tests["crease"] = test_set(
+            config,
+            "crease",
+            config.crease_test_objects,
             ood=False,
             cache_dir=cache_dir,
             progress=progress,

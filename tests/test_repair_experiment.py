@@ -17,6 +17,7 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
         models=("graph", "identity"),
         test_objects=2,
         coacd_test_objects=1,
+        crease_test_objects=1,
         ood_test_objects=1,
     )
     out = tmp_path / "out"
@@ -24,7 +25,7 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
     for name in ("results.json", "results.md", "curves.png", "repairs.png"):
         assert (out / name).stat().st_size > 0, name
     graph = first["models"]["graph"]
-    assert set(graph) >= {"gt", "coacd", "ood_gt"}
+    assert set(graph) >= {"gt", "coacd", "crease", "ood_gt"}
     assert graph["gt"]["count"] == 2 and 0.0 <= graph["gt"]["part_accuracy"] <= 1.0
     ident = first["models"]["identity"]["gt"]
     np.testing.assert_allclose(ident["cd_after"], ident["cd_before"], rtol=1e-6)
