@@ -365,3 +365,53 @@ def _repair_mesh(parted, points, seg, centers, t, q, *, gt: bool) -> trimesh.Tri
         sub = mesh.submesh([np.flatnonzero(face_seg == k)], append=True)
         pieces.append(sub.apply_transform(_pose_matrix(centers[k], t[k], q[k])))
     return trimesh.util.concatenate(pieces)
+
+
+# --------------------------------------------------------------------------------------------
+# Shipped checkpoints
+# --------------------------------------------------------------------------------------------
+
+#: The fixed check set of a shipped checkpoint: these objects (class, seed) damaged by the
+#: default protocol with ``gt`` segmentation. Its metrics are stored in ``config.json`` and
+#: re-measured by the tests, so a checkpoint cannot silently stop matching the code.
+CHECK_SEEDS = (9001, 9002, 9003, 9004)
+
+
+def check_set(label: str, budgets: repair_lib.RepairBudgets) -> repair_lib.RepairBatch:
+    """The fixed check objects of a class as a stacked :class:`~repair_jax.repair.RepairBatch`."""
+    examples = [
+        repair_lib.make_repair_example(shapes_lib.generate(label, s), s, budgets=budgets)
+        for s in CHECK_SEEDS
+    ]
+    return repair_lib.stack(examples)
+
+
+def check_metrics(repairer: Repairer, label: str) -> dict[str, float]:
+    """Mean repair metrics of ``repairer`` on the check set of ``label``."""
+    batch = check_set(label, repairer.budgets)
+    t, q = repairer.predict_poses(batch)
+    m = repair_lib._metrics(
+        batch.points, batch.target, batch.point_mask, batch.part_mask, batch.centers, t, q
+    )
+    return {k: float(np.mean(np.asarray(v))) for k, v in m.items()}
+
+
+def ship_checkpoint(source, name: str, label: str, *, note: str = "") -> Path:
+    """Copy a trained checkpoint into the package as ``name``, recording its check metrics."""
+    import shutil
+
+    dest = SHIPPED_DIR / name
+    if dest.exists():
+        raise FileExistsError(f"{dest} exists; remove it first to replace the shipped checkpoint")
+    shutil.copytree(resolve_checkpoint(source), dest)
+    repairer = Repairer.from_pretrained(dest)
+    config = json.loads((dest / "config.json").read_text())
+    config["check"] = {
+        "label": label,
+        "seeds": list(CHECK_SEEDS),
+        "metrics": check_metrics(repairer, label),
+    }
+    if note:
+        config["note"] = note
+    (dest / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
+    return dest
