@@ -72,7 +72,10 @@ SMOKE = Preset(
 
 DEFAULT = Preset(
     # The whole ablation (4 configs x 2 losses x 2 rows = 16 runs) on a 2-core CPU (Xeon).
-    # Runtime: see docs/box_ablation/results.md (measured on a shared, loaded machine).
+    # Measured: 20.5 min (1230 s) end to end on the shared 2-core machine at load average
+    # ~9-10 (other jobs running), docs/box_ablation/results.md; faster on an idle machine.
+    # 300 steps and 128 points per cloud (a 600-step, 256-point version needed ~6 min per run
+    # at that load, i.e. over 1.5 hours for the ablation).
     chamfer=box.RunSettings(iterations=300, batch_size=32, model_points=128, emd_eval_examples=32),
     emd=box.RunSettings(
         iterations=300, batch_size=16, model_points=128, sinkhorn_iters=30, emd_eval_examples=32
@@ -159,6 +162,7 @@ def main(argv=None) -> dict:
     os.makedirs(args.out, exist_ok=True)
     reference = box.box_reference_cloud(1024, seed=args.seed)
     start = time.perf_counter()
+    load_start = os.getloadavg()[0]  # a shared machine slows every run: record how busy it was
     report = {
         "machine": machine_description(),
         "preset": args.preset,
@@ -193,6 +197,7 @@ def main(argv=None) -> dict:
         results.append(r)
         # Written after every run, so an interrupted ablation still leaves its finished rows.
         report["total_seconds"] = time.perf_counter() - start
+        report["load_average"] = [round(load_start, 1), round(os.getloadavg()[0], 1)]
         report["complete"] = i + 1 == len(runs)
         report["runs"] = [{k: v for k, v in r.items() if k != "example"} for r in results]
         _write(args.out, report, results)

@@ -373,7 +373,8 @@ FAITHFUL = Variant("faithful", "quat", "absolute", "constant")
 # winner-takes-all) and 24 test-time input rotations (the cube group); of the 6 x 24 candidate
 # poses the one whose posed reference best fits the input (Chamfer) is kept. Measured on the
 # rotation configuration (Chamfer loss, 300 steps, batch 32 x 128 points, seed 0; ratio / median
-# rotation error): 1 hypothesis ("improved_single", 250 steps) 15.5% / 39 deg; 6 hypotheses
+# rotation error): 1 hypothesis ("improved_single", 250 steps, an earlier version that gave the
+# model the reference subset's centroid) 15.5% / 39 deg; 6 hypotheses
 # 4.9% / 12.7 deg; + 6 test-time rotations 3.2% / 7.2 deg; + 24: 2.5% / 5.0 deg.
 IMPROVED = Variant("improved", "6d", "centroid", "warmup_cosine", hypotheses=6, test_rotations=24)
 IMPROVED_SINGLE = Variant("improved_single", "6d", "centroid", "warmup_cosine")
@@ -654,7 +655,7 @@ def plot_reconstructions(results: list[dict], path: str, max_points: int = 400) 
 
     keys = sorted({(r["loss"], r["variant"]) for r in results})
     configs = [c for c in CONFIGS if any(r["config"] == c for r in results)]
-    fig = plt.figure(figsize=(2.6 * len(configs), 2.6 * len(keys)), dpi=70)
+    fig = plt.figure(figsize=(2.6 * len(configs), 2.6 * len(keys)), dpi=60)
     for i, key in enumerate(keys):
         for j, config in enumerate(configs):
             match = [
@@ -692,7 +693,13 @@ def results_markdown(report: dict) -> str:
         f"Machine: {report['machine']}",
         f"Preset `{report['preset']}`, seed {report['seed']}, total time "
         f"{report['total_seconds'] / 60:.1f} min"
-        + ("." if report.get("complete", True) else " (INCOMPLETE: interrupted; rerun resumes)."),
+        + ("." if report.get("complete", True) else " (INCOMPLETE: interrupted; rerun resumes).")
+        + (
+            f" Load average (1 min) at start / end: {report['load_average']}."
+            if "load_average" in report
+            else ""
+        )
+        + (f" {report['note']}" if report.get("note") else ""),
         "",
         "Chamfer distance (CD): squared nearest-neighbour distances, mean in each direction, the "
         "two directions summed (PyTorch3D convention), on the full 1024-point clouds. EMD: exact "
@@ -729,7 +736,8 @@ def results_markdown(report: dict) -> str:
         "whose posed full reference cloud has the smallest Chamfer distance to the input is "
         "kept. That selection uses only the input and the fixed reference, never the true pose. "
         "Step by step on the rotation configuration (Chamfer loss, 300 steps, batch 32 x 128, "
-        "seed 0; ratio / median rotation error): one hypothesis 15.5% / 39 deg (250 steps); "
+        "seed 0; ratio / median rotation error): one hypothesis 15.5% / 39 deg (250 steps, "
+        "with an earlier version that gave the model the centroid of the reference subset); "
         "6 hypotheses 4.9% / 12.7 deg; + 6 test-time rotations 3.2% / 7.2 deg; + 24: 2.5% / "
         "5.0 deg.",
     ]
