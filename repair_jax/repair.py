@@ -261,34 +261,41 @@ def repair_loss(
     return loss_fn
 
 
-def evaluate(predict_fn, batches) -> dict[str, float]:
-    """Mean repair metrics (:func:`repair_jax.metrics.repair_metrics`) over batches.
+def chunks(batch: RepairBatch, size: int):
+    """Split a stacked batch into ``(chunk, real)`` pieces of exactly ``size`` objects (the last
+    padded with empty objects, ``real`` counting the genuine ones): one shape, one compilation."""
+    total = batch.points.shape[0]
+    for start in range(0, total, size):
+        chunk = [f[start : start + size] for f in batch]
+        short = size - chunk[0].shape[0]
+        if short:
+            chunk = [np.concatenate([c, np.zeros((short, *c.shape[1:]), c.dtype)]) for c in chunk]
+        yield RepairBatch(*chunk), size - short
+
+
+def evaluate(predict_fn, batch: RepairBatch, size: int) -> dict[str, float]:
+    """Mean repair metrics (:func:`repair_jax.metrics.repair_metrics`) over the objects of a
+    stacked batch, predicted in chunks of ``size``.
 
     Args:
-      predict_fn: ``predict_fn(batch) -> (t [B, P, 3], q [B, P, 4])`` (jitted by the caller).
-      batches: an iterable of :class:`RepairBatch` with a leading ``[B]``.
+      predict_fn: ``predict_fn(chunk) -> (t [size, P, 3], q [size, P, 4])`` (jitted by the caller).
+      batch: a :class:`RepairBatch` with a leading ``[B]``.
+      size: objects per call.
 
     Returns:
-      ``{metric: mean over objects}`` plus ``count``, the number of objects.
+      ``{metric: mean over the B objects}`` plus ``count`` (B).
     """
     rows = []
-    for batch in batches:
-        t, q = predict_fn(batch)
-        rows.append(
-            jax.device_get(
-                _metrics(
-                    batch.points,
-                    batch.target,
-                    batch.point_mask,
-                    batch.part_mask,
-                    batch.centers,
-                    t,
-                    q,
-                )
+    for chunk, real in chunks(batch, size):
+        t, q = predict_fn(chunk)
+        m = jax.device_get(
+            _metrics(
+                chunk.points, chunk.target, chunk.point_mask, chunk.part_mask, chunk.centers, t, q
             )
         )
+        rows.append({k: np.asarray(v)[:real] for k, v in m.items()})
     out = {k: float(np.mean(np.concatenate([r[k] for r in rows]))) for k in rows[0]}
-    out["count"] = int(sum(len(r["cd_after"]) for r in rows))
+    out["count"] = int(batch.points.shape[0])
     return out
 
 

@@ -204,33 +204,6 @@ def test_set(
     return batch
 
 
-def batches(batch: repair.RepairBatch, size: int):
-    """Split a stacked batch into chunks of ``size`` (the last padded with empty objects)."""
-    total = batch.points.shape[0]
-    for start in range(0, total, size):
-        chunk = [f[start : start + size] for f in batch]
-        short = size - chunk[0].shape[0]
-        if short:
-            chunk = [np.concatenate([c, np.zeros((short, *c.shape[1:]), c.dtype)]) for c in chunk]
-        yield repair.RepairBatch(*chunk), size - short
-
-
-def evaluate(predict_fn, batch: repair.RepairBatch, size: int) -> dict:
-    """Mean metrics over the real objects of a stacked batch."""
-    rows = []
-    for chunk, real in batches(batch, size):
-        t, q = predict_fn(chunk)
-        m = jax.device_get(
-            repair._metrics(
-                chunk.points, chunk.target, chunk.point_mask, chunk.part_mask, chunk.centers, t, q
-            )
-        )
-        rows.append({k: np.asarray(v)[:real] for k, v in m.items()})
-    out = {k: float(np.mean(np.concatenate([r[k] for r in rows]))) for k in rows[0]}
-    out["count"] = int(batch.points.shape[0])
-    return out
-
-
 # --------------------------------------------------------------------------------------------
 # Training
 # --------------------------------------------------------------------------------------------
@@ -269,7 +242,7 @@ def train_model(
         apply = jax.jit(model.apply)
 
         def eval_fn(state):
-            m = evaluate(
+            m = repair.evaluate(
                 lambda b: apply(state.params, *repair.model_inputs(b)),
                 eval_batch,
                 config.batch_size,
@@ -373,7 +346,7 @@ def run(
                 _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
         entry = {"train_seconds": train_s}
         for name, batch in tests.items():
-            entry[name] = evaluate(predictors[kind], batch, config.batch_size)
+            entry[name] = repair.evaluate(predictors[kind], batch, config.batch_size)
         results["models"][kind] = entry
     results["total_seconds"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")

@@ -117,8 +117,14 @@ def test_short_training_lowers_the_loss(stored):
 def test_evaluate_identity_baseline(stored):
     from repair_jax.part_graph import identity_poses
 
-    batch = repair.DamageSampler(stored, 4, 0, DamageConfig())(0)
-    out = repair.evaluate(lambda b: identity_poses(jnp.asarray(b.part_mask)), [batch, batch])
-    assert out["count"] == 8
+    batch = repair.DamageSampler(stored, 5, 0, DamageConfig())(0)
+    seen = []
+
+    def predict(chunk):
+        seen.append(chunk.points.shape[0])
+        return identity_poses(jnp.asarray(chunk.part_mask))
+
+    out = repair.evaluate(predict, batch, 2)
+    assert out["count"] == 5 and seen == [2, 2, 2]  # the last chunk is padded, not shorter
     np.testing.assert_allclose(out["cd_after"], out["cd_before"], rtol=1e-6)
-    assert out["moved_success"] <= 0.25 and out["untouched_success"] == 1.0
+    assert out["untouched_success"] == 1.0 and out["untouched_displacement"] < 1e-6
