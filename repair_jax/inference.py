@@ -236,18 +236,11 @@ class Repairer:
             np.asarray(batch.centers, np.float32),
             np.asarray(batch.adjacency, bool),
         ]
-        total, bs = points.shape[0], self.batch_size
         ts, qs = [], []
-        for start in range(0, total, bs):
-            chunk = [f[start : start + bs] for f in fields]
-            short = bs - chunk[0].shape[0]
-            if short:  # pad with empty objects: one shape, one compilation
-                chunk = [
-                    np.concatenate([c, np.zeros((short, *c.shape[1:]), c.dtype)]) for c in chunk
-                ]
+        for chunk, real in repair_lib.chunks(fields, self.batch_size):
             t, q = self._apply(self.params, *chunk)
-            ts.append(np.asarray(t)[: bs - short])
-            qs.append(np.asarray(q)[: bs - short])
+            ts.append(np.asarray(t)[:real])
+            qs.append(np.asarray(q)[:real])
         return np.concatenate(ts), np.concatenate(qs)
 
     def _prepare(self, obj, seed: int, segmentation: str):

@@ -261,16 +261,21 @@ def repair_loss(
     return loss_fn
 
 
-def chunks(batch: RepairBatch, size: int):
-    """Split a stacked batch into ``(chunk, real)`` pieces of exactly ``size`` objects (the last
-    padded with empty objects, ``real`` counting the genuine ones): one shape, one compilation."""
-    total = batch.points.shape[0]
+def chunks(batch, size: int):
+    """Split stacked arrays into ``(chunk, real)`` pieces of exactly ``size`` objects (the last
+    padded with empty objects, ``real`` counting the genuine ones): one shape, one compilation.
+
+    ``batch`` is a :class:`RepairBatch` (chunks are RepairBatches) or a list of arrays with a
+    common leading ``[B]`` (chunks are lists).
+    """
+    total = batch[0].shape[0]
+    rebuild = type(batch)._make if hasattr(batch, "_make") else list
     for start in range(0, total, size):
         chunk = [f[start : start + size] for f in batch]
         short = size - chunk[0].shape[0]
         if short:
             chunk = [np.concatenate([c, np.zeros((short, *c.shape[1:]), c.dtype)]) for c in chunk]
-        yield RepairBatch(*chunk), size - short
+        yield rebuild(chunk), size - short
 
 
 def evaluate(predict_fn, batch: RepairBatch, size: int) -> dict[str, float]:

@@ -286,33 +286,17 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     arrays = training_arrays(config, Path(cache_dir) / "datasets", progress=progress)
-    tests = {
-        "gt": test_set(
-            config, "gt", config.test_objects, ood=False, cache_dir=cache_dir, progress=progress
-        )
+    sets = {  # name: (segmentation, objects, out of distribution)
+        "gt": ("gt", config.test_objects, False),
+        "coacd": ("coacd", config.coacd_test_objects, False),
+        "crease": ("crease", config.crease_test_objects, False),
+        "ood_gt": ("gt", config.ood_test_objects, True),
     }
-    if config.coacd_test_objects:
-        tests["coacd"] = test_set(
-            config,
-            "coacd",
-            config.coacd_test_objects,
-            ood=False,
-            cache_dir=cache_dir,
-            progress=progress,
-        )
-    if config.crease_test_objects:
-        tests["crease"] = test_set(
-            config,
-            "crease",
-            config.crease_test_objects,
-            ood=False,
-            cache_dir=cache_dir,
-            progress=progress,
-        )
-    if config.ood_test_objects:
-        tests["ood_gt"] = test_set(
-            config, "gt", config.ood_test_objects, ood=True, cache_dir=cache_dir, progress=progress
-        )
+    tests = {
+        name: test_set(config, seg, count, ood=ood, cache_dir=cache_dir, progress=progress)
+        for name, (seg, count, ood) in sets.items()
+        if count or name == "gt"
+    }
     data_s = time.perf_counter() - t0
     results = {
         "config": config.to_json(),
