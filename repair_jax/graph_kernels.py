@@ -170,6 +170,41 @@ def _check_node_kernel(node_kernel: str, gamma: float) -> None:
         raise ValueError(f"gamma must be a positive finite number, got {gamma}")
 
 
+def _check_variant(max_hops: int | None, node_weighting: str, node_kernel: str) -> None:
+    if max_hops is not None and (int(max_hops) != max_hops or max_hops < 0):
+        raise ValueError(f"max_hops must be None or a non-negative integer, got {max_hops!r}")
+    if node_weighting not in ("uniform", "density"):
+        raise ValueError(f"node_weighting must be 'uniform' or 'density', got {node_weighting!r}")
+    if node_weighting == "density" and node_kernel != "gaussian":
+        raise ValueError("node_weighting='density' needs the gaussian node kernel")
+
+
+def node_density_weights(graph, gamma: float) -> np.ndarray:
+    """Duplicate-discounting node weights of one graph, ``w_v = 1 / sum_{u in G} exp(-gamma
+    |x_v - x_u|^2)``: ``[n] float64`` in ``(0, 1]``.
+
+    The sum is the number of nodes of the graph that look like ``v`` (1 for a unique node), so a
+    part that occurs ``r`` times as exact copies carries total weight 1, as a single part does:
+    with these weights the R-convolution sums over nodes compare *which* kinds of parts (and
+    paths between them) a graph has rather than how many copies (burstiness normalisation, the
+    kernel counterpart of the graph network's max pooling). The weights depend on the graph
+    alone, so a kernel weighted by them stays PSD.
+    """
+    g = validate_graph(graph)
+    if not (np.isfinite(gamma) and gamma > 0):
+        raise ValueError(f"gamma must be a positive finite number, got {gamma}")
+    return 1.0 / _node_kernel(g.features, g.features, "gaussian", gamma).sum(axis=1)
+
+
+def _weights(graphs: list[AttributedGraph], node_weighting: str, gamma: float, n_max: int):
+    """``[G, n_max]`` node weights (zero on padding)."""
+    out = np.zeros((len(graphs), n_max))
+    for i, g in enumerate(graphs):
+        n = g.features.shape[0]
+        out[i, :n] = 1.0 if node_weighting == "uniform" else node_density_weights(g, gamma)
+    return out
+
+
 def _blocks(n_rows: int, per_row: int, budget: int = 1 << 23):
     """Row slices whose ``rows * per_row`` stays under ``budget`` elements."""
     step = max(1, budget // max(per_row, 1))
@@ -216,6 +251,9 @@ def graphhopper_kernel(
     *,
     node_kernel: str = "gaussian",
     gamma: float = 1.0,
+    by_length: bool = False,
+    max_hops: int | None = None,
+    node_weighting: str = "uniform",
 ) -> np.ndarray:
     """GraphHopper kernel matrix, ``k(G, H) = sum_{v in G, w in H} <M_G[v], M_H[w]> k_node(v, w)``.
 
@@ -229,33 +267,60 @@ def graphhopper_kernel(
       graphs_b: ``B`` graphs with the same feature dimension, or None for ``graphs_a``.
       node_kernel: "gaussian" or "linear".
       gamma: gaussian node-kernel width.
+      by_length: also resolve the sum by path length: return ``[A, B, delta]`` whose slice
+        ``[..., b]`` is the kernel over the paths of exactly ``b`` hops only (``M[:, :, b]``),
+        ``delta`` = the largest hop distance of either set + 1; its sum over the last axis is
+        the plain kernel.
+      max_hops: None (GraKeL's kernel): all shortest paths; an integer ``h``: only the paths of
+        at most ``h`` hops (``M[:, :h + 1, :h + 1]``; ``h = 1``: every node with its incident
+        edges), a kernel on local substructures whose feature space does not grow new path
+        lengths when parts are repeated around a hub.
+      node_weighting: "uniform" (GraKeL) or "density": node ``v``'s ``M_v`` scaled by
+        :func:`node_density_weights` (gaussian node kernel only).
 
     Returns:
-      ``[A, B] float64`` (symmetric PSD when ``graphs_b`` is None).
+      ``[A, B] float64`` (symmetric PSD when ``graphs_b`` is None), or ``[A, B, delta]`` (every
+      slice symmetric PSD) with ``by_length``.
     """
     _check_node_kernel(node_kernel, gamma)
+    _check_variant(max_hops, node_weighting, node_kernel)
     ga, gb = _validate_pair(graphs_a, graphs_b)
     ms_a = [graphhopper_path_matrix(g.adjacency) for g in ga]
     ms_b = ms_a if gb is None else [graphhopper_path_matrix(g.adjacency) for g in gb]
     gb = ga if gb is None else gb
     n_max = max(g.features.shape[0] for g in ga + gb)
     delta = max(m.shape[1] for m in ms_a + ms_b)
+    if max_hops is not None:
+        delta = min(delta, int(max_hops) + 1)
 
-    def stack(ms):
+    def stack(ms, graphs):
         out = np.zeros((len(ms), n_max, delta, delta))
         for i, m in enumerate(ms):
-            out[i, : m.shape[0], : m.shape[1], : m.shape[2]] = m
-        return out.reshape(len(ms) * n_max, delta * delta)
+            d = min(delta, m.shape[1])
+            out[i, : m.shape[0], :d, :d] = m[:, :d, :d]
+        out *= _weights(graphs, node_weighting, gamma, n_max)[:, :, None, None]
+        return out.reshape(len(ms) * n_max, delta, delta)
 
-    m_a, m_b = stack(ms_a), stack(ms_b)
+    m_a, m_b = stack(ms_a, ga), stack(ms_b, gb)
     x_a = _pad(ga, n_max).reshape(len(ga) * n_max, -1)
     x_b = _pad(gb, n_max).reshape(len(gb) * n_max, -1)
-    out = np.empty((len(ga), len(gb)))
+    n_out = delta if by_length else 1
+    out = np.empty((len(ga), len(gb), n_out))
+    # [(g v), a, b] -> per length b: [(g v), a] (by_length) or all at once: [(g v), (a b)]
+    if by_length:
+        parts_a = [m_a[:, :, b] for b in range(delta)]
+        parts_b = [m_b[:, :, b] for b in range(delta)]
+    else:
+        parts_a, parts_b = [m_a.reshape(len(m_a), -1)], [m_b.reshape(len(m_b), -1)]
     for rows in _blocks(len(ga), n_max * n_max * len(gb)):
         r = slice(rows.start * n_max, rows.stop * n_max)
-        prod = (m_a[r] @ m_b.T) * _node_kernel(x_a[r], x_b, node_kernel, gamma)
-        out[rows] = prod.reshape(rows.stop - rows.start, n_max, len(gb), n_max).sum(axis=(1, 3))
-    return out
+        k_node = _node_kernel(x_a[r], x_b, node_kernel, gamma)
+        for b, (pa, pb) in enumerate(zip(parts_a, parts_b, strict=True)):
+            prod = (pa[r] @ pb.T) * k_node
+            out[rows, :, b] = prod.reshape(rows.stop - rows.start, n_max, len(gb), n_max).sum(
+                axis=(1, 3)
+            )
+    return out if by_length else out[:, :, 0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -269,6 +334,9 @@ def shortest_path_attr_kernel(
     *,
     node_kernel: str = "gaussian",
     gamma: float = 1.0,
+    by_length: bool = False,
+    max_hops: int | None = None,
+    node_weighting: str = "uniform",
 ) -> np.ndarray:
     """Shortest-path kernel on node attributes (GraKeL's ``ShortestPathAttr``).
 
@@ -285,30 +353,44 @@ def shortest_path_attr_kernel(
     Args:
       graphs_a: ``A`` graphs; graphs_b: ``B`` graphs or None for ``graphs_a``.
       node_kernel: "gaussian" or "linear"; gamma: gaussian width.
+      by_length: return ``[A, B, L]`` whose slice ``[..., l - 1]`` is the sum over node pairs
+        ``l`` hops apart only (``L`` = the largest hop distance of either set); its sum over the
+        last axis is the plain kernel.
+      max_hops: None (GraKeL's kernel): node pairs at any distance; an integer ``h >= 1``: only
+        pairs at most ``h`` hops apart (``h = 1``: the edges).
+      node_weighting: "uniform" (GraKeL) or "density": the pair ``(i, j)`` weighted by
+        ``w_i w_j`` (:func:`node_density_weights`; gaussian node kernel only).
 
     Returns:
-      ``[A, B] float64`` (symmetric PSD when ``graphs_b`` is None).
+      ``[A, B] float64`` (symmetric PSD when ``graphs_b`` is None), or ``[A, B, L]`` (every
+      slice symmetric PSD) with ``by_length``.
     """
     _check_node_kernel(node_kernel, gamma)
+    _check_variant(max_hops, node_weighting, node_kernel)
+    if max_hops is not None and max_hops < 1:
+        raise ValueError("the shortest-path kernel needs max_hops >= 1 (pairs of distinct nodes)")
     ga, gb = _validate_pair(graphs_a, graphs_b)
     dists_a = [shortest_path_counts(g.adjacency)[0] for g in ga]
     dists_b = dists_a if gb is None else [shortest_path_counts(g.adjacency)[0] for g in gb]
     gb = ga if gb is None else gb
     n = max(g.features.shape[0] for g in ga + gb)
     n_len = max(1, max(int(d.max()) for d in dists_a + dists_b))
+    if max_hops is not None:
+        n_len = min(n_len, int(max_hops))
 
-    def one_hot(dists):
+    def one_hot(dists, graphs):
         out = np.zeros((len(dists), n_len, n, n))
+        w = _weights(graphs, node_weighting, gamma, n)
         for i, d in enumerate(dists):
-            gi, gj = np.nonzero(d > 0)
-            out[i, d[gi, gj] - 1, gi, gj] = 1.0
+            gi, gj = np.nonzero((d > 0) & (d <= n_len))
+            out[i, d[gi, gj] - 1, gi, gj] = w[i, gi] * w[i, gj]
         return out
 
-    s_a, s_b = one_hot(dists_a), one_hot(dists_b)  # [G, L, n, n], symmetric in the last two
+    s_a, s_b = one_hot(dists_a, ga), one_hot(dists_b, gb)  # [G, L, n, n], symmetric in the last two
     x_a = _pad(ga, n).reshape(len(ga) * n, -1)
     x_b = _pad(gb, n).reshape(len(gb) * n, -1)
     nb = len(gb)
-    out = np.empty((len(ga), nb))
+    out = np.empty((len(ga), nb, n_len))
     for rows in _blocks(len(ga), n_len * n * n * nb):
         g = rows.stop - rows.start
         k = _node_kernel(x_a[rows.start * n : rows.stop * n], x_b, node_kernel, gamma)
@@ -319,8 +401,8 @@ def shortest_path_attr_kernel(
         # right[g, l, j, h, k] = sum_m T_h[l, k, m] K[g, j, h, m]
         kt = k.transpose(2, 0, 1, 3).reshape(nb, 1, g * n, n)  # [h, 1, (g j), m]
         right = (kt @ s_b).reshape(nb, n_len, g, n, n)  # T symmetric -> [h, l, g, j, k]
-        out[rows] = np.einsum("gljhk,hlgjk->gh", left, right, optimize=True)
-    return out
+        out[rows] = np.einsum("gljhk,hlgjk->ghl", left, right, optimize=True)
+    return out if by_length else out.sum(axis=2)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -80,6 +80,30 @@ def test_blocked_kernel_matrix_equals_direct(kernel):
     np.testing.assert_allclose(blocked, direct, rtol=1e-9, atol=1e-12)
     if kernel != "wwl_distance":
         np.testing.assert_allclose(np.diag(blocked), 1.0)
+        # max_hops reaches the kernel (blocked as well)
+        fn = {
+            "graphhopper": graph_kernels.graphhopper_kernel,
+            "shortest_path": graph_kernels.shortest_path_attr_kernel,
+        }[kernel]
+        local = classify.graph_kernel_matrix(graphs, kernel, gamma=0.5, max_hops=1, num_blocks=3)
+        ref = classify.normalize_kernel(fn(graphs, gamma=0.5, max_hops=1))
+        np.testing.assert_allclose(local, ref, rtol=1e-9, atol=1e-12)
+        assert np.abs(local - blocked).max() > 1e-3  # the graphs have longer paths
+
+
+def test_path_length_share():
+    path = np.zeros((3, 3), bool)
+    path[0, 1] = path[1, 0] = path[1, 2] = path[2, 1] = True
+    edge = np.array([[False, True], [True, False]])
+    graphs = [AttributedGraph(edge, np.eye(2)), AttributedGraph(path, np.eye(3))] * 2
+    share = classify.path_length_share(
+        graphs, ["a", "a", "b", "b"], ["id", "ood", "id", "ood"], ["a", "b"], gamma=1.0
+    )
+    assert set(share) == {"id", "ood"} and set(share["id"]) == {"a", "b"}
+    for s in (share["id"]["a"], share["ood"]["a"]):
+        assert len(s) == 3 and sum(s) == pytest.approx(1.0, abs=1e-3)
+    assert share["id"]["a"][2] == 0.0  # one edge: no 2-hop paths
+    assert share["ood"]["a"][2] > 0.1  # the 3-node path has two 2-hop paths
 
 
 def _blobs(n_per, seed, sep=3.0):

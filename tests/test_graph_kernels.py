@@ -10,6 +10,7 @@ from repair_jax.graph_kernels import (
     continuous_wl_features,
     graphhopper_kernel,
     graphhopper_path_matrix,
+    node_density_weights,
     shortest_path_attr_kernel,
     shortest_path_counts,
     validate_graph,
@@ -209,3 +210,106 @@ def test_kernel_input_errors(graphs):
         shortest_path_attr_kernel(graphs, gamma=0.0)
     with pytest.raises(ValueError, match="non-negative"):
         wwl_kernel(-np.ones((2, 2)), gamma=1.0)
+
+
+@pytest.mark.parametrize("kernel", [graphhopper_kernel, shortest_path_attr_kernel])
+def test_by_length_slices_sum_to_the_kernel_and_max_hops_truncates(graphs, kernel):
+    plain = kernel(graphs, gamma=0.5)
+    by_len = kernel(graphs, gamma=0.5, by_length=True)
+    np.testing.assert_allclose(by_len.sum(-1), plain, rtol=1e-10)
+    for b in range(by_len.shape[-1]):
+        eig = np.linalg.eigvalsh(by_len[..., b])
+        assert eig.min() >= -1e-8 * max(eig.max(), 1e-12)
+    assert by_len[..., -1].max() > 0  # the longest length is present (no empty slices)
+    np.testing.assert_allclose(kernel(graphs, gamma=0.5, max_hops=None), plain)
+    # GraphHopper slices are hop counts 0, 1, ...; shortest-path slices 1, 2, ...
+    first = 0 if kernel is graphhopper_kernel else 1
+    for h in (1, 2):
+        np.testing.assert_allclose(
+            kernel(graphs, gamma=0.5, max_hops=h), by_len[..., : h + 1 - first].sum(-1), rtol=1e-10
+        )
+    # cross matrices with truncation agree with the full matrix's block
+    np.testing.assert_allclose(
+        kernel(graphs[:4], graphs[4:], gamma=0.5, max_hops=1),
+        kernel(graphs, gamma=0.5, max_hops=1)[:4, 4:],
+        rtol=1e-10,
+    )
+
+
+def test_one_hop_shortest_path_kernel_is_the_edge_kernel(graphs):
+    gamma = 0.3
+    gs = graphs[:5]
+
+    def k_node(x, y):
+        return np.exp(-gamma * np.sum((x - y) ** 2))
+
+    ours = shortest_path_attr_kernel(gs, gamma=gamma, max_hops=1)
+    for a in range(len(gs)):
+        for b in range(len(gs)):
+            ea = np.argwhere(gs[a].adjacency)  # ordered edges
+            eb = np.argwhere(gs[b].adjacency)
+            fa, fb = gs[a].features, gs[b].features
+            ref = sum(k_node(fa[i], fb[k]) * k_node(fa[j], fb[m]) for i, j in ea for k, m in eb)
+            assert ours[a, b] == pytest.approx(ref, rel=1e-9)
+
+
+def _star(k, hub, leaf):
+    """A hub joined to ``k`` leaves with identical features (a mug with ``k`` handles)."""
+    a = np.zeros((k + 1, k + 1), bool)
+    a[0, 1:] = a[1:, 0] = True
+    return AttributedGraph(a, np.array([hub] + [leaf] * k, np.float64))
+
+
+def _cosine(k):
+    d = np.sqrt(np.diag(k))
+    return k / d[:, None] / d[None]
+
+
+@pytest.mark.parametrize("kernel", [graphhopper_kernel, shortest_path_attr_kernel])
+def test_redundant_leaves_keep_one_hop_kernels_similar(kernel):
+    """The OOD failure in miniature: with all paths, a star with many identical leaves is
+    dominated by its quadratically many leaf-hub-leaf paths, which a 2-node graph does not have,
+    so their normalised kernel collapses; over paths of at most one hop it stays high."""
+    hub, leaf = np.zeros(3), np.array([10.0, 0.0, 0.0])  # node kernel between them ~ 0
+    gs = [_star(1, hub, leaf), _star(8, hub, leaf)]
+    full = _cosine(kernel(gs, gamma=1.0))[0, 1]
+    local = _cosine(kernel(gs, gamma=1.0, max_hops=1))[0, 1]
+    assert full < 0.35
+    assert local > 0.85
+    assert _cosine(kernel([_star(1, hub, leaf), _star(2, hub, leaf)], gamma=1.0))[0, 1] > full
+
+
+def test_density_weights_make_copies_count_once():
+    hub, leaf = np.zeros(3), np.array([10.0, 0.0, 0.0])
+    w = node_density_weights(_star(4, hub, leaf), gamma=1.0)
+    np.testing.assert_allclose(w, [1.0, 0.25, 0.25, 0.25, 0.25])
+    stars = [_star(k, hub, leaf) for k in (1, 3, 7)]
+    # edge kernel: k (hub, leaf) edge pairs each of weight 1/k -> independent of k
+    sp = shortest_path_attr_kernel(stars, gamma=1.0, max_hops=1, node_weighting="density")
+    np.testing.assert_allclose(sp, sp[0, 0], rtol=1e-9)
+    uniform = shortest_path_attr_kernel(stars, gamma=1.0, max_hops=1)
+    assert uniform[2, 2] > 40 * uniform[0, 0]  # 7^2 times without the weights
+    # weighted kernels stay PSD on random graphs (weights depend on the graph alone)
+    rng = np.random.default_rng(5)
+    gs = [random_graph(rng, int(rng.integers(2, 9))) for _ in range(8)]
+    for fn in (graphhopper_kernel, shortest_path_attr_kernel):
+        k = fn(gs, gamma=0.5, node_weighting="density")
+        eig = np.linalg.eigvalsh(k)
+        assert eig.min() >= -1e-8 * eig.max()
+        cross = fn(gs[:3], gs[3:], gamma=0.5, node_weighting="density")
+        np.testing.assert_allclose(cross, k[:3, 3:])
+
+
+def test_kernel_variant_errors(graphs):
+    with pytest.raises(ValueError, match="max_hops"):
+        graphhopper_kernel(graphs, max_hops=-1)
+    with pytest.raises(ValueError, match="max_hops"):
+        graphhopper_kernel(graphs, max_hops=1.5)
+    with pytest.raises(ValueError, match="max_hops >= 1"):
+        shortest_path_attr_kernel(graphs, max_hops=0)
+    with pytest.raises(ValueError, match="node_weighting"):
+        shortest_path_attr_kernel(graphs, node_weighting="idf")
+    with pytest.raises(ValueError, match="gaussian"):
+        graphhopper_kernel(graphs, node_kernel="linear", node_weighting="density")
+    with pytest.raises(ValueError, match="gamma"):
+        node_density_weights(graphs[0], gamma=-1.0)
