@@ -85,17 +85,19 @@ class GraphConv(nn.Module):
 def edge_geometry(
     points: jax.Array, point_mask: jax.Array, centers: jax.Array, num_points: int = 32
 ) -> jax.Array:
-    """Pairwise part geometry for the graph's edges: ``[c_j - c_i, gap_ij]``.
+    """Pairwise part geometry for the graph's edges: ``[c_j - c_i, gap_ij, v_ij]``.
 
     ``gap_ij`` is the smallest distance between the first ``num_points`` point slots of parts
     ``i`` and ``j`` (slots are in random order, so this is a subsample): near 0 for parts in
-    contact, large for a part that was moved away. Pure and cheap: ``P^2 K^2`` distances.
+    contact, large for a part that was moved away. ``v_ij`` is that closest pair's vector, from
+    the point of ``i`` to the point of ``j``: the translation that would bring ``i`` back into
+    contact with ``j``. Pure and cheap: ``P^2 K^2`` distances.
 
     Args:
       points: ``[..., P, N, 3]``; point_mask: ``[..., P, N]``; centers: ``[..., P, 3]``.
 
     Returns:
-      ``[..., P, P, 4]`` float32 (0 where either part has no points).
+      ``[..., P, P, 7]`` float32 (0 where either part has no points).
     """
     k = min(num_points, points.shape[-2])
     sub = points[..., :k, :]
@@ -104,12 +106,18 @@ def edge_geometry(
     d2 = jnp.sum(diff * diff, axis=-1)
     valid = m[..., :, None, :, None] & m[..., None, :, None, :]
     big = jnp.asarray(1e6, d2.dtype)
-    d2 = jnp.min(jnp.where(valid, d2, big), axis=(-1, -2))  # [..., P, P]
+    d2 = jnp.where(valid, d2, big).reshape(*d2.shape[:-2], k * k)
+    best = jnp.argmin(d2, axis=-1)  # [..., P, P] closest pair
+    d2 = jnp.take_along_axis(d2, best[..., None], axis=-1)[..., 0]
+    vec = -jnp.take_along_axis(
+        diff.reshape(*diff.shape[:-3], k * k, 3), best[..., None, None], axis=-2
+    )[..., 0, :]  # point of j minus point of i
     any_valid = jnp.any(valid, axis=(-1, -2))
     gap = jnp.where(any_valid, jnp.sqrt(jnp.where(any_valid, d2, 1.0)), 0.0)
     rel = centers[..., None, :, :] - centers[..., :, None, :]  # row i, column j: c_j - c_i
     rel = jnp.where(any_valid[..., None], rel, 0.0)
-    return jnp.concatenate([rel, gap[..., None]], axis=-1)
+    vec = jnp.where(any_valid[..., None], vec, 0.0)
+    return jnp.concatenate([rel, gap[..., None], vec], axis=-1)
 
 
 class PartGraphPose(nn.Module):
@@ -127,6 +135,10 @@ class PartGraphPose(nn.Module):
       rotation: ``"quat"`` or ``"6d"``.
       edge_features: give every edge the parts' relative centre and contact gap
         (:func:`edge_geometry`), so the graph sees which part no longer touches its neighbours.
+      part_skip: the pose heads see the part's own PointNet feature beside its graph feature.
+        Without it, the context and graph layers wash out the part's shape and the rotation is
+        not learned at all (rotation-only damage, 300 steps: part CD 0.0056 against 0.0052 for
+        no change, while the same model without graph and context gets 0.0019).
     """
 
     feature_dim: int = 256
@@ -137,6 +149,7 @@ class PartGraphPose(nn.Module):
     hidden: Sequence[int] = (256, 128)
     rotation: str = "6d"
     edge_features: bool = False
+    part_skip: bool = True
 
     @nn.compact
     def __call__(
@@ -185,6 +198,8 @@ class PartGraphPose(nn.Module):
             )
         for i in range(self.graph_layers):
             h = GraphConv(self.node_dim, name=f"graph_{i}")(h, adjacency, part_mask, edges)
+        if self.part_skip:
+            h = jnp.concatenate([h, jnp.where(part_mask[..., None], feat, 0.0)], axis=-1)
         t = MLP(self.hidden, (0.0, 0.0, 0.0), name="translation_head")(h)
         raw = MLP(self.hidden, _rotation_out(self.rotation), name="rotation_head")(h)
         q = _to_quaternion(raw, self.rotation)

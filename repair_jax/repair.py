@@ -179,6 +179,11 @@ class DamageSampler:
       seed: base seed.
       damage: damage strengths.
       budgets: adjacency settings (the part budgets are those of the stored tensors).
+      extra_damage: probability that each further ground-truth part is damaged as well (one
+        part always is). The test protocol damages one part; damaging more in training gives
+        the pose heads several damaged parts per object instead of one, which measured 36% ->
+        50% moved-part success after 300 steps at ``0.5`` (``docs/repair/``); at ``1.0`` the
+        untouched parts suffer, as nothing is left intact to infer positions from.
     """
 
     def __init__(
@@ -188,7 +193,11 @@ class DamageSampler:
         seed: int,
         damage: DamageConfig,
         budgets: RepairBudgets = RepairBudgets(),
+        extra_damage: float = 0.0,
     ):
+        if not 0.0 <= extra_damage <= 1.0:
+            raise ValueError(f"DamageSampler: extra_damage must be in [0, 1], got {extra_damage}")
+        self.extra_damage = float(extra_damage)
         self.arrays = {
             k: np.asarray(arrays[k])
             for k in ("points", "point_mask", "part_mask", "part_gt_ids", "cloud", "cloud_gt_ids")
@@ -199,16 +208,22 @@ class DamageSampler:
         self.batch_size, self.seed, self.damage, self.budgets = batch_size, seed, damage, budgets
 
     def example(self, index: int, rng: np.random.Generator) -> RepairBatch:
-        """One damaged example of stored object ``index``."""
+        """One damaged example of stored object ``index`` (one part, plus each other part with
+        probability ``extra_damage``)."""
         a = {k: v[index] for k, v in self.arrays.items()}
         cloud, cloud_ids = a["cloud"], a["cloud_gt_ids"]
         present = np.unique(cloud_ids)
-        part = int(present[rng.integers(present.size)])
-        dmg = sample_damage(rng, cloud[cloud_ids == part].mean(0), part, self.damage)
+        first = int(present[rng.integers(present.size)])
+        parts = [first]
+        if self.extra_damage:
+            others = present[present != first]
+            parts += [int(p) for p in others[rng.random(others.size) < self.extra_damage]]
         target = a["points"].astype(np.float32)
-        hit = a["part_gt_ids"] == part
         points = target.copy()
-        points[hit] = dmg.transform(target[hit]).astype(np.float32)
+        for part in parts:
+            dmg = sample_damage(rng, cloud[cloud_ids == part].mean(0), part, self.damage)
+            hit = a["part_gt_ids"] == part
+            points[hit] = dmg.transform(target[hit]).astype(np.float32)
         point_mask, part_mask = a["point_mask"], a["part_mask"]
         return RepairBatch(
             points=points,

@@ -42,7 +42,7 @@ class RepairConfig:
     split: str = "chairs"
     train_objects: int = 512
     train_segmentation: str = "gt"
-    steps: int = 1500
+    steps: int = 2000
     batch_size: int = 16
     learning_rate: float = 1e-3
     warmup_steps: int = 100
@@ -65,6 +65,9 @@ class RepairConfig:
     crease_test_objects: int = 64
     ood_test_objects: int = 64
     damage: DamageConfig = DamageConfig()
+    # Training only: each further part is damaged too with this probability (the tests damage
+    # one part); several damaged parts per object give the pose heads more to learn from.
+    extra_damage: float = 0.5
     seed: int = 0
     checkpoint_every: int = 250
     workers: int | None = None
@@ -94,7 +97,12 @@ def model_spec(config: RepairConfig, kind: str) -> dict:
         layers = config.graph_layers if kind == "graph" else 0
         return {
             "class": "PartGraphPose",
-            "kwargs": dict(common, node_dim=config.node_dim, graph_layers=layers),
+            "kwargs": dict(
+                common,
+                node_dim=config.node_dim,
+                graph_layers=layers,
+                edge_features=config.edge_features,
+            ),
         }
     if kind == "global":
         return {"class": "GlobalPose", "kwargs": dict(common, num_parts=config.max_parts)}
@@ -222,7 +230,12 @@ def train_model(
     spec = model_spec(config, kind)
     model = build_model(spec)
     sampler = repair.DamageSampler(
-        arrays, config.batch_size, config.seed, config.damage, config.budgets
+        arrays,
+        config.batch_size,
+        config.seed,
+        config.damage,
+        config.budgets,
+        extra_damage=config.extra_damage,
     )
     example = sampler(0)
     params = model.init(jax.random.key(config.seed), *repair.model_inputs(example))

@@ -126,7 +126,8 @@ def test_edge_geometry_gap_and_offsets():
     mask = jnp.ones((1, 2, 4), bool).at[0, 1, 0].set(False)  # hide x = 5: gap becomes 3
     centers = jnp.array([[[1.5, 0, 0], [6.5, 0, 0]]])
     e = edge_geometry(pts, mask, centers)
-    assert e.shape == (1, 2, 2, 4)
-    np.testing.assert_allclose(e[0, 0, 1], [5.0, 0, 0, 3.0], atol=1e-5)
-    np.testing.assert_allclose(e[0, 1, 0], [-5.0, 0, 0, 3.0], atol=1e-5)
+    assert e.shape == (1, 2, 2, 7)
+    # closest pair: x = 3 of a and x = 6 of b (x = 5 is masked)
+    np.testing.assert_allclose(e[0, 0, 1], [5.0, 0, 0, 3.0, 3.0, 0, 0], atol=1e-5)
+    np.testing.assert_allclose(e[0, 1, 0], [-5.0, 0, 0, 3.0, -3.0, 0, 0], atol=1e-5)
     np.testing.assert_allclose(e[0, 0, 0, 3], 0.0, atol=1e-6)
