@@ -75,7 +75,6 @@ def test_sampler_is_a_function_of_the_step(stored):
         assert not ex.adjacency.diagonal().any()
 
 
-
 def test_sampler_extra_damage_moves_more_parts(stored):
     one = repair.DamageSampler(stored, 6, 2, DamageConfig(mode="translate"))(0)
     every = repair.DamageSampler(stored, 6, 2, DamageConfig(mode="translate"), extra_damage=1.0)(0)
@@ -86,6 +85,7 @@ def test_sampler_extra_damage_moves_more_parts(stored):
         np.testing.assert_array_equal(ex.target, repair.RepairBatch(*(f[i] for f in one)).target)
     with pytest.raises(ValueError, match="extra_damage"):
         repair.DamageSampler(stored, 2, 0, DamageConfig(), extra_damage=1.5)
+
 
 class _FixedPoses:
     """A stand-in model that returns given poses."""
