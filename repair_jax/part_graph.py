@@ -136,9 +136,8 @@ class PartGraphPose(nn.Module):
       edge_features: give every edge the parts' relative centre and contact gap
         (:func:`edge_geometry`), so the graph sees which part no longer touches its neighbours.
       part_skip: the pose heads see the part's own PointNet feature beside its graph feature.
-        Without it, the context and graph layers wash out the part's shape and the rotation is
-        not learned at all (rotation-only damage, 300 steps: part CD 0.0056 against 0.0052 for
-        no change, while the same model without graph and context gets 0.0019).
+        Without it, the context and graph layers wash out the part's shape and, in our short
+        probes, rotations were not learned at all.
     """
 
     feature_dim: int = 256

@@ -181,9 +181,8 @@ class DamageSampler:
       budgets: adjacency settings (the part budgets are those of the stored tensors).
       extra_damage: probability that each further ground-truth part is damaged as well (one
         part always is). The test protocol damages one part; damaging more in training gives
-        the pose heads several damaged parts per object instead of one, which measured 36% ->
-        50% moved-part success after 300 steps at ``0.5`` (``docs/repair/``); at ``1.0`` the
-        untouched parts suffer, as nothing is left intact to infer positions from.
+        the pose heads several damaged parts per object instead of one (``0.5`` is the
+        experiment's default); at ``1.0`` nothing is left intact to infer positions from.
     """
 
     def __init__(
