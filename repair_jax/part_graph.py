@@ -108,7 +108,7 @@ def edge_geometry(
     big = jnp.asarray(1e6, d2.dtype)
     d2 = jnp.where(valid, d2, big).reshape(*d2.shape[:-2], k * k)
     best = jnp.argmin(d2, axis=-1)  # [..., P, P] closest pair
-    d2 = jnp.take_along_axis(d2, best[..., None], axis=-1)[..., 0]
+    d2 = jnp.min(d2, axis=-1)
     vec = -jnp.take_along_axis(
         diff.reshape(*diff.shape[:-3], k * k, 3), best[..., None, None], axis=-2
     )[..., 0, :]  # point of j minus point of i
@@ -133,8 +133,9 @@ class PartGraphPose(nn.Module):
         ``graph_layers=0`` sees the whole object.
       hidden: head hidden widths.
       rotation: ``"quat"`` or ``"6d"``.
-      edge_features: give every edge the parts' relative centre and contact gap
-        (:func:`edge_geometry`), so the graph sees which part no longer touches its neighbours.
+      edge_features: give every edge the parts' relative centre, contact gap and closest-pair
+        vector (:func:`edge_geometry`), so the graph sees which part no longer touches its
+        neighbours and which way it would have to move back.
       part_skip: the pose heads see the part's own PointNet feature beside its graph feature.
         Without it, the context and graph layers wash out the part's shape and, in our short
         probes, rotations were not learned at all.
