@@ -153,6 +153,22 @@ def load_checkpoint(name_or_path) -> tuple[Any, Any, repair_lib.RepairBudgets, d
     return model, params, budgets, config
 
 
+def predictor(model, moved_parts: str = "all"):
+    """``f(params, points, point_mask, part_mask, centers, adjacency) -> (t, q)``: the model's
+    poses, with ``moved_parts="one"`` reduced to the largest rigid motion
+    (:func:`repair_jax.repair.keep_one_motion`). Pure; jit it."""
+    if moved_parts == "all":
+        return model.apply
+    if moved_parts != "one":
+        raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
+
+    def one(params, points, point_mask, part_mask, centers, adjacency):
+        t, q = model.apply(params, points, point_mask, part_mask, centers, adjacency)
+        return repair_lib.keep_one_motion(points, point_mask, part_mask, centers, t, q)
+
+    return one
+
+
 class RepairResult(NamedTuple):
     """The repair of one object.
 
@@ -184,6 +200,11 @@ class Repairer:
       budgets: the fixed tensor sizes it was trained with.
       batch_size: objects per jitted call (inputs are chunked and the last chunk padded).
       config: the checkpoint's config (for reference).
+      moved_parts: ``"all"`` applies every segment's predicted pose; ``"one"`` keeps only the
+        largest predicted rigid motion (:func:`repair_jax.repair.keep_one_motion`): the
+        task's prior that one part was moved or turned. It leaves intact parts exactly where
+        they are, which matters most on automatic segments and unfamiliar objects (see
+        ``docs/repair/``).
     """
 
     def __init__(
@@ -194,17 +215,25 @@ class Repairer:
         *,
         batch_size: int = 8,
         config: dict | None = None,
+        moved_parts: str = "all",
     ):
+        if moved_parts not in ("all", "one"):
+            raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
         self.model, self.params, self.budgets = model, params, budgets
         self.batch_size = int(batch_size)
         self.config = config or {}
-        self._apply = jax.jit(model.apply)
+        self.moved_parts = moved_parts
+        self._apply = jax.jit(predictor(model, moved_parts))
 
     @classmethod
-    def from_pretrained(cls, name_or_path, *, batch_size: int = 8) -> Repairer:
+    def from_pretrained(
+        cls, name_or_path, *, batch_size: int = 8, moved_parts: str = "all"
+    ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
         model, params, budgets, config = load_checkpoint(name_or_path)
-        return cls(model, params, budgets, batch_size=batch_size, config=config)
+        return cls(
+            model, params, budgets, batch_size=batch_size, config=config, moved_parts=moved_parts
+        )
 
     def predict_poses(self, batch) -> tuple[np.ndarray, np.ndarray]:
         """Poses for a batch of padded objects.

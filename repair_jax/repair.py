@@ -275,6 +275,63 @@ def repair_loss(
     return loss_fn
 
 
+def keep_one_motion(
+    points: jax.Array,
+    point_mask: jax.Array,
+    part_mask: jax.Array,
+    centers: jax.Array,
+    translation: jax.Array,
+    quaternion: jax.Array,
+    *,
+    tolerance: float = 0.1,
+) -> tuple[jax.Array, jax.Array]:
+    """Keep only the largest predicted rigid motion; every other segment gets the identity.
+
+    The repair task's prior is that *one* part was moved or turned. The segment the model moves
+    most (mean point displacement) defines that motion; a segment keeps its own pose only when it
+    is that segment or when the top segment's world-frame motion, applied to it, lands within
+    ``tolerance`` x (the top displacement) of where its own pose puts it (an automatic
+    segmentation can split the damaged part into several segments that move together). All other
+    predicted motions, the small jitter on intact parts and the "repairs" of unfamiliar but intact
+    parts, are dropped.
+
+    Args:
+      points: ``[..., P, N, 3]`` damaged segment points; point_mask: ``[..., P, N]`` bool;
+        part_mask: ``[..., P]`` bool; centers: ``[..., P, 3]`` (each pose acts about its centre).
+      translation: ``[..., P, 3]``; quaternion: ``[..., P, 4]``, the model's poses.
+      tolerance: relative motion mismatch under which a segment joins the top one's motion.
+
+    Returns:
+      ``(translation [..., P, 3], quaternion [..., P, 4])``.
+    """
+    point_mask = point_mask & part_mask[..., None]
+    w = point_mask.astype(points.dtype)
+    count = jnp.maximum(jnp.sum(w, -1), 1.0)
+    own = geometry.apply_pose_about(points, centers, translation, quaternion)  # [..., P, N, 3]
+    disp = jnp.sum(jnp.linalg.norm(own - points, axis=-1) * w, -1) / count  # [..., P]
+    disp = jnp.where(part_mask, disp, -1.0)
+    top = jnp.argmax(disp, axis=-1)  # [...]
+    pick = lambda a: jnp.take_along_axis(a, top[..., None, None], axis=-2)  # noqa: E731
+    # The top segment's motion as a world-frame map x -> R (x - c_top) + c_top + t_top.
+    t_top, q_top, c_top = pick(translation), pick(quaternion), pick(centers)  # [..., 1, *]
+    theirs = geometry.apply_pose_about(
+        points,
+        jnp.broadcast_to(c_top, centers.shape),
+        jnp.broadcast_to(t_top, translation.shape),
+        jnp.broadcast_to(q_top, quaternion.shape),
+    )
+    mismatch = jnp.sum(jnp.linalg.norm(theirs - own, axis=-1) * w, -1) / count
+    d_top = jnp.take_along_axis(disp, top[..., None], axis=-1)  # [..., 1]
+    keep = part_mask & (
+        (jnp.arange(disp.shape[-1]) == top[..., None]) | (mismatch <= tolerance * d_top)
+    )
+    identity = jnp.asarray((1.0, 0.0, 0.0, 0.0), quaternion.dtype)
+    return (
+        jnp.where(keep[..., None], translation, 0.0),
+        jnp.where(keep[..., None], quaternion, identity),
+    )
+
+
 def chunks(batch, size: int):
     """Split stacked arrays into ``(chunk, real)`` pieces of exactly ``size`` objects (the last
     padded with empty objects, ``real`` counting the genuine ones): one shape, one compilation.

@@ -29,7 +29,7 @@ import numpy as np
 
 from repair_jax import datasets, repair, shapes, train
 from repair_jax.damage import DamageConfig
-from repair_jax.inference import build_model, save_checkpoint
+from repair_jax.inference import build_model, predictor, save_checkpoint
 from repair_jax.part_graph import identity_poses
 
 FORMAT = "repair-testset-v1"
@@ -334,17 +334,23 @@ def run(
                 eval_batch=small_eval,
                 progress=progress,
             )
-            apply = jax.jit(model.apply)
-            predictors[kind] = (lambda a, p: lambda b: a(p, *repair.model_inputs(b)))(apply, params)
             histories[kind] = history
-            train_s = time.perf_counter() - t1
+            # The training loop's time over every (resumed) invocation, from its log.
+            train_s = max(train.training_seconds(history), time.perf_counter() - t1)
             if kind == config.models[0]:
                 results["export"] = {"spec": model_spec(config, kind)}
                 _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
-        entry = {"train_seconds": train_s}
-        for name, batch in tests.items():
-            entry[name] = repair.evaluate(predictors[kind], batch, config.batch_size)
-        results["models"][kind] = entry
+            for mode in ("all", "one") if kind == config.models[0] else ("all",):
+                apply = jax.jit(predictor(model, mode))
+                name = kind if mode == "all" else f"{kind}_one"
+                predictors[name] = (lambda a, p: lambda b: a(p, *repair.model_inputs(b)))(
+                    apply, params
+                )
+        for name in [n for n in predictors if n == kind or n == f"{kind}_one"]:
+            entry = {"train_seconds": train_s}
+            for test_name, batch in tests.items():
+                entry[test_name] = repair.evaluate(predictors[name], batch, config.batch_size)
+            results["models"][name] = entry
     results["total_seconds"] = time.perf_counter() - t0
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     (out / "results.md").write_text(results_markdown(results))
@@ -401,6 +407,9 @@ def results_markdown(results: dict) -> str:
         "",
         "CD: Chamfer distance of the whole object to the undamaged one (squared NN, mean each "
         "way, summed). A part is placed when its own CD is below 0.01 (DGL part accuracy).",
+        "Rows `*_one`: the same model with only its largest predicted rigid motion applied "
+        '(`moved_parts="one"`, the prior that one part was damaged); every other segment '
+        "is left where it is.",
         "",
     ]
     header = "| model | test set | objects | " + " | ".join(c[1] for c in _METRIC_COLUMNS) + " |"

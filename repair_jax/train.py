@@ -274,6 +274,20 @@ def _check_config(workdir: str, config: dict | None) -> None:
             f.write(text + "\n")
 
 
+def training_seconds(history: list[dict]) -> float:
+    """Wall time of the training loop over every (resumed) call of :func:`fit` that wrote
+    ``history``: each call logs ``time_s`` from its own start, so the last value before each
+    restart is summed."""
+    total, last = 0.0, 0.0
+    for row in history:
+        if "time_s" not in row:
+            continue
+        if row["time_s"] < last:
+            total += last
+        last = row["time_s"]
+    return total + last
+
+
 def fit(
     *,
     train_step: Callable,

@@ -117,3 +117,24 @@ def test_corrupt_and_mismatched_checkpoints(checkpoint, tmp_path):
     # Nothing is overwritten.
     with pytest.raises(FileExistsError):
         inference.save_checkpoint(path, model_spec=SPEC, params=checkpoint[2], budgets=BUDGETS)
+
+
+def test_moved_parts_one_applies_only_the_largest_motion(checkpoint, chairs):
+    path, model, params = checkpoint
+    ex = repair.stack(
+        [repair.make_repair_example(c, i, budgets=BUDGETS) for i, c in enumerate(chairs)]
+    )
+    t_all, q_all = inference.Repairer.from_pretrained(path).predict_poses(ex)
+    rep = inference.Repairer.from_pretrained(path, moved_parts="one")
+    t, q = rep.predict_poses(ex)
+    t_ref, q_ref = repair.keep_one_motion(
+        ex.points, ex.point_mask, ex.part_mask, ex.centers, t_all, q_all
+    )
+    np.testing.assert_allclose(t, t_ref, atol=1e-5)
+    np.testing.assert_allclose(q, q_ref, atol=1e-5)
+    moved = np.any(t != 0.0, axis=-1) | np.any(q != np.float32([1, 0, 0, 0]), axis=-1)
+    assert np.all(moved.sum(-1) >= 1)
+    assert np.all(moved.sum(-1) < ex.part_mask.sum(-1))  # the perturbed model moves them all
+    assert np.all(np.any(t_all != 0.0, axis=-1).sum(-1) == ex.part_mask.sum(-1))
+    with pytest.raises(ValueError, match="moved_parts"):
+        inference.Repairer.from_pretrained(path, moved_parts="some")

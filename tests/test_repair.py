@@ -140,3 +140,47 @@ def test_evaluate_identity_baseline(stored):
     assert out["count"] == 5 and seen == [2, 2, 2]  # the last chunk is padded, not shorter
     np.testing.assert_allclose(out["cd_after"], out["cd_before"], rtol=1e-6)
     assert out["untouched_success"] == 1.0 and out["untouched_displacement"] < 1e-6
+
+
+def _rigid(points, center, t, q):
+    from repair_jax import geometry
+
+    return geometry.apply_pose_about(jnp.asarray(points), jnp.asarray(center), t, q)
+
+
+def test_keep_one_motion_keeps_the_largest_rigid_motion_only():
+    from repair_jax import geometry
+
+    rng = np.random.default_rng(0)
+    p, n = 5, 20
+    pts = rng.normal(size=(p, n, 3)).astype(np.float32) + np.arange(p)[:, None, None] * 2.0
+    pmask = np.ones((p, n), bool)
+    part_mask = np.array([1, 1, 1, 1, 0], bool)
+    centers = pts.mean(1)
+    t = np.zeros((p, 3), np.float32)
+    q = np.tile(np.float32([1, 0, 0, 0]), (p, 1))
+    # Part 1 is moved by a big rigid motion; part 2 is a second segment of the same rigid body
+    # (its pose about its own centre expresses the same world motion); parts 0 and 3 jitter.
+    q_big = np.asarray(geometry.quat_normalize(jnp.float32([0.9, 0.3, -0.2, 0.1])))
+    t_big = np.float32([0.4, -0.3, 0.2])
+    q[1], t[1] = q_big, t_big
+    world = lambda x: _rigid(x, centers[1], t_big, q_big)  # noqa: E731
+    q[2] = q_big
+    t[2] = np.asarray(world(centers[2][None])[0]) - centers[2]
+    t[0], t[3] = 0.01, -0.02
+    t_out, q_out = repair.keep_one_motion(
+        jnp.asarray(pts), pmask, part_mask, jnp.asarray(centers), jnp.asarray(t), jnp.asarray(q)
+    )
+    t_out, q_out = np.asarray(t_out), np.asarray(q_out)
+    np.testing.assert_allclose(t_out[[1, 2]], t[[1, 2]], atol=1e-6)
+    np.testing.assert_allclose(q_out[[1, 2]], q[[1, 2]], atol=1e-6)
+    np.testing.assert_array_equal(t_out[[0, 3, 4]], 0.0)
+    np.testing.assert_array_equal(q_out[[0, 3, 4]], np.tile([1, 0, 0, 0], (3, 1)))
+    # A padded part that the model (wrongly) moves a lot is never the "top" motion.
+    t_pad = t.copy()
+    t_pad[4] = 10.0
+    t2, _ = repair.keep_one_motion(
+        jnp.asarray(pts), pmask, part_mask, jnp.asarray(centers), jnp.asarray(t_pad), q
+    )
+    np.testing.assert_allclose(np.asarray(t2)[1], t_big, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(t2)[4], 0.0)

@@ -30,12 +30,19 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
     ident = first["models"]["identity"]["gt"]
     np.testing.assert_allclose(ident["cd_after"], ident["cd_before"], rtol=1e-6)
     assert "| graph | gt | 2 |" in (out / "results.md").read_text()
+    # The one-motion row of the main model: never more displacement on intact parts.
+    one = first["models"]["graph_one"]["gt"]
+    assert one["untouched_displacement"] <= graph["gt"]["untouched_displacement"] + 1e-7
     # The exported checkpoint loads and predicts.
     rep = inference.Repairer.from_pretrained(out / "checkpoint_graph")
     assert rep.budgets == config.budgets
     # A second run resumes from the finished checkpoint: no new training, same numbers.
     again = run(config, out, cache_dir=tmp_path / "cache", progress=False)
     assert again["models"]["graph"]["gt"] == graph["gt"]
+    # Its training time is read from the log, not the (instant) resumed call.
+    assert (
+        again["models"]["graph"]["train_seconds"] >= first["models"]["graph"]["train_seconds"] * 0.5
+    )
     steps = [
         json.loads(line)["step"]
         for line in (out / "train_graph" / "metrics.jsonl").read_text().splitlines()

@@ -165,3 +165,13 @@ def test_emd_loss_trains_one_step_and_bad_names_raise(setup):
         distance_fn("l1")
     with pytest.raises(ValueError, match="schedule"):
         make_optimizer(1e-3, schedule="step")
+
+
+def test_training_seconds_sums_resumed_calls():
+    from repair_jax.train import training_seconds
+
+    one = [{"step": 10, "time_s": 3.0}, {"step": 20, "time_s": 5.0}, {"step": 20, "kind": "eval"}]
+    again = [{"step": 30, "time_s": 2.0}, {"step": 40, "time_s": 4.5}]
+    assert training_seconds(one) == 5.0
+    assert training_seconds(one + again) == 9.5
+    assert training_seconds([]) == 0.0
