@@ -57,6 +57,9 @@ from repair_jax.shapes import PartedObject, validate_mesh
 from repair_jax.train import create_train_state, fit, make_train_step
 
 DESCRIPTORS = ("esf", "vfh", "foldingnet")
+# Node attributes "<descriptor>+place": the descriptor beside the part's placement in the object
+# (:func:`part_placement`), each block scaled to a unit median squared distance.
+PLACE_SUFFIX = "+place"
 UNCLASSIFIED = "<unclassified>"  # the prediction for an object whose part graph is unusable
 GRAPH_KERNELS = ("graphhopper", "shortest_path", "wwl")
 
@@ -840,6 +843,9 @@ class OODPreset:
         and graph-network initialisation.
       kernel_max_hops: longest path (in hops) of the ``graphhopper`` and ``shortest_path``
         columns (1: parts and their contacts); the ``*_all_paths`` columns use every path.
+      descriptors: node attributes, rows of the tables: ``esf``, ``vfh``, ``foldingnet`` and
+        any of them with ``+place`` (:func:`part_placement` beside the descriptor; the global
+        SVM and the all-paths kernels are not rerun for those rows).
     """
 
     name: str
@@ -861,6 +867,7 @@ class OODPreset:
     workers: int = 1
     kernel_blocks: int = 4
     kernel_max_hops: int | None = 1
+    descriptors: tuple[str, ...] = DESCRIPTORS
 
 
 def make_preset(name: str) -> OODPreset:
@@ -888,6 +895,7 @@ def make_preset(name: str) -> OODPreset:
             wwl_gamma_factors=(1.0,),
             rbf_gamma_factors=(1.0,),
             cv_splits=2,
+            descriptors=(*DESCRIPTORS, "vfh" + PLACE_SUFFIX),
         )
     if name == "default":
         return OODPreset(
@@ -970,6 +978,46 @@ def add_foldingnet_codes(records: Sequence[ObjectRecord], params, model) -> dict
     for key, seg, a, b in index:
         out[key][1][seg] = codes[a:b]
     return out
+
+
+def part_placement(seg: SegmentedObject, points: np.ndarray) -> np.ndarray:
+    """Where each part sits in its object and how big it is: ``[K, 5]`` float32.
+
+    Columns: centroid height above the object's lowest point and centroid distance from the
+    object's vertical axis (both over the object's height), then the part's bounding-box extents
+    sorted large to small (over the object's height). Objects stand upright on ``z = 0`` (the
+    procedural generator's convention and ShapeNet's after its up-axis is made ``z``). A chair
+    seat sits halfway up with a back above it; a table top is the highest part: what the
+    pose-invariant ESF/VFH/FoldingNet part descriptors cannot say.
+
+    Args:
+      seg: a segmentation of the object (its padded ``part_points`` in object coordinates).
+      points: ``[N, 3]`` the object's whole cloud.
+    """
+    lo, hi = points.min(0), points.max(0)
+    height = max(float(hi[2] - lo[2]), 1e-9)
+    axis = 0.5 * (lo[:2] + hi[:2])
+    out = []
+    for pts, m in zip(seg.part_points, seg.part_mask, strict=True):
+        q = pts[m]
+        c = q.mean(0)
+        ext = np.sort(q.max(0) - q.min(0))[::-1]
+        out.append([(c[2] - lo[2]) / height, np.linalg.norm(c[:2] - axis) / height, *ext / height])
+    return np.asarray(out, np.float32)
+
+
+def with_placement(
+    descriptors: Sequence[np.ndarray], placements: Sequence[np.ndarray], reference: np.ndarray
+) -> list[np.ndarray]:
+    """``[descriptor / s_d, placement / s_p]`` per graph, ``s`` the root median squared distance
+    of each block over the ``reference`` graphs' nodes (indices into the lists): both blocks
+    weigh the same in a gaussian node kernel or a Wasserstein ground cost."""
+    s_d = np.sqrt(median_sq_distance(np.concatenate([descriptors[i] for i in reference])))
+    s_p = np.sqrt(median_sq_distance(np.concatenate([placements[i] for i in reference])))
+    return [
+        np.concatenate([d / max(s_d, 1e-12), p / max(s_p, 1e-12)], axis=1).astype(np.float32)
+        for d, p in zip(descriptors, placements, strict=True)
+    ]
 
 
 def _descriptor(record: ObjectRecord, desc: str, seg: str | None, codes: dict) -> np.ndarray:
@@ -1152,9 +1200,14 @@ def run_ood_experiment(
                 f"{unclassifiable[seg]}"
             )
         max_parts = max(r.segmentations[seg].num_parts for r in pool)
-        for desc in DESCRIPTORS:
+        for desc in preset.descriptors:
             tk = time.perf_counter()
-            feats = [_descriptor(r, desc, seg, codes) for r in pool]
+            base, placed = desc.removesuffix(PLACE_SUFFIX), desc.endswith(PLACE_SUFFIX)
+            feats = [_descriptor(r, base, seg, codes) for r in pool]
+            if placed:
+                places = [part_placement(r.segmentations[seg], r.points) for r in pool]
+                feats = with_placement(feats, places, where["id"])
+            kernel_methods = ("graphhopper", "shortest_path") + (() if placed else tuple(ALL_PATHS))
             graphs = [
                 build_part_graph(pool[i].segmentations[seg].adjacency, feats[i], name=pool[i].name)
                 for i in ok_idx
@@ -1179,11 +1232,12 @@ def run_ood_experiment(
                     )
                     for f in preset.gamma_factors
                 }
-                for method in ("graphhopper", "shortest_path", *ALL_PATHS)
+                for method in kernel_methods
             }
-            path_share.setdefault(seg, {})[desc] = path_length_share(
-                graphs, labels[ok_idx], set_of[ok_idx], classes, gamma=g0
-            )
+            if not placed:
+                path_share.setdefault(seg, {})[desc] = path_length_share(
+                    graphs, labels[ok_idx], set_of[ok_idx], classes, gamma=g0
+                )
             dist_ok = graph_kernel_matrix(graphs, "wwl_distance", num_blocks=preset.kernel_blocks)
             dist = embed(dist_ok)
             id_ok = where["id"][ok[where["id"]]]
@@ -1192,11 +1246,13 @@ def run_ood_experiment(
                 f: embed(graph_kernels.wwl_kernel(dist_ok, f / max(med_d, 1e-12)))
                 for f in preset.wwl_gamma_factors
             }
-            glob = np.stack([_descriptor(r, desc, None, codes) for r in pool]).astype(np.float64)
-            rg0 = 1.0 / median_sq_distance(glob[where["id"]])
-            kernels["global_svm"] = {
-                f: rbf_kernel(glob, glob, f * rg0) for f in preset.rbf_gamma_factors
-            }
+            if not placed:
+                glob = np.stack([_descriptor(r, desc, None, codes) for r in pool])
+                glob = glob.astype(np.float64)
+                rg0 = 1.0 / median_sq_distance(glob[where["id"]])
+                kernels["global_svm"] = {
+                    f: rbf_kernel(glob, glob, f * rg0) for f in preset.rbf_gamma_factors
+                }
             log(
                 f"  [{seg}/{desc}] kernels for {len(pool)} graphs "
                 f"in {time.perf_counter() - tk:.0f} s"
@@ -1208,6 +1264,8 @@ def run_ood_experiment(
                 for method in ("global_svm", "graphhopper", "shortest_path", "wwl", *ALL_PATHS):
                     if method == "global_svm" and seg != preset.segmentations[0]:
                         continue  # global SVM does not depend on the segmentation
+                    if method not in kernels:
+                        continue  # "+place" rows: no global SVM, no all-paths kernels
                     ks = kernels[method]
                     trm = tr if method == "global_svm" else tr[ok[tr]]
                     fitted = fit_precomputed_svm(
@@ -1313,6 +1371,10 @@ def _fmt(values: Sequence[float] | None) -> str:
     return f"{v.mean():.1f} ± {v.std():.1f}"
 
 
+def _report_descriptors(report: dict) -> tuple[str, ...]:
+    return tuple(report["preset"].get("descriptors", DESCRIPTORS))
+
+
 def results_markdown(report: dict) -> str:
     """The Markdown report: setup, one table per (segmentation, test set) with rows = node
     descriptors and columns = methods (accuracy in %, mean ± std over seeds), and the gap between
@@ -1353,7 +1415,11 @@ def results_markdown(report: dict) -> str:
         f"RBF on the whole-cloud descriptor, f in {pre['rbf_gamma_factors']}. Graph network: "
         f"descriptors (z-scored on the training nodes) -> MLP -> {pre['gnn']['layers']} "
         f"GraphConv -> masked max -> class head; row `pointnet` is the same network with a "
-        f"PointNet per part on the raw part points instead of a descriptor.",
+        f"PointNet per part on the raw part points instead of a descriptor. Rows `*+place`: "
+        f"each node's descriptor beside its placement in the object (centroid height and "
+        f"distance from the vertical axis, sorted box extents, all over the object's height), "
+        f"both blocks scaled to a unit median squared distance; their gap rows compare with the "
+        f"plain descriptor's global SVM.",
         "",
         f"Measured run time (s): {timing}.",
         "",
@@ -1373,7 +1439,7 @@ def results_markdown(report: dict) -> str:
             lines += [f"## Segmentation `{seg}`, {set_titles[set_name]}", ""]
             lines.append("| descriptor | " + " | ".join(METHODS) + " |")
             lines.append("|---" * (len(METHODS) + 1) + "|")
-            for desc in (*DESCRIPTORS, "pointnet"):
+            for desc in (*_report_descriptors(report), "pointnet"):
                 cells = []
                 for m in METHODS:
                     src = acc.get("global", {}) if m == "global_svm" else acc.get(seg, {})
@@ -1388,8 +1454,9 @@ def results_markdown(report: dict) -> str:
     ]
     for seg in segs:
         for set_name in sets:
-            for desc in DESCRIPTORS:
-                glob = acc.get("global", {}).get(desc, {}).get("global_svm", {}).get(set_name)
+            for desc in _report_descriptors(report):
+                glob_desc = desc.removesuffix(PLACE_SUFFIX)
+                glob = acc.get("global", {}).get(glob_desc, {}).get("global_svm", {}).get(set_name)
                 if not glob or set_name not in acc[seg].get(desc, {}).get("graphhopper", {}):
                     continue
                 best = best_graph_method(report, seg, desc, set_name)

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from experiments import ood_classification
@@ -43,6 +44,10 @@ def test_smoke_report_is_complete(smoke_run):
     conf = report["confusion"]["gt|esf|graphhopper|ood"]
     assert sum(map(sum, conf)) == n_test["ood"]
     assert len(acc["gt"]["pointnet"]["graph_network"]["ood"]) == 1
+    # The placement-aware row has the kernels and the network, not the global/all-paths columns.
+    placed = acc["gt"]["vfh+place"]
+    assert set(placed) == {"graphhopper", "shortest_path", "wwl", "graph_network"}
+    assert "vfh+place" not in acc["global"]
     share = report["path_length_share"]["gt"]["esf"]
     for set_name in ("id", "ood"):
         for c in report["classes"]:
@@ -55,3 +60,27 @@ def test_smoke_report_is_complete(smoke_run):
 def test_unknown_preset():
     with pytest.raises(ValueError, match="unknown preset"):
         classify.make_preset("huge")
+
+
+def test_part_placement_tells_a_seat_from_a_table_top():
+    from repair_jax import shapes
+
+    settings = classify.PrepareSettings(num_points=1024, part_points=64, segmentations=("gt",))
+    chair = classify.prepare_object(shapes.generate("chair", 0), settings, seed=0)
+    table = classify.prepare_object(shapes.generate("table", 0), settings, seed=0)
+    place = {
+        name: classify.part_placement(r.segmentations["gt"], r.points)
+        for name, r in (("chair", chair), ("table", table))
+    }
+    assert place["chair"].shape == (chair.segmentations["gt"].num_parts, 5)
+    height = place["chair"][:, 0]
+    seat, back = 0, chair.segmentations["gt"].num_parts - 1  # ('seat', legs..., 'back')
+    assert 0.2 < height[seat] < 0.7 and height[back] > height[seat]
+    assert place["table"][0, 0] > 0.8  # the top is the highest part
+    assert np.all(place["chair"][:, 2:] >= 0) and np.all(np.diff(place["chair"][:, 2:]) <= 0)
+    # Both blocks get a unit median squared distance over the reference nodes.
+    d = [chair.segmentations["gt"].vfh, table.segmentations["gt"].vfh]
+    mixed = classify.with_placement(d, [place["chair"], place["table"]], np.arange(2))
+    nodes = np.concatenate(mixed)
+    assert classify.median_sq_distance(nodes[:, : d[0].shape[1]]) == pytest.approx(1.0, rel=1e-4)
+    assert classify.median_sq_distance(nodes[:, d[0].shape[1] :]) == pytest.approx(1.0, rel=1e-4)
