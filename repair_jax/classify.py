@@ -911,6 +911,7 @@ def make_preset(name: str) -> OODPreset:
             gnn=GraphNetConfig(),
             seeds=(0, 1, 2),
             workers=2,
+            descriptors=(*DESCRIPTORS, "vfh" + PLACE_SUFFIX, "foldingnet" + PLACE_SUFFIX),
         )
     raise ValueError(f"unknown preset {name!r}; expected 'smoke' or 'default'")
 

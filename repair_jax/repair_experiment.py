@@ -42,7 +42,7 @@ class RepairConfig:
     split: str = "chairs"
     train_objects: int = 512
     train_segmentation: str = "gt"
-    steps: int = 2000
+    steps: int = 4000
     batch_size: int = 16
     learning_rate: float = 1e-3
     warmup_steps: int = 100
