@@ -415,7 +415,7 @@ def check_metrics(repairer: Repairer, label: str) -> dict[str, float]:
     m = repair_lib._metrics(
         batch.points, batch.target, batch.point_mask, batch.part_mask, batch.centers, t, q
     )
-    return {k: float(np.mean(np.asarray(v))) for k, v in m.items()}
+    return {k: repair_lib._nanmean(np.asarray(v)) for k, v in m.items()}
 
 
 def ship_checkpoint(source, name: str, label: str, *, note: str = "") -> Path:

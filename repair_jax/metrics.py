@@ -30,6 +30,13 @@ def _masked_mean(values, mask):
     return jnp.sum(values * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
+def _mean_or_nan(values, mask):
+    """Masked mean, NaN when nothing is selected: an object without untouched (or damaged)
+    segments has no such rate, and averaging over objects must skip it (``np.nanmean``), not
+    count it as 0."""
+    return jnp.where(jnp.any(mask), _masked_mean(values, mask), jnp.nan)
+
+
 def repair_metrics(
     points: jax.Array,
     target: jax.Array,
@@ -66,6 +73,10 @@ def repair_metrics(
       * ``rotation_error_deg`` / ``translation_error``: geodesic rotation error and centre
         translation error of the damaged segments against their true (Kabsch) repair pose;
       * ``detected``: 1 when the segment the model moves most is a damaged one.
+
+      The rates and errors over damaged (untouched) segments are NaN for an object without
+      damaged (untouched) segments, e.g. when an automatic segmentation leaves no segment free
+      of damaged points; average them over objects with ``np.nanmean``.
     """
     point_mask = point_mask & part_mask[:, None]
     repaired = geometry.apply_pose_about(points, centers, translation, quaternion)
@@ -92,11 +103,11 @@ def repair_metrics(
         "cd_after": cd_after,
         "part_accuracy": _masked_mean(placed, part_mask),
         "shape_success": jnp.all(placed | ~part_mask).astype(jnp.float32),
-        "moved_success": _masked_mean(placed, moved),
-        "untouched_success": _masked_mean(placed, untouched),
-        "untouched_displacement": _masked_mean(pred_disp_part, untouched),
-        "rotation_error_deg": _masked_mean(rot_err, moved),
-        "translation_error": _masked_mean(trans_err, moved),
+        "moved_success": _mean_or_nan(placed, moved),
+        "untouched_success": _mean_or_nan(placed, untouched),
+        "untouched_displacement": _mean_or_nan(pred_disp_part, untouched),
+        "rotation_error_deg": _mean_or_nan(rot_err, moved),
+        "translation_error": _mean_or_nan(trans_err, moved),
         "detected": moved[most_moved].astype(jnp.float32),
     }
 

@@ -359,7 +359,9 @@ def evaluate(predict_fn, batch: RepairBatch, size: int) -> dict[str, float]:
       size: objects per call.
 
     Returns:
-      ``{metric: mean over the B objects}`` plus ``count`` (B).
+      ``{metric: mean over the B objects}`` plus ``count`` (B); a rate that an object lacks
+      (NaN, e.g. untouched-part success without untouched segments) is averaged over the
+      objects that have it.
     """
     rows = []
     for chunk, real in chunks(batch, size):
@@ -370,9 +372,16 @@ def evaluate(predict_fn, batch: RepairBatch, size: int) -> dict[str, float]:
             )
         )
         rows.append({k: np.asarray(v)[:real] for k, v in m.items()})
-    out = {k: float(np.mean(np.concatenate([r[k] for r in rows]))) for k in rows[0]}
+    out = {k: _nanmean(np.concatenate([r[k] for r in rows])) for k in rows[0]}
     out["count"] = int(batch.points.shape[0])
     return out
+
+
+def _nanmean(values: np.ndarray) -> float:
+    """Mean over the objects that have the metric (NaN only if none has)."""
+    values = np.asarray(values, np.float64)
+    ok = np.isfinite(values)
+    return float(np.mean(values[ok])) if ok.any() else float("nan")
 
 
 _metrics = jax.jit(metrics_lib.repair_metrics_batched)

@@ -97,3 +97,18 @@ def test_batched_and_jit_agree(example):
     batched = jax.jit(metrics.repair_metrics_batched)(*args, stack(t), stack(q))
     for key, value in single.items():
         np.testing.assert_allclose(batched[key], [value, value], rtol=1e-5, atol=1e-6)
+
+
+def test_a_rate_an_object_lacks_is_nan_and_skipped_in_the_mean(example):
+    from repair_jax.repair import _nanmean
+
+    t = jnp.zeros((P, 3))
+    q = jnp.tile(jnp.array([1.0, 0, 0, 0]), (P, 1))
+    only_damaged = dict(example, part_mask=np.array([False, True, False, False]))
+    m = _call(only_damaged, t, q)
+    assert np.isnan(float(m["untouched_success"])) and np.isnan(float(m["untouched_displacement"]))
+    assert float(m["moved_success"]) == 0.0
+    # An object without untouched segments must not count as "0% of untouched parts kept".
+    full = _call(example, t, q)
+    assert _nanmean([float(m["untouched_success"]), float(full["untouched_success"])]) == 1.0
+    assert np.isnan(_nanmean([np.nan]))
