@@ -691,6 +691,13 @@ class GraphNetConfig:
     learning_rate: float = 2e-3
     weight_decay: float = 1e-4
     batch_size: int = 64
+    # Members of the deep ensemble (Lakshminarayanan et al. 2017) used by the experiment:
+    # independently initialised networks (and minibatch orders) whose class probabilities are
+    # averaged (:func:`train_graph_ensemble`). 1: a single network. ``pointnet_ensemble``: the
+    # same for the end-to-end PointNet-per-part network of the experiment (each of its members
+    # costs a PointNet training over every part cloud, so the default keeps one).
+    ensemble: int = 1
+    pointnet_ensemble: int = 1
 
 
 def _classifier_loss(model, params, batch, rng):
@@ -721,16 +728,24 @@ def train_graph_network(
     num_classes: int,
     node_encoder: str = "mlp",
     config: GraphNetConfig = GraphNetConfig(),
-    seed: int = 0,
+    seed: int | tuple[int, ...] = 0,
 ):
-    """Train a :class:`PartGraphClassifier` on padded graphs; minibatches of
-    ``config.batch_size`` drawn by ``default_rng((seed, step))``.
+    """Train one :class:`PartGraphClassifier` on padded graphs; minibatches of
+    ``config.batch_size`` drawn by ``default_rng((*seed, step))``, initialisation from
+    ``PRNGKey(hash of seed)`` (``seed`` an int or a tuple of ints).
 
     Returns:
       ``(model, params, history)``.
     """
     if not np.all(np.isfinite(train.nodes)):
         raise ValueError("training node features contain NaN or inf")
+    seed_t = (seed,) if isinstance(seed, int) else tuple(seed)
+    # A plain int seed keeps the key and minibatch order of a single network.
+    key = (
+        jax.random.PRNGKey(seed_t[0])
+        if len(seed_t) == 1
+        else jax.random.fold_in(jax.random.PRNGKey(seed_t[0]), seed_t[1])
+    )
     model = PartGraphClassifier(
         num_classes=num_classes,
         node_encoder=node_encoder,
@@ -740,7 +755,7 @@ def train_graph_network(
     )
     ptm = train.point_mask
     params = model.init(
-        jax.random.PRNGKey(seed),
+        key,
         jnp.asarray(train.nodes[:1]),
         jnp.asarray(train.adjacency[:1]),
         jnp.asarray(train.part_mask[:1]),
@@ -752,7 +767,7 @@ def train_graph_network(
     bs = min(config.batch_size, n)
 
     def batch_fn(k):
-        idx = np.random.default_rng((seed, k)).choice(n, bs, replace=False)
+        idx = np.random.default_rng((*seed_t, k)).choice(n, bs, replace=False)
         return (
             jnp.asarray(train.nodes[idx]),
             jnp.asarray(train.adjacency[idx]),
@@ -765,7 +780,7 @@ def train_graph_network(
         train_step=step,
         state=state,
         batch_fn=batch_fn,
-        rng=jax.random.PRNGKey(seed),
+        rng=key,
         num_steps=config.num_steps,
         log_every=max(1, min(50, config.num_steps)),
         progress=False,
@@ -773,8 +788,45 @@ def train_graph_network(
     return model, state.params, history
 
 
+def train_graph_ensemble(
+    train: GraphBatch,
+    *,
+    num_classes: int,
+    node_encoder: str = "mlp",
+    config: GraphNetConfig = GraphNetConfig(),
+    seed: int = 0,
+):
+    """``config.ensemble`` networks of :func:`train_graph_network`; member 0 is the single
+    network of ``seed``, member ``m > 0`` uses seed ``(seed, m)`` (its own initialisation and
+    minibatch order). :func:`predict_graph_network` averages the members' class probabilities.
+
+    Returns:
+      ``(model, [params of each member], [history of each member])``.
+    """
+    if config.ensemble < 1:
+        raise ValueError(f"ensemble must be >= 1, got {config.ensemble}")
+    members, histories = [], []
+    model = None
+    for m in range(config.ensemble):
+        model, params, history = train_graph_network(
+            train,
+            num_classes=num_classes,
+            node_encoder=node_encoder,
+            config=config,
+            seed=seed if m == 0 else (seed, m),
+        )
+        members.append(params)
+        histories.append(history)
+    return model, members, histories
+
+
 def predict_graph_network(model, params, batch: GraphBatch, chunk: int = 64) -> np.ndarray:
-    """Predicted class indices ``[B]`` (batches padded to ``chunk`` so one shape compiles)."""
+    """Predicted class indices ``[B]`` (batches padded to ``chunk`` so one shape compiles).
+
+    ``params``: one network's parameters, or a list of ensemble members' (the argmax of their
+    mean class probabilities).
+    """
+    members = list(params) if isinstance(params, (list, tuple)) else [params]
     out = []
     n = len(batch.labels)
     for s in range(0, n, chunk):
@@ -791,15 +843,9 @@ def predict_graph_network(model, params, batch: GraphBatch, chunk: int = 64) -> 
                 else x
             )
 
-        logits = _logits(
-            model,
-            params,
-            pad(batch.nodes),
-            pad(batch.adjacency),
-            pad(batch.part_mask),
-            pad(batch.point_mask),
-        )
-        out.append(np.asarray(jnp.argmax(logits, -1))[:k])
+        args = (pad(batch.nodes), pad(batch.adjacency), pad(batch.part_mask), pad(batch.point_mask))
+        probs = sum(jax.nn.softmax(_logits(model, p, *args), -1) for p in members)
+        out.append(np.asarray(jnp.argmax(probs, -1))[:k])
     return np.concatenate(out)
 
 
@@ -888,7 +934,9 @@ def make_preset(name: str) -> OODPreset:
             folding=FoldingConfig(
                 code=16, encoder_features=(16, 32), grid_size=4, fold_hidden=(16,), num_steps=5
             ),
-            gnn=GraphNetConfig(hidden=16, layers=1, pointnet_features=(16, 32), num_steps=5),
+            gnn=GraphNetConfig(
+                hidden=16, layers=1, pointnet_features=(16, 32), num_steps=5, ensemble=2
+            ),
             seeds=(0,),
             Cs=(1.0, 10.0),
             gamma_factors=(1.0,),
@@ -908,7 +956,7 @@ def make_preset(name: str) -> OODPreset:
             segmentations=("gt", "coacd"),
             prepare=PrepareSettings(num_points=2048, part_points=128, esf_samples=2500),
             folding=FoldingConfig(),
-            gnn=GraphNetConfig(),
+            gnn=GraphNetConfig(ensemble=5),
             seeds=(0, 1, 2),
             workers=2,
             descriptors=(*DESCRIPTORS, "vfh" + PLACE_SUFFIX, "foldingnet" + PLACE_SUFFIX),
@@ -1311,7 +1359,7 @@ def run_ood_experiment(
                 adj = [r.segmentations[seg].adjacency for r in pool]
                 y = np.array([classes.index(c) for c in labels])
                 train_b = pad_graphs(node_sets[0], [adj[i] for i in tr], y[tr], max_parts=max_parts)
-                model, params, _ = train_graph_network(
+                model, params, _ = train_graph_ensemble(
                     train_b, num_classes=len(classes), config=preset.gnn, seed=seed
                 )
                 for (set_name, idx), nodes in zip(evals_ok.items(), node_sets[1:], strict=True):
@@ -1346,11 +1394,11 @@ def run_ood_experiment(
                     point_masks=[pms[i] for i in idx],
                 )
 
-            model, params, _ = train_graph_network(
+            model, params, _ = train_graph_ensemble(
                 batch(tr),
                 num_classes=len(classes),
                 node_encoder="pointnet",
-                config=preset.gnn,
+                config=dataclasses.replace(preset.gnn, ensemble=preset.gnn.pointnet_ensemble),
                 seed=seed,
             )
             for set_name, idx in evals.items():
@@ -1363,6 +1411,15 @@ def run_ood_experiment(
     timings["total_s"] = time.perf_counter() - t_start
     log(f"[{preset.name}] total {timings['total_s']:.0f} s")
     return make_report()
+
+
+def _ensemble_words(members: int) -> str:
+    if members <= 1:
+        return "one network per seed"
+    return (
+        f"a deep ensemble of {members} networks per seed (own initialisation each, class "
+        f"probabilities averaged; size fixed in advance, not tuned on any test set)"
+    )
 
 
 def _fmt(values: Sequence[float] | None) -> str:
@@ -1415,8 +1472,10 @@ def results_markdown(report: dict) -> str:
         f"iterations, exact EMD, exp(-f D / median D), f in {pre['wwl_gamma_factors']}. Global: "
         f"RBF on the whole-cloud descriptor, f in {pre['rbf_gamma_factors']}. Graph network: "
         f"descriptors (z-scored on the training nodes) -> MLP -> {pre['gnn']['layers']} "
-        f"GraphConv -> masked max -> class head; row `pointnet` is the same network with a "
-        f"PointNet per part on the raw part points instead of a descriptor. Rows `*+place`: "
+        f"GraphConv -> masked max -> class head, {pre['gnn']['num_steps']} Adam steps, "
+        f"{_ensemble_words(pre['gnn'].get('ensemble', 1))}; row `pointnet` is the same network "
+        f"with a PointNet per part on the raw part points instead of a descriptor "
+        f"({_ensemble_words(pre['gnn'].get('pointnet_ensemble', 1))}). Rows `*+place`: "
         f"each node's descriptor beside its placement in the object (centroid height and "
         f"distance from the vertical axis, sorted box extents, all over the object's height), "
         f"both blocks scaled to a unit median squared distance; their gap rows compare with the "

@@ -192,6 +192,34 @@ def test_graph_network_learns_and_ignores_padding():
         classify.pad_graphs(bad, ta, tl, max_parts=6)
 
 
+def test_graph_ensemble_averages_member_probabilities():
+    import jax
+    import jax.numpy as jnp
+
+    cfg = classify.GraphNetConfig(hidden=8, layers=1, num_steps=3, batch_size=8, ensemble=3)
+    nodes, adjs, labels = _graph_problem(12, 0)
+    train = classify.pad_graphs(nodes, adjs, labels, max_parts=6)
+    model, members, histories = classify.train_graph_ensemble(train, num_classes=2, config=cfg)
+    assert len(members) == len(histories) == 3
+    # member 0 is the single network of the seed; the others are initialised differently
+    _, single, _ = classify.train_graph_network(train, num_classes=2, config=cfg, seed=0)
+    leaves = [jax.tree_util.tree_leaves(p) for p in (single, *members)]
+    np.testing.assert_array_equal(np.asarray(leaves[0][0]), np.asarray(leaves[1][0]))
+    assert not np.allclose(np.asarray(leaves[1][0]), np.asarray(leaves[2][0]))
+    tn, ta, tl = _graph_problem(10, 1)
+    test = classify.pad_graphs(tn, ta, tl, max_parts=6)
+    probs = sum(
+        jax.nn.softmax(model.apply(p, jnp.asarray(test.nodes), test.adjacency, test.part_mask))
+        for p in members
+    )
+    pred = classify.predict_graph_network(model, members, test, chunk=4)
+    np.testing.assert_array_equal(pred, np.argmax(np.asarray(probs), -1))
+    with pytest.raises(ValueError, match="ensemble"):
+        classify.train_graph_ensemble(
+            train, num_classes=2, config=classify.GraphNetConfig(ensemble=0)
+        )
+
+
 def test_unclassifiable_graphs_and_confusion():
     def seg(adj):
         k = adj.shape[0]
