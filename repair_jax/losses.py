@@ -331,11 +331,16 @@ def _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages, stag
         (f0, g0), _ = jax.lax.scan(stage, (f0, g0), jnp.asarray(eps_list))
     eps_f = jnp.asarray(epsilon, dtype)
     k = kernel(f0, g0, eps_f)
-    lu, lv = scalings(k, final_iters, omega)
-    # One plain column update: the column marginal of the plan is then exact.
-    u = jnp.exp(lu)
-    v = jnp.where(ym, b / jnp.maximum(jnp.dot(u, k), 1e-30), 0.0)
-    plan = u[:, None] * k * v[None, :]
+    lu, _ = scalings(k, final_iters, omega)
+    # The plan in the log domain, from the absorbed row potential and one exact log-domain
+    # column update: no entry of it can overflow or underflow to a spurious 0 / inf (the kernel
+    # of the iterations is clamped, the plan is not), and its column marginal is exact, so an
+    # unconverged budget shows as a row-marginal error, never as NaN or a plan of mass 0.
+    f1 = f0 + eps_f * lu
+    logit = jnp.where(pair, (f1[:, None] - cn) / eps_f, -jnp.inf)  # [N, M]
+    col = jax.nn.logsumexp(logit, axis=0)  # [M]
+    log_v = jnp.where(ym & jnp.isfinite(col), log_b - col, -jnp.inf)
+    plan = jnp.where(pair, jnp.exp(logit + log_v[None, :]), 0.0)
     plan = jax.lax.stop_gradient(jnp.where(valid, plan, 0.0))
     value = jnp.where(valid, jnp.sum(plan * jnp.where(pair, cost, 0.0)), 0.0)
     row_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=1) - a))

@@ -216,6 +216,24 @@ def test_sinkhorn_finite(rng, case):
         assert abs(float(v) / losses.exact_emd(x, y) - 1) < 0.01
 
 
+def test_sinkhorn_short_budget_is_flagged_not_nan_or_empty():
+    """A budget too short for its epsilon leaves an unconverged plan. It must come out finite,
+    with all its mass (the column marginal is exact) and a large marginal error that says so:
+    the kernel-domain plan of an earlier version overflowed to NaN (1024 points) or underflowed
+    to a plan of mass 0 and value 0 (128 points, epsilon 1e-4)."""
+    for n, kw in (
+        (1024, dict(epsilon=1e-3, num_iters=60, num_stages=8, stage_iters=5)),
+        (128, dict(epsilon=1e-4, num_iters=30, num_stages=4, stage_iters=5)),
+    ):
+        r = np.random.default_rng(0)
+        x, y = r.random((n, 3), dtype=np.float32), r.random((n, 3), dtype=np.float32)
+        v, info = losses.sinkhorn_emd_with_info(x, y, **kw)
+        assert np.isfinite(float(v)) and float(v) > 0.0
+        # all the mass (float32 rounding of logits ~1e5 / epsilon leaves ~1%)
+        np.testing.assert_allclose(float(info["plan_mass"]), 1.0, rtol=0.03)
+        assert float(info["marginal_error"]) > 0.1  # unconverged, and reported as such
+
+
 # ------------------------------------------------------------------------------- shared
 
 
