@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from repair_jax import classify
 
@@ -34,6 +35,8 @@ def main(argv=None) -> dict:
         paths = classify.write_report(report, args.out)
         print("wrote", ", ".join(paths.values()))
         return report
+    from benchmarks.roofline import machine_description
+
     preset = classify.make_preset(args.preset)
     if args.workers is not None:
         preset = classify.dataclasses.replace(preset, workers=args.workers)
@@ -44,6 +47,9 @@ def main(argv=None) -> dict:
         cache_dir=args.cache,
         on_partial=lambda r: classify.write_report(r, args.out),
     )
+    words = sys.argv[1:] if argv is None else list(argv)
+    report["command"] = " ".join(["python -m experiments.ood_classification", *words])
+    report["machine"] = machine_description()
     paths = classify.write_report(report, args.out)
     print(classify.results_markdown(report))
     print("wrote", ", ".join(paths.values()))

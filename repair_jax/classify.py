@@ -1452,6 +1452,10 @@ def results_markdown(report: dict) -> str:
     lines = [
         f"# Out-of-distribution part-graph classification (preset `{pre['name']}`)",
         "",
+    ]
+    if report.get("command"):
+        lines += [f"Command: `{report['command']}`  ", f"Machine: {report.get('machine', '?')}", ""]
+    lines += [
         f"Seeds {report['seeds']} (each: its own stratified train/test split of the ID pool, CV "
         f"folds and network initialisation). Train {sizes['train']} objects "
         f"({pre['train_per_class']} per class) out of an ID pool of {sizes['id']}; ID test = the "
