@@ -76,6 +76,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--out", default=None, help="output folder (default results/repair/<split>)")
     p.add_argument("--cache", default="cache", help="cache folder for datasets and test sets")
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="evaluate this checkpoint (a shipped name such as 'chairs', or a checkpoint folder) "
+        "as the first of --models instead of training it",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
 
@@ -108,6 +114,7 @@ def main(argv=None) -> dict:
         progress=not args.no_progress,
         command=command,
         machine=machine_description(),
+        checkpoint=args.checkpoint,
     )
     print(open(f"{out}/results.md").read())
     return results

@@ -293,12 +293,40 @@ def run(
     progress: bool = True,
     command: str = "",
     machine: str = "",
+    checkpoint=None,
 ) -> dict:
-    """Train every model of ``config.models``, evaluate them, write results and figures."""
+    """Train every model of ``config.models``, evaluate them, write results and figures.
+
+    ``checkpoint``: a shipped name or a checkpoint folder. The first model of ``config.models``
+    (e.g. ``graph``) is then loaded from it and evaluated instead of trained; its budgets must be
+    the config's. The training set is only built if some model trains.
+    """
+    from repair_jax import inference
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    arrays = training_arrays(config, Path(cache_dir) / "datasets", progress=progress)
+    loaded = None
+    if checkpoint is not None:
+        if config.models[0] == "identity":
+            raise ValueError("--checkpoint replaces the first model of --models; it is 'identity'")
+        loaded = inference.load_checkpoint(checkpoint)
+        got = loaded[2]
+        want = config.budgets
+        if (got.num_points, got.max_parts, got.points_per_part) != (
+            want.num_points,
+            want.max_parts,
+            want.points_per_part,
+        ):
+            raise ValueError(
+                f"checkpoint {checkpoint}: budgets {got} do not match the experiment's {want}"
+            )
+    trains = [
+        k for k in config.models if k != "identity" and not (loaded and k == config.models[0])
+    ]
+    arrays = (
+        training_arrays(config, Path(cache_dir) / "datasets", progress=progress) if trains else None
+    )
     sets = {  # name: (segmentation, objects, out of distribution)
         "gt": ("gt", config.test_objects, False),
         "coacd": ("coacd", config.coacd_test_objects, False),
@@ -318,6 +346,8 @@ def run(
         "data_seconds": data_s,
         "models": {},
     }
+    if loaded is not None:
+        results["checkpoint"] = str(checkpoint)
     predictors, histories = {}, {}
     for kind in config.models:
         t1 = time.perf_counter()
@@ -325,19 +355,23 @@ def run(
             predictors[kind] = lambda b: identity_poses(jnp.asarray(b.part_mask))
             train_s = 0.0
         else:
-            small_eval = repair.RepairBatch(*(f[: config.batch_size] for f in tests["gt"]))
-            model, params, history = train_model(
-                config,
-                kind,
-                arrays,
-                out / f"train_{kind}",
-                eval_batch=small_eval,
-                progress=progress,
-            )
-            histories[kind] = history
-            # The training loop's time over every (resumed) invocation, from its log.
-            train_s = max(train.training_seconds(history), time.perf_counter() - t1)
-            if kind == config.models[0]:
+            if loaded is not None and kind == config.models[0]:
+                model, params = loaded[0], loaded[1]
+                train_s = 0.0  # not trained here: see the checkpoint's config.json
+            else:
+                small_eval = repair.RepairBatch(*(f[: config.batch_size] for f in tests["gt"]))
+                model, params, history = train_model(
+                    config,
+                    kind,
+                    arrays,
+                    out / f"train_{kind}",
+                    eval_batch=small_eval,
+                    progress=progress,
+                )
+                histories[kind] = history
+                # The training loop's time over every (resumed) invocation, from its log.
+                train_s = max(train.training_seconds(history), time.perf_counter() - t1)
+            if kind == config.models[0] and loaded is None:
                 results["export"] = {"spec": model_spec(config, kind)}
                 _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
             for mode in ("all", "one") if kind == config.models[0] else ("all",):
@@ -400,10 +434,17 @@ def results_markdown(results: dict) -> str:
         "",
         f"Command: `{results.get('command') or 'python -m experiments.repair'}`  ",
         f"Machine: {results['machine']}  ",
-        f"Training: {cfg['steps']} steps x batch {cfg['batch_size']}, {cfg['loss']} loss, "
-        f"{cfg['train_objects']} stored objects ({cfg['train_segmentation']} segmentation) "
-        f"damaged afresh every step; budgets {cfg['max_parts']} parts x "
-        f"{cfg['points_per_part']} points. Total {results['total_seconds'] / 60:.1f} min.",
+        (
+            f"Evaluated checkpoint `{results['checkpoint']}` as `{cfg['models'][0]}` (not trained "
+            f"in this run: its config.json says how it was trained); budgets {cfg['max_parts']} "
+            f"parts x {cfg['points_per_part']} points. "
+            if results.get("checkpoint")
+            else f"Training: {cfg['steps']} steps x batch {cfg['batch_size']}, {cfg['loss']} "
+            f"loss, {cfg['train_objects']} stored objects ({cfg['train_segmentation']} "
+            f"segmentation) damaged afresh every step; budgets {cfg['max_parts']} parts x "
+            f"{cfg['points_per_part']} points. "
+        )
+        + f"Total {results['total_seconds'] / 60:.1f} min.",
         "",
         "CD: Chamfer distance of the whole object to the undamaged one (squared NN, mean each "
         "way, summed). A part is placed when its own CD is below 0.01 (DGL part accuracy).",

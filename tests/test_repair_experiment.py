@@ -4,9 +4,10 @@ import dataclasses
 import json
 
 import numpy as np
+import pytest
 
 from experiments.repair import PRESETS
-from repair_jax import inference
+from repair_jax import inference, train
 from repair_jax.repair_experiment import run
 
 
@@ -39,12 +40,37 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
     # A second run resumes from the finished checkpoint: no new training, same numbers.
     again = run(config, out, cache_dir=tmp_path / "cache", progress=False)
     assert again["models"]["graph"]["gt"] == graph["gt"]
-    # Its training time is read from the log, not the (instant) resumed call.
-    assert (
-        again["models"]["graph"]["train_seconds"] >= first["models"]["graph"]["train_seconds"] * 0.5
-    )
+    # Its training time is the training loop's, read from the log (not the instant resumed
+    # call, and not wall time of the first call, which also includes compiling).
+    log = [
+        json.loads(line)
+        for line in (out / "train_graph" / "metrics.jsonl").read_text().splitlines()
+    ]
+    assert again["models"]["graph"]["train_seconds"] >= train.training_seconds(log) > 0
     steps = [
         json.loads(line)["step"]
         for line in (out / "train_graph" / "metrics.jsonl").read_text().splitlines()
     ]
     assert max(steps) == config.steps
+    # Evaluating the exported checkpoint (no training) reproduces the trained run's metrics.
+    out2 = tmp_path / "eval"
+    ev = run(
+        config,
+        out2,
+        cache_dir=tmp_path / "cache",
+        progress=False,
+        checkpoint=out / "checkpoint_graph",
+    )
+    assert ev["models"]["graph"]["gt"] == graph["gt"]
+    assert ev["models"]["graph_one"]["gt"] == one
+    assert not (out2 / "train_graph").exists()
+    assert "Evaluated checkpoint" in (out2 / "results.md").read_text()
+    other = dataclasses.replace(config, points_per_part=config.points_per_part * 2)
+    with pytest.raises(ValueError, match="budgets"):
+        run(
+            other,
+            tmp_path / "bad",
+            cache_dir=tmp_path / "cache",
+            progress=False,
+            checkpoint=out / "checkpoint_graph",
+        )
