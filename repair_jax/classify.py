@@ -1147,7 +1147,10 @@ def run_ood_experiment(
             import pickle
 
             os.makedirs(cache_dir, exist_ok=True)
-            tag = repr((key, dataclasses.asdict(settings), seed, [o.name for o in data[key]]))
+            from repair_jax.segment import ALGORITHM_VERSION
+
+            names = [o.name for o in data[key]]
+            tag = repr((key, dataclasses.asdict(settings), seed, names, ALGORITHM_VERSION))
             digest = hashlib.sha1(tag.encode()).hexdigest()[:12]
             path = os.path.join(cache_dir, f"{preset.name}-{key}-{digest}.pkl")
             if os.path.exists(path):

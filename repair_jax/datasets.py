@@ -92,7 +92,7 @@ def _params(split, count, seed, segmentation, budgets, ood, shard_size) -> dict:
         if segmentation == "coacd"
         else None
     )
-    return {
+    out = {
         "version": FORMAT_VERSION,
         "split": split,
         "count": int(count),
@@ -103,6 +103,9 @@ def _params(split, count, seed, segmentation, budgets, ood, shard_size) -> dict:
         "ood": bool(ood),
         "shard_size": int(shard_size),
     }
+    if segmentation != "gt":
+        out["segmentation_version"] = segment_lib.ALGORITHM_VERSION
+    return out
 
 
 def dataset_key(params: dict) -> str:

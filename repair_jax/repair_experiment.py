@@ -147,6 +147,33 @@ def _test_example(job) -> repair.RepairBatch:
     )
 
 
+def test_set_filename(config: RepairConfig, segmentation: str, count: int, *, ood: bool) -> str:
+    """Cache file name of a test set: a hash of every parameter its contents depend on,
+    including, for automatic segmentations, their settings and
+    :data:`repair_jax.segment.ALGORITHM_VERSION` (a test set built by older segmentation code is
+    rebuilt, not reused)."""
+    from repair_jax import segment as segment_lib
+
+    params = dict(
+        format=FORMAT,
+        split=config.split,
+        count=count,
+        seed=config.seed + 1000 + (500 if ood else 0),
+        ood=ood,
+        segmentation=segmentation,
+        budgets=dataclasses.asdict(config.budgets),
+        damage=dataclasses.asdict(config.damage),
+    )
+    if segmentation != "gt":
+        params["segmentation_config"] = {
+            lab: dataclasses.asdict(segment_lib.config_for(lab))
+            for lab in datasets.SPLITS[config.split]
+        }
+        params["segmentation_version"] = segment_lib.ALGORITHM_VERSION
+    key = hashlib.sha256(json.dumps(params, sort_keys=True).encode()).hexdigest()[:16]
+    return f"repair-test-{config.split}-{segmentation}-{key}.npz"
+
+
 def test_set(
     config: RepairConfig,
     segmentation: str,
@@ -162,18 +189,7 @@ def test_set(
     damage is fixed by its own seed, so every model is scored on the same damaged objects.
     """
     seed = config.seed + 1000 + (500 if ood else 0)
-    params = dict(
-        format=FORMAT,
-        split=config.split,
-        count=count,
-        seed=seed,
-        ood=ood,
-        segmentation=segmentation,
-        budgets=dataclasses.asdict(config.budgets),
-        damage=dataclasses.asdict(config.damage),
-    )
-    key = hashlib.sha256(json.dumps(params, sort_keys=True).encode()).hexdigest()[:16]
-    path = Path(cache_dir) / f"repair-test-{config.split}-{segmentation}-{key}.npz"
+    path = Path(cache_dir) / test_set_filename(config, segmentation, count, ood=ood)
     if path.exists():
         with np.load(path) as data:
             return repair.RepairBatch(*(data[f] for f in repair.RepairBatch._fields))

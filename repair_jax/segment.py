@@ -131,6 +131,11 @@ class CoacdConfig:
 
 
 #: Per-class settings (see :func:`config_for`); classes not listed use ``CoacdConfig()``.
+#: Version of the automatic segmentations (CoACD post-processing, crease rules). Cached datasets
+#: and test sets carry it in their keys: bump it whenever the same settings would give other
+#: segments, so a stale cache is rebuilt instead of silently reused.
+ALGORITHM_VERSION = 2
+
 CLASS_CONFIGS: dict[str, CoacdConfig] = {
     # A mug's body is one hollow part that CoACD cuts into many hulls and whose curved walls
     # have no flat crease walls: no plane split, and pieces merge up to a larger crease fraction

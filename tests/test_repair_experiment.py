@@ -74,3 +74,24 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
             progress=False,
             checkpoint=out / "checkpoint_graph",
         )
+
+
+def test_test_set_cache_key_tracks_segmentation(monkeypatch):
+    """A cached CoACD test set built by other segmentation settings or code must not be reused
+    (it once was: the chairs CoACD test set of an earlier session predated the current merge
+    rules); gt test sets do not depend on them."""
+    from repair_jax import repair_experiment, segment
+
+    cfg = PRESETS["smoke"]
+    name = repair_experiment.test_set_filename
+    before = {seg: name(cfg, seg, 4, ood=False) for seg in ("gt", "coacd", "crease")}
+    monkeypatch.setattr(segment, "ALGORITHM_VERSION", segment.ALGORITHM_VERSION + 1)
+    after = {seg: name(cfg, seg, 4, ood=False) for seg in ("gt", "coacd", "crease")}
+    assert after["gt"] == before["gt"]
+    assert after["coacd"] != before["coacd"] and after["crease"] != before["crease"]
+    monkeypatch.undo()
+    tweaked = dict(segment.CLASS_CONFIGS)
+    tweaked["chair"] = dataclasses.replace(tweaked["chair"], threshold=0.07)
+    monkeypatch.setattr(segment, "CLASS_CONFIGS", tweaked)
+    assert name(cfg, "coacd", 4, ood=False) != before["coacd"]
+    assert name(cfg, "gt", 4, ood=False) == before["gt"]
