@@ -4,16 +4,18 @@
     python -m experiments.ood_classification --preset default --out docs/ood_classification
 
 Writes ``results.json``, ``results.md`` and ``confusion_difference.png`` into ``--out``. The logic
-lives in :mod:`repair_jax.classify` (presets: :func:`repair_jax.classify.make_preset`).
+lives in :mod:`repair_jax.ood_experiment` (presets: :func:`repair_jax.ood_experiment.make_preset`)
+over :mod:`repair_jax.classify`.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 
-from repair_jax import classify
+from repair_jax import ood_experiment
 
 
 def main(argv=None) -> dict:
@@ -32,26 +34,26 @@ def main(argv=None) -> dict:
     if args.rewrite:
         with open(args.rewrite) as f:
             report = json.load(f)
-        paths = classify.write_report(report, args.out)
+        paths = ood_experiment.write_report(report, args.out)
         print("wrote", ", ".join(paths.values()))
         return report
     from benchmarks.roofline import machine_description
 
-    preset = classify.make_preset(args.preset)
+    preset = ood_experiment.make_preset(args.preset)
     if args.workers is not None:
-        preset = classify.dataclasses.replace(preset, workers=args.workers)
-    report = classify.run_ood_experiment(
+        preset = dataclasses.replace(preset, workers=args.workers)
+    report = ood_experiment.run_ood_experiment(
         preset,
         seeds=args.seeds,
         log=lambda s: print(s, flush=True),
         cache_dir=args.cache,
-        on_partial=lambda r: classify.write_report(r, args.out),
+        on_partial=lambda r: ood_experiment.write_report(r, args.out),
     )
     words = sys.argv[1:] if argv is None else list(argv)
     report["command"] = " ".join(["python -m experiments.ood_classification", *words])
     report["machine"] = machine_description()
-    paths = classify.write_report(report, args.out)
-    print(classify.results_markdown(report))
+    paths = ood_experiment.write_report(report, args.out)
+    print(ood_experiment.results_markdown(report))
     print("wrote", ", ".join(paths.values()))
     return report
 

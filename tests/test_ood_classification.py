@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from experiments import ood_classification
-from repair_jax import classify
+from repair_jax import classify, ood_experiment
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def test_smoke_report_is_complete(smoke_run):
     for desc in classify.DESCRIPTORS:
         for set_name in ("id", "ood"):
             assert len(acc["global"][desc]["global_svm"][set_name]) == 1
-            for m in classify.METHODS[1:]:
+            for m in ood_experiment.METHODS[1:]:
                 (a,) = acc["gt"][desc][m][set_name]
                 assert 0.0 <= a <= 1.0
                 # accuracies are fractions of the test set size
@@ -59,7 +59,7 @@ def test_smoke_report_is_complete(smoke_run):
 
 def test_unknown_preset():
     with pytest.raises(ValueError, match="unknown preset"):
-        classify.make_preset("huge")
+        ood_experiment.make_preset("huge")
 
 
 def test_part_placement_tells_a_seat_from_a_table_top():

@@ -1,0 +1,890 @@
+"""The out-of-distribution classification experiment (seed section 5.5) over
+:mod:`repair_jax.classify`: presets, the objects of a run, the run itself and its report.
+
+``python -m experiments.ood_classification`` is the command line; :func:`run_ood_experiment`
+returns the report that :func:`write_report` writes as ``results.json``, ``results.md`` and
+``confusion_difference.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from repair_jax import graph_kernels
+from repair_jax.classify import (
+    DESCRIPTORS,
+    PLACE_SUFFIX,
+    UNCLASSIFIED,
+    GraphNetConfig,
+    ObjectRecord,
+    PrepareSettings,
+    build_part_graph,
+    confusion_matrix,
+    fit_precomputed_svm,
+    graph_is_classifiable,
+    graph_kernel_matrix,
+    median_sq_distance,
+    pad_graphs,
+    part_placement,
+    path_length_share,
+    predict_graph_network,
+    predict_precomputed_svm,
+    prepare_objects,
+    rbf_kernel,
+    train_graph_ensemble,
+    with_placement,
+)
+
+# ---------------------------------------------------------------------------------------------
+# The out-of-distribution experiment (seed section 5.5)
+# ---------------------------------------------------------------------------------------------
+
+# The seed's reported OOD accuracies (section 5.5.2, FoldingNet descriptor).
+SEED_REPORTED = {
+    "foldingnet": {"global_svm": "84%", "graph kernels": "96-98%"},
+    "note": "seed section 5.5.2: FoldingNet global SVM 84%, graph-based methods 96-98%; with "
+    "VFH, GraphHopper and shortest path beat WWL",
+}
+METHODS = (
+    "global_svm",
+    "graphhopper",
+    "shortest_path",
+    "wwl",
+    "graph_network",
+    "graphhopper_all_paths",
+    "shortest_path_all_paths",
+)
+# GraphHopper / shortest path of the experiment use paths of at most ``kernel_max_hops`` hops;
+# the ``*_all_paths`` columns are the same kernels over all shortest paths (GraKeL's).
+ALL_PATHS = {"graphhopper_all_paths": "graphhopper", "shortest_path_all_paths": "shortest_path"}
+
+
+@dataclasses.dataclass(frozen=True)
+class OODPreset:
+    """Sizes of one run of :func:`run_ood_experiment`.
+
+    Attributes:
+      id_per_class: in-distribution objects per class (the pool split per seed into train/test).
+      train_per_class: of those, training objects per class (the rest is the ID test set).
+      ood_count: the seed's OOD set (1-6 redundant legs/handles), split evenly over classes.
+      ood_large_count: a larger OOD set (0: none), segmented with ``"gt"`` only.
+      folding_per_class: objects (disjoint from all others) whose gt parts and whole clouds
+        train the FoldingNet autoencoder (once per run).
+      segmentations: segmentations of the ID pool and the OOD set.
+      seeds: default seeds; each seed draws its own train/test split of the ID pool, CV folds,
+        and graph-network initialisation.
+      kernel_max_hops: longest path (in hops) of the ``graphhopper`` and ``shortest_path``
+        columns (1: parts and their contacts); the ``*_all_paths`` columns use every path.
+      descriptors: node attributes, rows of the tables: ``esf``, ``vfh``, ``foldingnet`` and
+        any of them with ``+place`` (:func:`part_placement` beside the descriptor; the global
+        SVM and the all-paths kernels are not rerun for those rows).
+    """
+
+    name: str
+    id_per_class: int
+    train_per_class: int
+    ood_count: int
+    ood_large_count: int
+    folding_per_class: int
+    segmentations: tuple[str, ...]
+    prepare: PrepareSettings
+    folding: Any
+    gnn: GraphNetConfig
+    seeds: tuple[int, ...]
+    Cs: tuple[float, ...] = (0.1, 1.0, 10.0, 100.0)
+    gamma_factors: tuple[float, ...] = (0.5, 2.0)
+    wwl_gamma_factors: tuple[float, ...] = (0.5, 1.0, 2.0)
+    rbf_gamma_factors: tuple[float, ...] = (0.25, 1.0, 4.0)
+    cv_splits: int = 5
+    workers: int = 1
+    kernel_blocks: int = 4
+    kernel_max_hops: int | None = 1
+    descriptors: tuple[str, ...] = DESCRIPTORS
+
+
+def make_preset(name: str) -> OODPreset:
+    """``"smoke"`` (seconds; tests) or ``"default"`` (see ``docs/ood_classification/results.md``
+    for its measured time on 2 CPU cores)."""
+    from repair_jax.foldingnet import FoldingConfig
+
+    if name == "smoke":
+        return OODPreset(
+            name="smoke",
+            id_per_class=5,
+            train_per_class=3,
+            ood_count=6,
+            ood_large_count=0,
+            folding_per_class=2,
+            segmentations=("gt",),
+            prepare=PrepareSettings(num_points=512, part_points=32, esf_samples=500),
+            folding=FoldingConfig(
+                code=16, encoder_features=(16, 32), grid_size=4, fold_hidden=(16,), num_steps=5
+            ),
+            gnn=GraphNetConfig(
+                hidden=16, layers=1, pointnet_features=(16, 32), num_steps=5, ensemble=2
+            ),
+            seeds=(0,),
+            Cs=(1.0, 10.0),
+            gamma_factors=(1.0,),
+            wwl_gamma_factors=(1.0,),
+            rbf_gamma_factors=(1.0,),
+            cv_splits=2,
+            descriptors=(*DESCRIPTORS, "vfh" + PLACE_SUFFIX),
+        )
+    if name == "default":
+        return OODPreset(
+            name="default",
+            id_per_class=30,
+            train_per_class=20,
+            ood_count=50,
+            ood_large_count=150,
+            folding_per_class=10,
+            segmentations=("gt", "coacd"),
+            prepare=PrepareSettings(num_points=2048, part_points=128, esf_samples=2500),
+            folding=FoldingConfig(),
+            gnn=GraphNetConfig(ensemble=5),
+            seeds=(0, 1, 2),
+            workers=2,
+            descriptors=(*DESCRIPTORS, "vfh" + PLACE_SUFFIX, "foldingnet" + PLACE_SUFFIX),
+        )
+    raise ValueError(f"unknown preset {name!r}; expected 'smoke' or 'default'")
+
+
+def _per_class(total: int, classes: Sequence[str]) -> list[int]:
+    base, extra = divmod(total, len(classes))
+    return [base + (1 if i < extra else 0) for i in range(len(classes))]
+
+
+def make_datasets(preset: OODPreset, classes: Sequence[str] = ("chair", "table", "mug")) -> dict:
+    """The run's objects: ``{"id": [...], "ood": [...], "ood_large": [...], "folding": [...]}``.
+
+    Generator seeds: ID pool 1000 + class, OOD 2000 + class, large OOD 3000 + class, FoldingNet
+    set 4000 + class (so the sets never share an object).
+    """
+    from repair_jax.shapes import generate_many
+
+    out = {"id": [], "ood": [], "ood_large": [], "folding": []}
+    for ci, label in enumerate(classes):
+        out["id"] += generate_many(label, preset.id_per_class, 1000 + ci)
+        out["folding"] += generate_many(label, preset.folding_per_class, 4000 + ci)
+    for key, total, base in (
+        ("ood", preset.ood_count, 2000),
+        ("ood_large", preset.ood_large_count, 3000),
+    ):
+        for ci, (label, n) in enumerate(zip(classes, _per_class(total, classes), strict=True)):
+            out[key] += generate_many(label, n, base + ci, ood=True)
+    return out
+
+
+def foldingnet_training_clouds(records: Sequence[ObjectRecord]) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised gt part clouds and whole clouds of ``records``: ``[C, M, 3]``, ``[C, M]``."""
+    from repair_jax.foldingnet import normalize_clouds
+
+    pts, masks = [], []
+    for r in records:
+        s = r.segmentations["gt"]
+        pts.append(s.part_points)
+        masks.append(s.part_mask)
+        pts.append(r.global_points[None])
+        masks.append(np.ones((1, r.global_points.shape[0]), bool))
+    p, m = np.concatenate(pts), np.concatenate(masks)
+    return normalize_clouds(p, m), m
+
+
+def add_foldingnet_codes(records: Sequence[ObjectRecord], params, model) -> dict:
+    """FoldingNet codes ``{id(record): (global [code], {seg: parts [K, code]})}``.
+
+    All clouds are normalised and encoded in one call (fixed chunks: one compilation).
+    """
+    from repair_jax.foldingnet import encode, normalize_clouds
+
+    glob = np.stack([r.global_points for r in records])
+    clouds, masks, index = [glob], [np.ones(glob.shape[:2], bool)], []
+    offset = len(records)
+    for r in records:
+        for seg, s in r.segmentations.items():
+            index.append((id(r), seg, offset, offset + s.num_parts))
+            offset += s.num_parts
+            clouds.append(s.part_points)
+            masks.append(s.part_mask)
+    pts, m = np.concatenate(clouds), np.concatenate(masks)
+    codes = encode(params, normalize_clouds(pts, m), m, model=model)
+    out = {id(r): (codes[i], {}) for i, r in enumerate(records)}
+    for key, seg, a, b in index:
+        out[key][1][seg] = codes[a:b]
+    return out
+
+
+def _descriptor(record: ObjectRecord, desc: str, seg: str | None, codes: dict) -> np.ndarray:
+    if desc == "foldingnet":
+        g, parts = codes[id(record)]
+        return g if seg is None else parts[seg]
+    if seg is None:
+        return getattr(record, f"global_{desc}")
+    return getattr(record.segmentations[seg], desc)
+
+
+def split_indices(
+    labels: Sequence[str], train_per_class: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stratified split of the ID pool: ``train_per_class`` of every class to train, the rest to
+    test, drawn by ``default_rng((seed, 17))``."""
+    y = np.asarray(labels)
+    rng = np.random.default_rng((seed, 17))
+    tr, te = [], []
+    for c in sorted(set(y.tolist())):
+        idx = rng.permutation(np.flatnonzero(y == c))
+        if len(idx) <= train_per_class:
+            raise ValueError(f"class {c!r} has {len(idx)} objects; need > {train_per_class}")
+        tr += idx[:train_per_class].tolist()
+        te += idx[train_per_class:].tolist()
+    return np.sort(tr), np.sort(te)
+
+
+def _standardize(train_nodes: Sequence[np.ndarray], *sets: Sequence[np.ndarray]):
+    x = np.concatenate(train_nodes)
+    mu, sd = x.mean(0), x.std(0)
+    sd = np.where(sd > 1e-6 * max(float(sd.max()), 1e-12), sd, 1.0)
+    return [[(a - mu) / sd for a in s] for s in (train_nodes, *sets)]
+
+
+def run_ood_experiment(
+    preset: OODPreset,
+    *,
+    seeds: Sequence[int] | None = None,
+    log: Callable[[str], None] = print,
+    cache_dir: str | None = None,
+    on_partial: Callable[[dict], None] | None = None,
+) -> dict:
+    """Run the whole experiment; returns the report (see :func:`write_report`).
+
+    Args:
+      cache_dir: folder for pickled prepared objects (sampling, segmentation, ESF/VFH), keyed
+        by the settings and object names, so a rerun skips the preparation. None: no cache.
+      on_partial: called with the report so far after every (segmentation, descriptor) stage
+        (e.g. to write partial results of a long run).
+    """
+    import time
+
+    from repair_jax.foldingnet import train_foldingnet
+
+    t_start = time.perf_counter()
+    timings = {}
+    seeds = tuple(preset.seeds if seeds is None else seeds)
+    classes = ("chair", "table", "mug")
+    data = make_datasets(preset, classes)
+    log(
+        f"[{preset.name}] objects: id {len(data['id'])}, ood {len(data['ood'])}, "
+        f"ood_large {len(data['ood_large'])}, foldingnet {len(data['folding'])}"
+    )
+    full = preset.prepare.__class__(
+        **{**dataclasses.asdict(preset.prepare), "segmentations": preset.segmentations}
+    )
+    gt_only = preset.prepare.__class__(
+        **{**dataclasses.asdict(preset.prepare), "segmentations": ("gt",)}
+    )
+    t = time.perf_counter()
+
+    def prepared(key, settings, seed):
+        path = None
+        if cache_dir is not None:
+            import hashlib
+            import os
+            import pickle
+
+            os.makedirs(cache_dir, exist_ok=True)
+            from repair_jax.segment import ALGORITHM_VERSION
+
+            names = [o.name for o in data[key]]
+            tag = repr((key, dataclasses.asdict(settings), seed, names, ALGORITHM_VERSION))
+            digest = hashlib.sha1(tag.encode()).hexdigest()[:12]
+            path = os.path.join(cache_dir, f"{preset.name}-{key}-{digest}.pkl")
+            if os.path.exists(path):
+                log(f"  {key}: loaded from {path}")
+                with open(path, "rb") as f:
+                    return pickle.load(f)
+        out = prepare_objects(
+            data[key], settings, seed=seed, workers=preset.workers, log=log, desc=key
+        )
+        if path is not None:
+            with open(path, "wb") as f:
+                pickle.dump(out, f)
+        return out
+
+    recs = {
+        "id": prepared("id", full, 1),
+        "ood": prepared("ood", full, 2),
+        "ood_large": prepared("ood_large", gt_only, 3),
+        "folding": prepared("folding", gt_only, 4),
+    }
+    timings["prepare_s"] = time.perf_counter() - t
+    log(f"  prepared in {timings['prepare_s']:.0f} s")
+
+    t = time.perf_counter()
+    clouds, masks = foldingnet_training_clouds(recs["folding"])
+    fmodel = preset.folding.model()
+    fparams, fhist = train_foldingnet(clouds, masks, config=preset.folding, seed=0)
+    all_recs = recs["id"] + recs["ood"] + recs["ood_large"]
+    codes = add_foldingnet_codes(all_recs, fparams, fmodel)
+    timings["foldingnet_s"] = time.perf_counter() - t
+    fold_curve = [(h["step"], h["loss"]) for h in fhist if h.get("kind") == "train"]
+    log(
+        f"  foldingnet: {len(clouds)} clouds, chamfer {fold_curve[0][1]:.4f} -> "
+        f"{fold_curve[-1][1]:.4f} in {timings['foldingnet_s']:.0f} s"
+    )
+
+    test_sets = ["id", "ood"] + (["ood_large"] if recs["ood_large"] else [])
+    id_labels = [r.label for r in recs["id"]]
+    splits = {s: split_indices(id_labels, preset.train_per_class, s) for s in seeds}
+    results: dict = {}  # results[seg][desc][method][set] = list of accuracies per seed
+    confusions: dict = {}
+    selections: list = []
+    seg_stats: dict = {}
+    unclassifiable: dict = {}
+    path_share: dict = {}
+
+    def record(seg, desc, method, set_name, seed, y_true, y_pred):
+        acc = float(np.mean(np.asarray(y_true) == np.asarray(y_pred)))
+        results.setdefault(seg, {}).setdefault(desc, {}).setdefault(method, {}).setdefault(
+            set_name, []
+        ).append(acc)
+        key = (seg, desc, method, set_name)
+        confusions[key] = confusions.get(key, 0) + confusion_matrix(y_true, y_pred, classes)
+
+    def make_report() -> dict:
+        return {
+            "preset": dataclasses.asdict(preset),
+            "seeds": list(seeds),
+            "classes": list(classes),
+            "sizes": {k: len(v) for k, v in data.items()}
+            | {"train": len(classes) * preset.train_per_class},
+            "timings_s": timings,
+            "foldingnet_curve": fold_curve,
+            "segment_stats": seg_stats,
+            "unclassifiable": unclassifiable,
+            "path_length_share": path_share,
+            "accuracy": results,
+            "confusion": {"|".join(k): v.tolist() for k, v in confusions.items()},
+            "selections": selections,
+            "seed_reported": SEED_REPORTED,
+        }
+
+    t = time.perf_counter()
+    for seg in preset.segmentations:
+        sets = {k: recs[k] for k in test_sets if seg == "gt" or k != "ood_large"}
+        names = list(sets)
+        pool = [r for k in names for r in sets[k]]
+        offs = np.cumsum([0] + [len(sets[k]) for k in names])
+        where = {k: np.arange(offs[i], offs[i + 1]) for i, k in enumerate(names)}
+        labels = np.array([r.label for r in pool])
+        seg_stats[seg] = {
+            k: {
+                "mean_parts": float(np.mean([r.segmentations[seg].num_parts for r in sets[k]])),
+                "min_parts": int(min(r.segmentations[seg].num_parts for r in sets[k])),
+                "max_parts": int(max(r.segmentations[seg].num_parts for r in sets[k])),
+            }
+            for k in names
+        }
+        log(f"  [{seg}] parts per object: {seg_stats[seg]}")
+        set_of = np.empty(len(pool), dtype=object)
+        for k in names:
+            set_of[where[k]] = k
+        ok = np.array([graph_is_classifiable(r.segmentations[seg]) for r in pool])
+        ok_idx = np.flatnonzero(ok)
+        unclassifiable[seg] = {k: [pool[i].name for i in where[k] if not ok[i]] for k in names}
+        if not ok.all():
+            log(
+                f"  [{seg}] part graphs with < 2 nodes or no edges (counted wrong): "
+                f"{unclassifiable[seg]}"
+            )
+        max_parts = max(r.segmentations[seg].num_parts for r in pool)
+        for desc in preset.descriptors:
+            tk = time.perf_counter()
+            base, placed = desc.removesuffix(PLACE_SUFFIX), desc.endswith(PLACE_SUFFIX)
+            feats = [_descriptor(r, base, seg, codes) for r in pool]
+            if placed:
+                places = [part_placement(r.segmentations[seg], r.points) for r in pool]
+                feats = with_placement(feats, places, where["id"])
+            kernel_methods = ("graphhopper", "shortest_path") + (() if placed else tuple(ALL_PATHS))
+            graphs = [
+                build_part_graph(pool[i].segmentations[seg].adjacency, feats[i], name=pool[i].name)
+                for i in ok_idx
+            ]
+
+            def embed(k, pool=pool, ok_idx=ok_idx):
+                full = np.full((len(pool), len(pool)), np.nan)
+                full[np.ix_(ok_idx, ok_idx)] = k
+                return full
+
+            g0 = 1.0 / median_sq_distance(np.concatenate([feats[i] for i in where["id"]]))
+            kernels = {
+                method: {
+                    f: embed(
+                        graph_kernel_matrix(
+                            graphs,
+                            ALL_PATHS.get(method, method),
+                            gamma=f * g0,
+                            max_hops=None if method in ALL_PATHS else preset.kernel_max_hops,
+                            num_blocks=preset.kernel_blocks,
+                        )
+                    )
+                    for f in preset.gamma_factors
+                }
+                for method in kernel_methods
+            }
+            if not placed:
+                path_share.setdefault(seg, {})[desc] = path_length_share(
+                    graphs, labels[ok_idx], set_of[ok_idx], classes, gamma=g0
+                )
+            dist_ok = graph_kernel_matrix(graphs, "wwl_distance", num_blocks=preset.kernel_blocks)
+            dist = embed(dist_ok)
+            id_ok = where["id"][ok[where["id"]]]
+            med_d = float(np.median(dist[np.ix_(id_ok, id_ok)][np.triu_indices(len(id_ok), 1)]))
+            kernels["wwl"] = {
+                f: embed(graph_kernels.wwl_kernel(dist_ok, f / max(med_d, 1e-12)))
+                for f in preset.wwl_gamma_factors
+            }
+            if not placed:
+                glob = np.stack([_descriptor(r, desc, None, codes) for r in pool])
+                glob = glob.astype(np.float64)
+                rg0 = 1.0 / median_sq_distance(glob[where["id"]])
+                kernels["global_svm"] = {
+                    f: rbf_kernel(glob, glob, f * rg0) for f in preset.rbf_gamma_factors
+                }
+            log(
+                f"  [{seg}/{desc}] kernels for {len(pool)} graphs "
+                f"in {time.perf_counter() - tk:.0f} s"
+            )
+            for seed in seeds:
+                tr_id, te_id = splits[seed]
+                tr = where["id"][tr_id]
+                evals = {"id": where["id"][te_id], **{k: where[k] for k in names if k != "id"}}
+                for method in ("global_svm", "graphhopper", "shortest_path", "wwl", *ALL_PATHS):
+                    if method == "global_svm" and seg != preset.segmentations[0]:
+                        continue  # global SVM does not depend on the segmentation
+                    if method not in kernels:
+                        continue  # "+place" rows: no global SVM, no all-paths kernels
+                    ks = kernels[method]
+                    trm = tr if method == "global_svm" else tr[ok[tr]]
+                    fitted = fit_precomputed_svm(
+                        {f: k[np.ix_(trm, trm)] for f, k in ks.items()},
+                        labels[trm],
+                        Cs=preset.Cs,
+                        n_splits=preset.cv_splits,
+                        seed=seed,
+                    )
+                    selections.append(
+                        {
+                            "segmentation": seg,
+                            "descriptor": desc,
+                            "method": method,
+                            "seed": seed,
+                            "gamma_factor": fitted.param,
+                            "C": fitted.C,
+                            "cv_accuracy": fitted.cv_accuracy,
+                        }
+                    )
+                    for set_name, idx in evals.items():
+                        use = idx if method == "global_svm" else idx[ok[idx]]
+                        pred = np.full(len(idx), UNCLASSIFIED, dtype=object)
+                        pred[np.isin(idx, use)] = predict_precomputed_svm(
+                            fitted, ks[fitted.param][np.ix_(use, trm)]
+                        )
+                        record(
+                            seg if method != "global_svm" else "global",
+                            desc,
+                            method,
+                            set_name,
+                            seed,
+                            labels[idx],
+                            pred,
+                        )
+                # graph network on standardised descriptors (same classifiable objects)
+                tr = tr[ok[tr]]
+                evals_ok = {k: idx[ok[idx]] for k, idx in evals.items()}
+                node_sets = _standardize(
+                    [feats[i] for i in tr], *[[feats[i] for i in idx] for idx in evals_ok.values()]
+                )
+                adj = [r.segmentations[seg].adjacency for r in pool]
+                y = np.array([classes.index(c) for c in labels])
+                train_b = pad_graphs(node_sets[0], [adj[i] for i in tr], y[tr], max_parts=max_parts)
+                model, params, _ = train_graph_ensemble(
+                    train_b, num_classes=len(classes), config=preset.gnn, seed=seed
+                )
+                for (set_name, idx), nodes in zip(evals_ok.items(), node_sets[1:], strict=True):
+                    b = pad_graphs(nodes, [adj[i] for i in idx], y[idx], max_parts=max_parts)
+                    full_idx = evals[set_name]
+                    pred = np.full(len(full_idx), UNCLASSIFIED, dtype=object)
+                    pred[np.isin(full_idx, idx)] = np.array(classes)[
+                        predict_graph_network(model, params, b)
+                    ]
+                    record(seg, desc, "graph_network", set_name, seed, labels[full_idx], pred)
+            log(f"  [{seg}/{desc}] done ({time.perf_counter() - tk:.0f} s)")
+            if on_partial is not None:
+                on_partial(make_report())
+        # end-to-end PointNet-per-part graph network (no hand-made descriptor)
+        tk = time.perf_counter()
+        pts = [r.segmentations[seg].part_points for r in pool]
+        pms = [r.segmentations[seg].part_mask for r in pool]
+        adj = [r.segmentations[seg].adjacency for r in pool]
+        y = np.array([classes.index(c) for c in labels])
+        for seed in seeds:
+            tr_id, te_id = splits[seed]
+            tr = where["id"][tr_id]
+            tr = tr[ok[tr]]
+            evals = {"id": where["id"][te_id], **{k: where[k] for k in names if k != "id"}}
+
+            def batch(idx, pts=pts, pms=pms, adj=adj, y=y, max_parts=max_parts):
+                return pad_graphs(
+                    [pts[i] for i in idx],
+                    [adj[i] for i in idx],
+                    y[idx],
+                    max_parts=max_parts,
+                    point_masks=[pms[i] for i in idx],
+                )
+
+            model, params, _ = train_graph_ensemble(
+                batch(tr),
+                num_classes=len(classes),
+                node_encoder="pointnet",
+                config=dataclasses.replace(preset.gnn, ensemble=preset.gnn.pointnet_ensemble),
+                seed=seed,
+            )
+            for set_name, idx in evals.items():
+                use = idx[ok[idx]]
+                pred = np.full(len(idx), UNCLASSIFIED, dtype=object)
+                pred[ok[idx]] = np.array(classes)[predict_graph_network(model, params, batch(use))]
+                record(seg, "pointnet", "graph_network", set_name, seed, labels[idx], pred)
+        log(f"  [{seg}/pointnet] graph network done ({time.perf_counter() - tk:.0f} s)")
+    timings["classify_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t_start
+    log(f"[{preset.name}] total {timings['total_s']:.0f} s")
+    return make_report()
+
+
+def _ensemble_words(members: int) -> str:
+    if members <= 1:
+        return "one network per seed"
+    return (
+        f"a deep ensemble of {members} networks per seed (own initialisation each, class "
+        f"probabilities averaged; size fixed in advance, not tuned on any test set)"
+    )
+
+
+def _fmt(values: Sequence[float] | None) -> str:
+    if not values:
+        return "-"
+    v = 100 * np.asarray(values)
+    return f"{v.mean():.1f} ± {v.std():.1f}"
+
+
+def _report_descriptors(report: dict) -> tuple[str, ...]:
+    return tuple(report["preset"].get("descriptors", DESCRIPTORS))
+
+
+def results_markdown(report: dict) -> str:
+    """The Markdown report: setup, one table per (segmentation, test set) with rows = node
+    descriptors and columns = methods (accuracy in %, mean ± std over seeds), and the gap between
+    the global SVM and the best graph-based method."""
+    acc = report["accuracy"]
+    pre = report["preset"]
+    sizes = report["sizes"]
+    sets = ["id", "ood"] + (["ood_large"] if sizes.get("ood_large") else [])
+    set_titles = {
+        "id": "in-distribution test",
+        "ood": f"OOD ({sizes['ood']} objects, the seed's set)",
+        "ood_large": f"OOD large ({sizes.get('ood_large', 0)} objects, gt only)",
+    }
+    t = report["timings_s"]
+    timing = ", ".join(f"{k} {v:.0f}" for k, v in t.items() if isinstance(v, (int, float)))
+    prep = pre["prepare"]
+    lines = [
+        f"# Out-of-distribution part-graph classification (preset `{pre['name']}`)",
+        "",
+    ]
+    if report.get("command"):
+        lines += [f"Command: `{report['command']}`  ", f"Machine: {report.get('machine', '?')}", ""]
+    lines += [
+        f"Seeds {report['seeds']} (each: its own stratified train/test split of the ID pool, CV "
+        f"folds and network initialisation). Train {sizes['train']} objects "
+        f"({pre['train_per_class']} per class) out of an ID pool of {sizes['id']}; ID test = the "
+        f"rest of the pool. OOD: {sizes['ood']} objects with 1-6 redundant legs (chairs, tables) "
+        f"or handles (mugs); OOD large: {sizes.get('ood_large', 0)} such objects, `gt` "
+        f"segmentation only. FoldingNet trained once on the gt parts and whole clouds of "
+        f"{sizes['folding']} further objects. {prep['num_points']} points per object, ESF "
+        f"{prep['esf_samples']} triplets, {prep['part_points']} points per FoldingNet/PointNet "
+        f"part cloud, contact tolerance {prep['contact_factor']}x median point spacing.",
+        "",
+        f"SVMs: `SVC(kernel='precomputed')`, C in {pre['Cs']} and the kernel's gamma chosen by "
+        f"{pre['cv_splits']}-fold stratified CV on the training objects only. GraphHopper and "
+        f"shortest path: gaussian node kernel, gamma = f / median squared distance of the ID "
+        f"pool's node descriptors, f in {pre['gamma_factors']}, cosine-normalised; columns "
+        f"`graphhopper` and `shortest_path` use only shortest paths of at most "
+        f"{pre.get('kernel_max_hops')} hop(s) (parts and their contacts), the `*_all_paths` "
+        f"columns every shortest path (GraKeL's kernels; see the explanation below). WWL: 3 "
+        f"iterations, exact EMD, exp(-f D / median D), f in {pre['wwl_gamma_factors']}. Global: "
+        f"RBF on the whole-cloud descriptor, f in {pre['rbf_gamma_factors']}. Graph network: "
+        f"descriptors (z-scored on the training nodes) -> MLP -> {pre['gnn']['layers']} "
+        f"GraphConv -> masked max -> class head, {pre['gnn']['num_steps']} Adam steps, "
+        f"{_ensemble_words(pre['gnn'].get('ensemble', 1))}; row `pointnet` is the same network "
+        f"with a PointNet per part on the raw part points instead of a descriptor "
+        f"({_ensemble_words(pre['gnn'].get('pointnet_ensemble', 1))}). Rows `*+place`: "
+        f"each node's descriptor beside its placement in the object (centroid height and "
+        f"distance from the vertical axis, sorted box extents, all over the object's height), "
+        f"both blocks scaled to a unit median squared distance; their gap rows compare with the "
+        f"plain descriptor's global SVM.",
+        "",
+        f"Measured run time (s): {timing}.",
+        "",
+        "Seed (section 5.5.2, OOD, FoldingNet descriptor): global SVM 84%, graph-based 96-98%; "
+        "with VFH, GraphHopper and shortest path beat WWL.",
+        "",
+        "Accuracy in %, mean ± std over seeds.",
+        "",
+    ]
+    segs = [s for s in acc if s != "global"]
+    for seg in segs:
+        for set_name in sets:
+            if not any(
+                set_name in acc[seg].get(d, {}).get(m, {}) for d in acc[seg] for m in METHODS
+            ):
+                continue
+            lines += [f"## Segmentation `{seg}`, {set_titles[set_name]}", ""]
+            lines.append("| descriptor | " + " | ".join(METHODS) + " |")
+            lines.append("|---" * (len(METHODS) + 1) + "|")
+            for desc in (*_report_descriptors(report), "pointnet"):
+                cells = []
+                for m in METHODS:
+                    src = acc.get("global", {}) if m == "global_svm" else acc.get(seg, {})
+                    cells.append(_fmt(src.get(desc, {}).get(m, {}).get(set_name)))
+                lines.append(f"| {desc} | " + " | ".join(cells) + " |")
+            lines.append("")
+    lines += [
+        "## Gap: best graph-based method minus global SVM (percentage points)",
+        "",
+        "| segmentation | test set | descriptor | global SVM | best graph method | gap |",
+        "|---|---|---|---|---|---|",
+    ]
+    for seg in segs:
+        for set_name in sets:
+            for desc in _report_descriptors(report):
+                glob_desc = desc.removesuffix(PLACE_SUFFIX)
+                glob = acc.get("global", {}).get(glob_desc, {}).get("global_svm", {}).get(set_name)
+                if not glob or set_name not in acc[seg].get(desc, {}).get("graphhopper", {}):
+                    continue
+                best = best_graph_method(report, seg, desc, set_name)
+                b = acc[seg][desc][best][set_name]
+                gap = 100 * (np.mean(b) - np.mean(glob))
+                lines.append(
+                    f"| {seg} | {set_name} | {desc} | {_fmt(glob)} | {best} {_fmt(b)} | "
+                    f"{gap:+.1f} |"
+                )
+    lines.append("")
+    lines += _explanation(report, segs)
+    return "\n".join(lines)
+
+
+def _explanation(report: dict, segs: Sequence[str]) -> list[str]:
+    """The written explanation of the kernels' OOD behaviour and of the gap to the global SVM,
+    with the numbers it cites taken from ``report``."""
+    conf, classes = report["confusion"], report["classes"]
+    share = report.get("path_length_share", {})
+    seg = "gt" if "gt" in segs else segs[0]
+    lines = ["## What was wrong with GraphHopper and shortest path out of distribution", ""]
+    desc = next((d for d in ("vfh", *DESCRIPTORS) if d in share.get(seg, {})), None)
+    if desc is not None:
+        tab = share[seg][desc]
+        width = max(len(v) for s in tab.values() for v in s.values())
+        lines += [
+            f"Share of an object's all-paths GraphHopper self-similarity k(G, G) carried by the "
+            f"paths of each hop count (segmentation `{seg}`, {desc} nodes, gamma = 1 / median, "
+            f"mean per class):",
+            "",
+            "| set | class | " + " | ".join(f"{b} hops" for b in range(width)) + " |",
+            "|---|---" + "|---" * width + "|",
+        ]
+        for set_name in ("id", "ood"):
+            for c in classes:
+                v = tab.get(set_name, {}).get(c)
+                if v is not None:
+                    v = list(v) + [0.0] * (width - len(v))
+                    cells = " | ".join(f"{100 * x:.0f}%" for x in v)
+                    lines.append(f"| {set_name} | {c} | {cells} |")
+        lines.append("")
+    mug = classes.index("mug") if "mug" in classes else None
+    rows = []
+    for d in DESCRIPTORS:
+        for m in (*ALL_PATHS, *ALL_PATHS.values()):
+            cm = conf.get(f"{seg}|{d}|{m}|ood")
+            if cm is None or mug is None:
+                continue
+            cm = np.asarray(cm)
+            wrong = cm.sum() - np.trace(cm)
+            rows.append(
+                f"| {d} | {m} | {int(cm[mug].sum() - cm[mug, mug])} of {int(cm[mug].sum())} | "
+                f"{int(cm[:, mug].sum() - cm[mug, mug])} | {int(wrong)} |"
+            )
+    lines += [
+        "In the training set every mug is a 2-part graph (body, handle), so its kernel features "
+        "are single parts and 1-hop paths only. A mug with k extra handles is a star: 2(k+1) "
+        "ordered 1-hop paths but k(k+1) 2-hop handle-body-handle paths, and an extra leg adds "
+        "2-hop leg-seat-leg paths to a chair or table in the same way. The number of long paths "
+        "grows quadratically in the number of redundant parts, so after cosine normalisation "
+        "they carry most of k(G, G) (table above); a mug's 2-hop paths have no counterpart in "
+        "any training mug and are matched only by chairs and tables, whose hub parts have such "
+        "paths. The normalised kernel of an OOD mug to the training mugs therefore collapses and "
+        "the SVM calls it a chair. Neither the gamma of the node kernel nor the cosine "
+        "normalisation is at fault (dividing by a size-dependent constant cannot fix a change "
+        "in the direction of the feature vector). The fix is a kernel on local substructures: "
+        "GraphHopper and shortest path restricted to paths of at most "
+        f"{report['preset'].get('kernel_max_hops')} hop(s), i.e. parts and their contacts, "
+        "which are what a redundant part repeats rather than creates. This is a modelling "
+        "choice, not a CV choice: cross-validation on in-distribution training objects cannot "
+        f"see the shift ({_cv_comparison(report)}). The price is in distribution: the local "
+        "kernels lose points against all paths with ESF nodes and, up to about 10, with "
+        "`coacd` segmentation (tables above).",
+        "",
+        f"OOD errors (segmentation `{seg}`, summed over seeds):",
+        "",
+        "| descriptor | kernel | OOD mugs not called mug | others called mug | all errors |",
+        "|---|---|---|---|---|",
+        *rows,
+        "",
+        "What remains for the kernels is mostly tables called chairs: the R-convolution sum "
+        "counts every copy of a part, so a table with many legs is dominated by leg-top "
+        "contacts, which training chairs (seat, back, legs and often rails or arms: 5-12 parts "
+        "with `gt`) match about as well as training tables. Down-weighting duplicate parts "
+        "(`node_weighting='density'` in `repair_jax.graph_kernels`) is available but not used "
+        "here: in a diagnostic run on this OOD set (not part of this experiment) it helped with "
+        "VFH and ESF nodes and not with FoldingNet nodes, so it was not adopted.",
+        "",
+        "## The gap between the global SVM and the graph-based methods",
+        "",
+        f"Global SVM OOD errors (summed over seeds, true -> predicted): {_global_errors(report)}.",
+        "",
+        "The global descriptor is one histogram (ESF, VFH) or code (FoldingNet) of the whole "
+        "cloud. Redundant legs or handles change the global shape statistics themselves (e.g. "
+        "more surface in thin parts, the normals of another handle), so the whole object moves "
+        "away from its class in descriptor space, and the RBF SVM has nothing but that one "
+        "vector. A part graph keeps each redundant part as a node that looks like a part seen in "
+        "training; kernels over local substructures and the graph network (whose max pooling over "
+        "parts ignores how many copies of a part there are) see the same kinds of parts and "
+        "contacts as in training, which is why they gain most out of distribution (gap table "
+        "above), while in distribution with `gt` the best graph method is within a few points "
+        "of the global SVM. With `coacd` segmentation the graphs are noisier "
+        "(over-segmentation, inconsistent parts, some mugs a single piece), which costs the "
+        "graph methods in distribution and most of their OOD advantage.",
+        "",
+    ]
+    return lines
+
+
+def _cv_comparison(report: dict) -> str:
+    """How often CV on the training objects rated the all-paths kernels above the local ones."""
+    cv = {
+        (s["segmentation"], s["descriptor"], s["method"], s["seed"]): s["cv_accuracy"]
+        for s in report.get("selections", [])
+    }
+    higher = same = lower = 0
+    for (seg, desc, m, seed), v in cv.items():
+        a = cv.get((seg, desc, f"{m}_all_paths", seed))
+        if m in ALL_PATHS.values() and a is not None:
+            higher += a > v + 1e-9
+            same += abs(a - v) <= 1e-9
+            lower += a < v - 1e-9
+    return (
+        f"over all segmentations, descriptors, seeds and both kernels the all-paths version has "
+        f"the higher CV accuracy in {higher}, the same in {same} and the lower in {lower} cases"
+    )
+
+
+def _global_errors(report: dict, set_name: str = "ood") -> str:
+    """The global SVM's off-diagonal confusion counts per descriptor, largest first."""
+    classes = report["classes"]
+    out = []
+    for desc in DESCRIPTORS:
+        cm = report["confusion"].get(f"global|{desc}|global_svm|{set_name}")
+        if cm is None:
+            continue
+        cm = np.asarray(cm)
+        n = len(classes)
+        cells = sorted(
+            (int(cm[i, j]), classes[i], classes[j])
+            for i in range(n)
+            for j in range(n)
+            if i != j and cm[i, j] > 0
+        )[::-1]
+        out.append(f"{desc}: " + (", ".join(f"{t}->{p} {c}" for c, t, p in cells) or "none"))
+    return "; ".join(out)
+
+
+def best_graph_method(report: dict, seg: str, desc: str, set_name: str = "ood") -> str:
+    """The graph-based method (kernel or network) with the best mean accuracy on ``set_name``."""
+    acc = report["accuracy"][seg][desc]
+    cands = [m for m in METHODS[1:] if set_name in acc.get(m, {})]
+    return max(cands, key=lambda m: float(np.mean(acc[m][set_name])))
+
+
+def plot_confusion_difference(
+    report: dict, path: str, *, seg: str | None = None, set_name: str = "ood"
+) -> None:
+    """PNG of ``confusion(global SVM) - confusion(best graph method)`` per descriptor, summed over
+    seeds (the seed's Fig. 5.10): on the diagonal negative = the graph method is better, off the
+    diagonal positive = the global SVM makes more of that mistake."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    segs = [s for s in report["accuracy"] if s != "global"]
+    seg = seg or ("coacd" if "coacd" in segs else segs[0])
+    classes = report["classes"]
+    fig, axes = plt.subplots(1, len(DESCRIPTORS), figsize=(4.2 * len(DESCRIPTORS), 4))
+    for ax, desc in zip(np.atleast_1d(axes), DESCRIPTORS, strict=True):
+        if desc not in report["accuracy"].get(seg, {}):  # a partial report
+            ax.axis("off")
+            continue
+        best = best_graph_method(report, seg, desc, set_name)
+        g = np.array(report["confusion"][f"global|{desc}|global_svm|{set_name}"])
+        b = np.array(report["confusion"][f"{seg}|{desc}|{best}|{set_name}"])
+        diff = g - b
+        lim = max(1, int(np.abs(diff).max()))
+        ax.imshow(diff, cmap="PiYG", vmin=-lim, vmax=lim)
+        for i in range(len(classes)):
+            for j in range(len(classes)):
+                ax.text(j, i, str(diff[i, j]), ha="center", va="center")
+        ax.set_xticks(range(len(classes)), classes)
+        ax.set_yticks(range(len(classes)), classes)
+        ax.set_xlabel("predicted")
+        ax.set_ylabel("true")
+        ax.set_title(
+            f"{desc}: global SVM - {best}\n({seg}, {set_name}, {len(report['seeds'])} seeds)",
+            fontsize=9,
+        )
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(report: dict, out_dir: str) -> dict:
+    """Write ``results.json``, ``results.md`` and ``confusion_difference.png`` into ``out_dir``.
+    Returns ``{name: path}``."""
+    import json
+    import os
+
+    os.makedirs(out_dir, exist_ok=True)
+    paths = {
+        "json": os.path.join(out_dir, "results.json"),
+        "md": os.path.join(out_dir, "results.md"),
+        "png": os.path.join(out_dir, "confusion_difference.png"),
+    }
+    with open(paths["json"], "w") as f:
+        json.dump(report, f, indent=1, default=float)
+    with open(paths["md"], "w") as f:
+        f.write(results_markdown(report) + "\n")
+    plot_confusion_difference(report, paths["png"])
+    return paths
