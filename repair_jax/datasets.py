@@ -85,13 +85,13 @@ def object_spec(split: str, index: int, seed: int, ood: bool) -> tuple[str, int,
     return label, shapes.object_seed(seed, j), extra
 
 
+def segmentation_configs(split: str) -> dict:
+    """The CoACD settings of every class of a split, ``{label: settings dict}`` (cache keys)."""
+    return {lab: dataclasses.asdict(segment_lib.config_for(lab)) for lab in SPLITS[split]}
+
+
 def _params(split, count, seed, segmentation, budgets, ood, shard_size) -> dict:
-    labels = SPLITS[split]
-    coacd = (
-        {lab: dataclasses.asdict(segment_lib.config_for(lab)) for lab in labels}
-        if segmentation == "coacd"
-        else None
-    )
+    coacd = segmentation_configs(split) if segmentation == "coacd" else None
     out = {
         "version": FORMAT_VERSION,
         "split": split,

@@ -28,8 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from repair_jax import datasets, repair, shapes, train
+from repair_jax import segment as segment_lib
 from repair_jax.damage import DamageConfig
-from repair_jax.inference import build_model, predictor, save_checkpoint
+from repair_jax.inference import build_model, load_checkpoint, predictor, save_checkpoint
 from repair_jax.part_graph import identity_poses
 
 FORMAT = "repair-testset-v1"
@@ -147,28 +148,28 @@ def _test_example(job) -> repair.RepairBatch:
     )
 
 
+def _test_seed(config: RepairConfig, ood: bool) -> int:
+    """Generator seed of the held-out test objects (disjoint from training)."""
+    return config.seed + 1000 + (500 if ood else 0)
+
+
 def test_set_filename(config: RepairConfig, segmentation: str, count: int, *, ood: bool) -> str:
     """Cache file name of a test set: a hash of every parameter its contents depend on,
     including, for automatic segmentations, their settings and
     :data:`repair_jax.segment.ALGORITHM_VERSION` (a test set built by older segmentation code is
     rebuilt, not reused)."""
-    from repair_jax import segment as segment_lib
-
     params = dict(
         format=FORMAT,
         split=config.split,
         count=count,
-        seed=config.seed + 1000 + (500 if ood else 0),
+        seed=_test_seed(config, ood),
         ood=ood,
         segmentation=segmentation,
         budgets=dataclasses.asdict(config.budgets),
         damage=dataclasses.asdict(config.damage),
     )
     if segmentation != "gt":
-        params["segmentation_config"] = {
-            lab: dataclasses.asdict(segment_lib.config_for(lab))
-            for lab in datasets.SPLITS[config.split]
-        }
+        params["segmentation_config"] = datasets.segmentation_configs(config.split)
         params["segmentation_version"] = segment_lib.ALGORITHM_VERSION
     key = hashlib.sha256(json.dumps(params, sort_keys=True).encode()).hexdigest()[:16]
     return f"repair-test-{config.split}-{segmentation}-{key}.npz"
@@ -188,7 +189,7 @@ def test_set(
     Objects come from seed ``config.seed + 1000`` (disjoint from training); object ``i``'s
     damage is fixed by its own seed, so every model is scored on the same damaged objects.
     """
-    seed = config.seed + 1000 + (500 if ood else 0)
+    seed = _test_seed(config, ood)
     path = Path(cache_dir) / test_set_filename(config, segmentation, count, ood=ood)
     if path.exists():
         with np.load(path) as data:
@@ -317,8 +318,6 @@ def run(
     (e.g. ``graph``) is then loaded from it and evaluated instead of trained; its budgets must be
     the config's. The training set is only built if some model trains.
     """
-    from repair_jax import inference
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -326,9 +325,8 @@ def run(
     if checkpoint is not None:
         if config.models[0] == "identity":
             raise ValueError("--checkpoint replaces the first model of --models; it is 'identity'")
-        loaded = inference.load_checkpoint(checkpoint)
-        got = loaded[2]
-        want = config.budgets
+        loaded = load_checkpoint(checkpoint)  # (model, params, budgets, config)
+        got, want = loaded[2], config.budgets
         if (got.num_points, got.max_parts, got.points_per_part) != (
             want.num_points,
             want.max_parts,
@@ -372,7 +370,7 @@ def run(
             train_s = 0.0
         else:
             if loaded is not None and kind == config.models[0]:
-                model, params = loaded[0], loaded[1]
+                model, params = loaded[:2]
                 train_s = 0.0  # not trained here: see the checkpoint's config.json
             else:
                 small_eval = repair.RepairBatch(*(f[: config.batch_size] for f in tests["gt"]))
