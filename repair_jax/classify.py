@@ -732,7 +732,7 @@ def train_graph_network(
 ):
     """Train one :class:`PartGraphClassifier` on padded graphs; minibatches of
     ``config.batch_size`` drawn by ``default_rng((*seed, step))``, initialisation from
-    ``PRNGKey(hash of seed)`` (``seed`` an int or a tuple of ints).
+    ``PRNGKey(seed[0])`` with the further ints folded in (``seed`` an int or a tuple of ints).
 
     Returns:
       ``(model, params, history)``.
@@ -740,12 +740,10 @@ def train_graph_network(
     if not np.all(np.isfinite(train.nodes)):
         raise ValueError("training node features contain NaN or inf")
     seed_t = (seed,) if isinstance(seed, int) else tuple(seed)
-    # A plain int seed keeps the key and minibatch order of a single network.
-    key = (
-        jax.random.PRNGKey(seed_t[0])
-        if len(seed_t) == 1
-        else jax.random.fold_in(jax.random.PRNGKey(seed_t[0]), seed_t[1])
-    )
+    # PRNGKey(seed[0]) with the rest folded in: a plain int seed keeps a single network's key.
+    key = jax.random.PRNGKey(seed_t[0])
+    for extra in seed_t[1:]:
+        key = jax.random.fold_in(key, extra)
     model = PartGraphClassifier(
         num_classes=num_classes,
         node_encoder=node_encoder,
@@ -806,7 +804,6 @@ def train_graph_ensemble(
     if config.ensemble < 1:
         raise ValueError(f"ensemble must be >= 1, got {config.ensemble}")
     members, histories = [], []
-    model = None
     for m in range(config.ensemble):
         model, params, history = train_graph_network(
             train,
