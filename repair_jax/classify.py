@@ -594,6 +594,7 @@ class PartGraphClassifier(nn.Module):
         are part clouds ``[..., P, M, 3]`` with a point mask; a shared PointNet per part).
       hidden: node feature width; layers: number of :class:`GraphConv` layers.
       pointnet_features: PointNet widths for ``"pointnet"``.
+      aggregate: neighbour aggregation of the :class:`GraphConv` layers (``"mean"``, ``"max"``).
     """
 
     num_classes: int
@@ -601,6 +602,7 @@ class PartGraphClassifier(nn.Module):
     hidden: int = 64
     layers: int = 2
     pointnet_features: tuple[int, ...] = (32, 64, 128)
+    aggregate: str = "mean"
 
     @nn.compact
     def __call__(self, nodes, adjacency, part_mask, point_mask=None):
@@ -621,7 +623,9 @@ class PartGraphClassifier(nn.Module):
         h = nn.relu(nn.Dense(self.hidden, name="node")(h))
         h = jnp.where(part_mask[..., None], h, 0.0)
         for i in range(self.layers):
-            h = GraphConv(self.hidden, name=f"conv_{i}")(h, adjacency, part_mask)
+            h = GraphConv(self.hidden, aggregate=self.aggregate, name=f"conv_{i}")(
+                h, adjacency, part_mask
+            )
         pooled = jnp.max(jnp.where(part_mask[..., None], h, -jnp.inf), axis=-2)
         pooled = jnp.where(jnp.any(part_mask, axis=-1, keepdims=True), pooled, 0.0)
         x = nn.relu(nn.Dense(self.hidden, name="head_hidden")(pooled))
@@ -698,6 +702,12 @@ class GraphNetConfig:
     # costs a PointNet training over every part cloud, so the default keeps one).
     ensemble: int = 1
     pointnet_ensemble: int = 1
+    aggregate: str = "mean"
+    # Training augmentation (host side, per minibatch): each real part is dropped with this
+    # probability (graphs keep at least 2 parts), and gaussian noise of this std is added to
+    # the (standardised) node descriptors.
+    node_dropout: float = 0.0
+    feature_noise: float = 0.0
 
 
 def _classifier_loss(model, params, batch, rng):
@@ -720,6 +730,37 @@ def _classifier_step(model, learning_rate: float, weight_decay: float):
 @partial(jax.jit, static_argnames=("model",))
 def _logits(model, params, nodes, adj, pm, ptm):
     return model.apply(params, nodes, adj, pm, ptm)
+
+
+def augment_graphs(
+    nodes: np.ndarray,
+    part_mask: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    node_dropout: float = 0.0,
+    feature_noise: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Training augmentation of padded graphs (host numpy): ``(nodes, part_mask)``.
+
+    Each real part is dropped (masked out) with probability ``node_dropout``; a graph that
+    would keep fewer than 2 parts keeps all of them. Gaussian noise of std ``feature_noise`` is
+    added to the real parts' node features (``nodes: [B, P, D]``, standardised descriptors;
+    padded rows stay zero). With both 0 the inputs come back unchanged and ``rng`` is not used.
+    """
+    if not (0.0 <= node_dropout < 1.0) or feature_noise < 0:
+        raise ValueError(
+            f"need 0 <= node_dropout < 1 and feature_noise >= 0, got {node_dropout}, "
+            f"{feature_noise}"
+        )
+    if node_dropout > 0:
+        keep = part_mask & (rng.random(part_mask.shape) >= node_dropout)
+        part_mask = np.where((keep.sum(-1) >= 2)[:, None], keep, part_mask)
+    if feature_noise > 0:
+        if nodes.ndim != 3:
+            raise ValueError(f"feature_noise needs descriptor nodes [B, P, D], got {nodes.shape}")
+        noise = rng.normal(0.0, feature_noise, nodes.shape).astype(np.float32)
+        nodes = nodes + noise * part_mask[..., None]
+    return nodes, part_mask
 
 
 def train_graph_network(
@@ -750,6 +791,7 @@ def train_graph_network(
         hidden=config.hidden,
         layers=config.layers,
         pointnet_features=config.pointnet_features,
+        aggregate=config.aggregate,
     )
     ptm = train.point_mask
     params = model.init(
@@ -765,11 +807,19 @@ def train_graph_network(
     bs = min(config.batch_size, n)
 
     def batch_fn(k):
-        idx = np.random.default_rng((*seed_t, k)).choice(n, bs, replace=False)
+        rng = np.random.default_rng((*seed_t, k))
+        idx = rng.choice(n, bs, replace=False)
+        nodes, pm = augment_graphs(
+            train.nodes[idx],
+            train.part_mask[idx],
+            rng,
+            node_dropout=config.node_dropout,
+            feature_noise=config.feature_noise,
+        )
         return (
-            jnp.asarray(train.nodes[idx]),
+            jnp.asarray(nodes),
             jnp.asarray(train.adjacency[idx]),
-            jnp.asarray(train.part_mask[idx]),
+            jnp.asarray(pm),
             None if ptm is None else jnp.asarray(ptm[idx]),
             jnp.asarray(train.labels[idx]),
         )

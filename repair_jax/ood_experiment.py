@@ -252,41 +252,34 @@ def _standardize(train_nodes: Sequence[np.ndarray], *sets: Sequence[np.ndarray])
     return [[(a - mu) / sd for a in s] for s in (train_nodes, *sets)]
 
 
-def run_ood_experiment(
+def prepare_run(
     preset: OODPreset,
     *,
-    seeds: Sequence[int] | None = None,
-    log: Callable[[str], None] = print,
+    classes: Sequence[str] = ("chair", "table", "mug"),
     cache_dir: str | None = None,
-    on_partial: Callable[[dict], None] | None = None,
+    log: Callable[[str], None] = print,
 ) -> dict:
-    """Run the whole experiment; returns the report (see :func:`write_report`).
+    """The objects of a run, prepared (sampled, segmented, described; cached in ``cache_dir``
+    keyed by the settings, object names and :data:`repair_jax.segment.ALGORITHM_VERSION`), and
+    the FoldingNet trained on the ``folding`` set with every object's codes.
 
-    Args:
-      cache_dir: folder for pickled prepared objects (sampling, segmentation, ESF/VFH), keyed
-        by the settings and object names, so a rerun skips the preparation. None: no cache.
-      on_partial: called with the report so far after every (segmentation, descriptor) stage
-        (e.g. to write partial results of a long run).
+    Returns:
+      ``{"data": make_datasets(...), "recs": {set: [ObjectRecord]}, "codes": FoldingNet codes
+      (:func:`add_foldingnet_codes`), "timings": {"prepare_s", "foldingnet_s"}, "fold_curve":
+      [(step, loss)]}``.
     """
     import time
 
     from repair_jax.foldingnet import train_foldingnet
 
-    t_start = time.perf_counter()
     timings = {}
-    seeds = tuple(preset.seeds if seeds is None else seeds)
-    classes = ("chair", "table", "mug")
     data = make_datasets(preset, classes)
     log(
         f"[{preset.name}] objects: id {len(data['id'])}, ood {len(data['ood'])}, "
         f"ood_large {len(data['ood_large'])}, foldingnet {len(data['folding'])}"
     )
-    full = preset.prepare.__class__(
-        **{**dataclasses.asdict(preset.prepare), "segmentations": preset.segmentations}
-    )
-    gt_only = preset.prepare.__class__(
-        **{**dataclasses.asdict(preset.prepare), "segmentations": ("gt",)}
-    )
+    full = dataclasses.replace(preset.prepare, segmentations=preset.segmentations)
+    gt_only = dataclasses.replace(preset.prepare, segmentations=("gt",))
     t = time.perf_counter()
 
     def prepared(key, settings, seed):
@@ -328,14 +321,80 @@ def run_ood_experiment(
     clouds, masks = foldingnet_training_clouds(recs["folding"])
     fmodel = preset.folding.model()
     fparams, fhist = train_foldingnet(clouds, masks, config=preset.folding, seed=0)
-    all_recs = recs["id"] + recs["ood"] + recs["ood_large"]
-    codes = add_foldingnet_codes(all_recs, fparams, fmodel)
+    codes = add_foldingnet_codes(recs["id"] + recs["ood"] + recs["ood_large"], fparams, fmodel)
     timings["foldingnet_s"] = time.perf_counter() - t
     fold_curve = [(h["step"], h["loss"]) for h in fhist if h.get("kind") == "train"]
     log(
         f"  foldingnet: {len(clouds)} clouds, chamfer {fold_curve[0][1]:.4f} -> "
         f"{fold_curve[-1][1]:.4f} in {timings['foldingnet_s']:.0f} s"
     )
+    return {
+        "data": data,
+        "recs": recs,
+        "codes": codes,
+        "timings": timings,
+        "fold_curve": fold_curve,
+    }
+
+
+def node_features(pool: Sequence[ObjectRecord], desc: str, seg: str, codes: dict, reference):
+    """Node attributes ``[K_i, D]`` of every object in ``pool`` for descriptor row ``desc``
+    (``esf``, ``vfh``, ``foldingnet``, any with ``+place``: :func:`with_placement` scaled on the
+    ``reference`` indices)."""
+    base, placed = desc.removesuffix(PLACE_SUFFIX), desc.endswith(PLACE_SUFFIX)
+    feats = [_descriptor(r, base, seg, codes) for r in pool]
+    if placed:
+        places = [part_placement(r.segmentations[seg], r.points) for r in pool]
+        feats = with_placement(feats, places, reference)
+    return feats
+
+
+def fit_predict_graph_network(
+    feats, adjacency, y, train_idx, evals: dict, *, max_parts, config, seed, num_classes
+) -> dict:
+    """Train the descriptor graph network (an ensemble of ``config.ensemble``) on the objects
+    ``train_idx`` (node features z-scored on their nodes) and predict the objects of each
+    ``evals[name]`` (index arrays into ``feats``): ``{name: class indices}``."""
+    node_sets = _standardize(
+        [feats[i] for i in train_idx], *[[feats[i] for i in idx] for idx in evals.values()]
+    )
+    train_b = pad_graphs(
+        node_sets[0], [adjacency[i] for i in train_idx], y[train_idx], max_parts=max_parts
+    )
+    model, params, _ = train_graph_ensemble(
+        train_b, num_classes=num_classes, config=config, seed=seed
+    )
+    out = {}
+    for (name, idx), nodes in zip(evals.items(), node_sets[1:], strict=True):
+        b = pad_graphs(nodes, [adjacency[i] for i in idx], y[idx], max_parts=max_parts)
+        out[name] = predict_graph_network(model, params, b)
+    return out
+
+
+def run_ood_experiment(
+    preset: OODPreset,
+    *,
+    seeds: Sequence[int] | None = None,
+    log: Callable[[str], None] = print,
+    cache_dir: str | None = None,
+    on_partial: Callable[[dict], None] | None = None,
+) -> dict:
+    """Run the whole experiment; returns the report (see :func:`write_report`).
+
+    Args:
+      cache_dir: folder for pickled prepared objects (sampling, segmentation, ESF/VFH), keyed
+        by the settings and object names, so a rerun skips the preparation. None: no cache.
+      on_partial: called with the report so far after every (segmentation, descriptor) stage
+        (e.g. to write partial results of a long run).
+    """
+    import time
+
+    t_start = time.perf_counter()
+    seeds = tuple(preset.seeds if seeds is None else seeds)
+    classes = ("chair", "table", "mug")
+    run = prepare_run(preset, classes=classes, cache_dir=cache_dir, log=log)
+    data, recs, codes = run["data"], run["recs"], run["codes"]
+    timings, fold_curve = run["timings"], run["fold_curve"]
 
     test_sets = ["id", "ood"] + (["ood_large"] if recs["ood_large"] else [])
     id_labels = [r.label for r in recs["id"]]
@@ -404,11 +463,8 @@ def run_ood_experiment(
         max_parts = max(r.segmentations[seg].num_parts for r in pool)
         for desc in preset.descriptors:
             tk = time.perf_counter()
-            base, placed = desc.removesuffix(PLACE_SUFFIX), desc.endswith(PLACE_SUFFIX)
-            feats = [_descriptor(r, base, seg, codes) for r in pool]
-            if placed:
-                places = [part_placement(r.segmentations[seg], r.points) for r in pool]
-                feats = with_placement(feats, places, where["id"])
+            placed = desc.endswith(PLACE_SUFFIX)
+            feats = node_features(pool, desc, seg, codes, where["id"])
             kernel_methods = ("graphhopper", "shortest_path") + (() if placed else tuple(ALL_PATHS))
             graphs = [
                 build_part_graph(pool[i].segmentations[seg].adjacency, feats[i], name=pool[i].name)
@@ -504,24 +560,21 @@ def run_ood_experiment(
                             pred,
                         )
                 # graph network on standardised descriptors (same classifiable objects)
-                tr = tr[ok[tr]]
                 evals_ok = {k: idx[ok[idx]] for k, idx in evals.items()}
-                node_sets = _standardize(
-                    [feats[i] for i in tr], *[[feats[i] for i in idx] for idx in evals_ok.values()]
+                preds = fit_predict_graph_network(
+                    feats,
+                    [r.segmentations[seg].adjacency for r in pool],
+                    np.array([classes.index(c) for c in labels]),
+                    tr[ok[tr]],
+                    evals_ok,
+                    max_parts=max_parts,
+                    config=preset.gnn,
+                    seed=seed,
+                    num_classes=len(classes),
                 )
-                adj = [r.segmentations[seg].adjacency for r in pool]
-                y = np.array([classes.index(c) for c in labels])
-                train_b = pad_graphs(node_sets[0], [adj[i] for i in tr], y[tr], max_parts=max_parts)
-                model, params, _ = train_graph_ensemble(
-                    train_b, num_classes=len(classes), config=preset.gnn, seed=seed
-                )
-                for (set_name, idx), nodes in zip(evals_ok.items(), node_sets[1:], strict=True):
-                    b = pad_graphs(nodes, [adj[i] for i in idx], y[idx], max_parts=max_parts)
-                    full_idx = evals[set_name]
+                for set_name, full_idx in evals.items():
                     pred = np.full(len(full_idx), UNCLASSIFIED, dtype=object)
-                    pred[np.isin(full_idx, idx)] = np.array(classes)[
-                        predict_graph_network(model, params, b)
-                    ]
+                    pred[np.isin(full_idx, evals_ok[set_name])] = np.array(classes)[preds[set_name]]
                     record(seg, desc, "graph_network", set_name, seed, labels[full_idx], pred)
             log(f"  [{seg}/{desc}] done ({time.perf_counter() - tk:.0f} s)")
             if on_partial is not None:
@@ -551,7 +604,10 @@ def run_ood_experiment(
                 batch(tr),
                 num_classes=len(classes),
                 node_encoder="pointnet",
-                config=dataclasses.replace(preset.gnn, ensemble=preset.gnn.pointnet_ensemble),
+                # descriptor noise does not apply to raw part points
+                config=dataclasses.replace(
+                    preset.gnn, ensemble=preset.gnn.pointnet_ensemble, feature_noise=0.0
+                ),
                 seed=seed,
             )
             for set_name, idx in evals.items():

@@ -50,9 +50,12 @@ class GraphConv(nn.Module):
 
     Attributes:
       features: width of the node features (input and output).
+      aggregate: ``"mean"`` over the neighbours (above) or ``"max"`` (each feature's largest
+        message: a neighbour that repeats another's message changes nothing).
     """
 
     features: int
+    aggregate: str = "mean"
 
     @nn.compact
     def __call__(
@@ -74,7 +77,12 @@ class GraphConv(nn.Module):
             pre = pre + nn.Dense(self.features, use_bias=False, name="edge_geometry")(edge_features)
         msg = nn.relu(pre)
         w = edges.astype(h.dtype)[..., None]
-        agg = jnp.sum(msg * w, axis=-2) / jnp.maximum(jnp.sum(w, axis=-2), 1.0)
+        if self.aggregate == "mean":
+            agg = jnp.sum(msg * w, axis=-2) / jnp.maximum(jnp.sum(w, axis=-2), 1.0)
+        elif self.aggregate == "max":
+            agg = jnp.max(msg * w, axis=-2)  # messages are >= 0 (relu): 0 where no neighbour
+        else:
+            raise ValueError(f"aggregate must be 'mean' or 'max', got {self.aggregate!r}")
         out = h + nn.relu(
             nn.Dense(self.features, name="self")(h)
             + nn.Dense(self.features, use_bias=False, name="message")(agg)

@@ -234,3 +234,28 @@ def test_unclassifiable_graphs_and_confusion():
     # an unclassified prediction is an error but not part of the confusion matrix
     cm = classify.confusion_matrix(["a", "b"], ["a", classify.UNCLASSIFIED], ["a", "b"])
     np.testing.assert_array_equal(cm, [[1, 0], [0, 0]])
+
+
+def test_augment_graphs_drops_parts_and_adds_noise_to_real_parts_only():
+    rng = np.random.default_rng(0)
+    nodes = rng.normal(size=(200, 6, 3)).astype(np.float32)
+    pm = np.zeros((200, 6), bool)
+    sizes = rng.integers(2, 7, 200)
+    for i, k in enumerate(sizes):
+        pm[i, :k] = True
+    nodes[~pm] = 0.0
+    same_n, same_m = classify.augment_graphs(nodes, pm, np.random.default_rng(1))
+    assert same_n is nodes and same_m is pm  # nothing asked: nothing touched
+    n2, m2 = classify.augment_graphs(
+        nodes, pm, np.random.default_rng(1), node_dropout=0.5, feature_noise=0.1
+    )
+    assert np.all(m2 <= pm)  # only real parts are dropped
+    assert np.all(m2.sum(1) >= 2)  # every graph keeps at least two parts
+    assert m2.sum() < 0.8 * pm.sum()  # about half dropped where graphs are big enough
+    assert np.all(n2[~pm] == 0.0)  # padded rows get no noise
+    diff = (n2 - nodes)[pm]
+    assert 0.08 < diff.std() < 0.12 and abs(diff.mean()) < 0.01
+    with pytest.raises(ValueError, match="node_dropout"):
+        classify.augment_graphs(nodes, pm, rng, node_dropout=1.0)
+    with pytest.raises(ValueError, match="descriptor nodes"):
+        classify.augment_graphs(np.zeros((2, 3, 4, 3)), pm[:2, :3], rng, feature_noise=0.1)

@@ -84,3 +84,25 @@ def test_part_placement_tells_a_seat_from_a_table_top():
     nodes = np.concatenate(mixed)
     assert classify.median_sq_distance(nodes[:, : d[0].shape[1]]) == pytest.approx(1.0, rel=1e-4)
     assert classify.median_sq_distance(nodes[:, d[0].shape[1] :]) == pytest.approx(1.0, rel=1e-4)
+
+
+def test_gnn_ablation_baseline_is_the_experiments_graph_network(smoke_run, tmp_path):
+    from experiments import ood_gnn_ablation
+
+    _, report = smoke_run
+    out = tmp_path / "ablation"
+    args = ["--preset", "smoke", "--out", str(out), "--descriptors", "vfh", "foldingnet"]
+    abl = ood_gnn_ablation.main([*args, "--variants", "baseline", "noise 0.3"])
+    for desc in ("vfh", "foldingnet"):
+        for set_name in ("id", "ood"):
+            # same objects, split, seed and config: the same predictions as the experiment's
+            assert (
+                abl["accuracy"]["baseline"][desc][set_name]
+                == report["accuracy"]["gt"][desc]["graph_network"][set_name]
+            )
+            assert len(abl["accuracy"]["noise 0.3"][desc][set_name]) == 1
+    md = (out / "results.md").read_text()
+    assert "| noise 0.3 |" in md and "## ood" in md and "feature_noise" in md
+    assert abl["command"].startswith("python -m experiments.ood_gnn_ablation")
+    with pytest.raises(SystemExit):
+        ood_gnn_ablation.main([*args, "--variants", "bogus"])

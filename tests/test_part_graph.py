@@ -131,3 +131,27 @@ def test_edge_geometry_gap_and_offsets():
     np.testing.assert_allclose(e[0, 0, 1], [5.0, 0, 0, 3.0, 3.0, 0, 0], atol=1e-5)
     np.testing.assert_allclose(e[0, 1, 0], [-5.0, 0, 0, 3.0, -3.0, 0, 0], atol=1e-5)
     np.testing.assert_allclose(e[0, 0, 0, 3], 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("aggregate", ["mean", "max"])
+def test_graph_conv_aggregation_of_a_repeated_neighbour(aggregate):
+    """A hub with neighbours {a, b} and then {a, b, b}: max aggregation gives the hub the same
+    output (a repeated message changes no maximum), mean does not (b weighs more); padded
+    parts stay zero and ignored either way."""
+    from repair_jax.part_graph import GraphConv
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(4, 8)).astype(np.float32)
+    x[3] = x[2]  # part 3 repeats part 2
+    adj = np.zeros((4, 4), bool)
+    adj[0, 1:] = adj[1:, 0] = True
+    conv = GraphConv(8, aggregate=aggregate)
+    params = conv.init(jax.random.PRNGKey(0), x, adj, np.ones(4, bool))
+    with_dup = conv.apply(params, x, adj, np.ones(4, bool))
+    without = conv.apply(params, x, adj, np.array([True, True, True, False]))
+    assert np.all(np.asarray(without[3]) == 0)
+    same = np.allclose(np.asarray(with_dup[0]), np.asarray(without[0]), atol=1e-6)
+    assert same == (aggregate == "max")
+    np.testing.assert_allclose(with_dup[1], without[1], atol=1e-6)  # leaf a: only the hub
+    with pytest.raises(ValueError, match="aggregate"):
+        GraphConv(8, aggregate="sum").init(jax.random.PRNGKey(0), x, adj, np.ones(4, bool))

@@ -1,0 +1,65 @@
+"""Graph-network ablation for the OOD classification experiment (which training generalises).
+
+    python -m experiments.ood_gnn_ablation --preset smoke --out /tmp/gnn_ablation
+    python -m experiments.ood_gnn_ablation --preset default --cache cache/ood \
+        --out docs/ood_classification/gnn_ablation
+
+Trains only the graph network of :mod:`repair_jax.ood_experiment` (same objects, splits and
+seeds; the preparation cache of ``experiments.ood_classification`` is shared through
+``--cache``) for every variant of :data:`repair_jax.ood_ablation.VARIANTS` and writes
+``results.json`` and ``results.md`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from repair_jax import ood_ablation, ood_experiment
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--segmentation", default="gt", help="gt or coacd")
+    parser.add_argument(
+        "--variants", nargs="+", default=None, help=f"subset of {list(ood_ablation.VARIANTS)}"
+    )
+    parser.add_argument("--descriptors", nargs="+", default=None, help="override the rows")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
+    parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
+    parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
+    args = parser.parse_args(argv)
+    from benchmarks.roofline import machine_description
+
+    variants = None
+    if args.variants:
+        unknown = sorted(set(args.variants) - set(ood_ablation.VARIANTS))
+        if unknown:
+            parser.error(f"unknown variants {unknown}; choose from {list(ood_ablation.VARIANTS)}")
+        variants = {v: ood_ablation.VARIANTS[v] for v in args.variants}
+    preset = ood_experiment.make_preset(args.preset)
+    if args.workers is not None:
+        preset = dataclasses.replace(preset, workers=args.workers)
+    report = ood_ablation.run_gnn_ablation(
+        preset,
+        variants,
+        segmentation=args.segmentation,
+        descriptors=args.descriptors,
+        seeds=args.seeds,
+        cache_dir=args.cache,
+        log=lambda s: print(s, flush=True),
+    )
+    words = sys.argv[1:] if argv is None else list(argv)
+    report["command"] = " ".join(["python -m experiments.ood_gnn_ablation", *words])
+    report["machine"] = machine_description()
+    paths = ood_ablation.write_ablation(report, args.out)
+    print(ood_ablation.ablation_markdown(report))
+    print("wrote", ", ".join(paths.values()))
+    return report
+
+
+if __name__ == "__main__":
+    main()

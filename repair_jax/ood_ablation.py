@@ -1,0 +1,175 @@
+"""Which training of the part-graph network generalises out of distribution: the ablation
+behind the graph network of :mod:`repair_jax.ood_experiment`.
+
+The same objects, splits, seeds and descriptors as the experiment; only the graph network is
+trained, once per variant (a set of :class:`repair_jax.classify.GraphNetConfig` fields over the
+preset's), on one segmentation. ``python -m experiments.ood_gnn_ablation`` is the command line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from repair_jax.classify import UNCLASSIFIED, graph_is_classifiable
+from repair_jax.ood_experiment import (
+    OODPreset,
+    fit_predict_graph_network,
+    node_features,
+    prepare_run,
+    split_indices,
+)
+
+# Variants of the ablation: name -> GraphNetConfig fields replaced in the preset's config.
+VARIANTS = {
+    "baseline": {},
+    "max aggregation": {"aggregate": "max"},
+    "DropNode 0.2": {"node_dropout": 0.2},
+    "noise 0.15": {"feature_noise": 0.15},
+    "noise 0.3": {"feature_noise": 0.3},
+    "noise 0.5": {"feature_noise": 0.5},
+    "noise 1.0": {"feature_noise": 1.0},
+}
+
+
+def run_gnn_ablation(
+    preset: OODPreset,
+    variants: dict[str, dict] | None = None,
+    *,
+    segmentation: str = "gt",
+    descriptors: Sequence[str] | None = None,
+    seeds: Sequence[int] | None = None,
+    cache_dir: str | None = None,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """Accuracy of every graph-network variant on the ID test, OOD and large OOD sets.
+
+    Returns:
+      ``{"accuracy": {variant: {descriptor: {set: [accuracy per seed]}}}, "variants": {name:
+      fields}, "base_config", "seeds", "segmentation", "sizes", "timings_s"}``; objects whose
+      part graph is unusable (:func:`repair_jax.classify.graph_is_classifiable`) count wrong.
+    """
+    variants = dict(VARIANTS if variants is None else variants)
+    for fields in variants.values():
+        dataclasses.replace(preset.gnn, **fields)  # unknown fields fail before any work
+    if segmentation not in preset.segmentations:
+        raise ValueError(f"segmentation {segmentation!r} not in {preset.segmentations}")
+    seeds = tuple(preset.seeds if seeds is None else seeds)
+    descriptors = tuple(preset.descriptors if descriptors is None else descriptors)
+    classes = ("chair", "table", "mug")
+    t0 = time.perf_counter()
+    run = prepare_run(preset, classes=classes, cache_dir=cache_dir, log=log)
+    recs = run["recs"]
+    names = [k for k in ("id", "ood", "ood_large") if recs[k]]
+    if segmentation != "gt":
+        names = [k for k in names if k != "ood_large"]
+    pool = [r for k in names for r in recs[k]]
+    offs = np.cumsum([0] + [len(recs[k]) for k in names])
+    where = {k: np.arange(offs[i], offs[i + 1]) for i, k in enumerate(names)}
+    labels = np.array([r.label for r in pool])
+    y = np.array([classes.index(c) for c in labels])
+    ok = np.array([graph_is_classifiable(r.segmentations[segmentation]) for r in pool])
+    adj = [r.segmentations[segmentation].adjacency for r in pool]
+    max_parts = max(r.segmentations[segmentation].num_parts for r in pool)
+    id_labels = [r.label for r in recs["id"]]
+    splits = {s: split_indices(id_labels, preset.train_per_class, s) for s in seeds}
+    acc: dict = {}
+    timings = dict(run["timings"])
+    for desc in descriptors:
+        feats = node_features(pool, desc, segmentation, run["codes"], where["id"])
+        for variant, fields in variants.items():
+            tv = time.perf_counter()
+            config = dataclasses.replace(preset.gnn, **fields)
+            for seed in seeds:
+                tr_id, te_id = splits[seed]
+                tr = where["id"][tr_id]
+                evals = {"id": where["id"][te_id], **{k: where[k] for k in names if k != "id"}}
+                evals_ok = {k: idx[ok[idx]] for k, idx in evals.items()}
+                preds = fit_predict_graph_network(
+                    feats,
+                    adj,
+                    y,
+                    tr[ok[tr]],
+                    evals_ok,
+                    max_parts=max_parts,
+                    config=config,
+                    seed=seed,
+                    num_classes=len(classes),
+                )
+                for set_name, idx in evals.items():
+                    pred = np.full(len(idx), -1)
+                    pred[ok[idx]] = preds[set_name]
+                    acc.setdefault(variant, {}).setdefault(desc, {}).setdefault(
+                        set_name, []
+                    ).append(float(np.mean(pred == y[idx])))
+            means = {k: f"{100 * np.mean(v):.1f}" for k, v in acc[variant][desc].items()}
+            log(f"  [{desc}] {variant}: {means} ({time.perf_counter() - tv:.0f} s)")
+    timings["total_s"] = time.perf_counter() - t0
+    return {
+        "accuracy": acc,
+        "variants": variants,
+        "base_config": dataclasses.asdict(preset.gnn),
+        "preset": preset.name,
+        "seeds": list(seeds),
+        "segmentation": segmentation,
+        "sizes": {k: len(where[k]) for k in names},
+        "unclassified_label": UNCLASSIFIED,
+        "timings_s": timings,
+    }
+
+
+def ablation_markdown(report: dict) -> str:
+    """Tables (one per test set; rows: variants; columns: descriptors) of mean ± std over seeds."""
+    acc = report["accuracy"]
+    variants = list(report["variants"])
+    descs = list(next(iter(acc.values())))
+    base = report["base_config"]
+    lines = [
+        f"# Graph-network ablation (preset `{report['preset']}`, segmentation "
+        f"`{report['segmentation']}`)",
+        "",
+    ]
+    if report.get("command"):
+        lines.append(f"Command: `{report['command']}`  ")
+    if report.get("machine"):
+        lines.append(f"Machine: {report['machine']}")
+    lines += [
+        "",
+        f"Seeds {report['seeds']}; test sets {report['sizes']} objects. Every variant is the "
+        f"experiment's graph network (hidden {base['hidden']}, {base['layers']} GraphConv, "
+        f"{base['num_steps']} Adam steps, deep ensemble of {base['ensemble']}) with these "
+        "fields changed: "
+        + "; ".join(f"{k}: {v or 'none'}" for k, v in report["variants"].items())
+        + ". Run time "
+        f"{report['timings_s']['total_s']:.0f} s. Accuracy in %, mean ± std over seeds.",
+    ]
+    for set_name in next(iter(next(iter(acc.values())).values())):
+        lines += ["", f"## {set_name}", "", "| variant | " + " | ".join(descs) + " |"]
+        lines.append("|---" * (len(descs) + 1) + "|")
+        for v in variants:
+            cells = []
+            for d in descs:
+                x = 100 * np.asarray(acc[v][d][set_name])
+                cells.append(f"{x.mean():.1f} ± {x.std():.1f}")
+            lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_ablation(report: dict, out_dir: str) -> dict:
+    """``results.json`` and ``results.md`` in ``out_dir``; returns ``{name: path}``."""
+    import json
+    import os
+
+    os.makedirs(out_dir, exist_ok=True)
+    paths = {
+        "json": os.path.join(out_dir, "results.json"),
+        "md": os.path.join(out_dir, "results.md"),
+    }
+    with open(paths["json"], "w") as f:
+        json.dump(report, f, indent=1)
+    with open(paths["md"], "w") as f:
+        f.write(ablation_markdown(report) + "\n")
+    return paths
