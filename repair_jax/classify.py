@@ -708,6 +708,10 @@ class GraphNetConfig:
     # the (standardised) node descriptors.
     node_dropout: float = 0.0
     feature_noise: float = 0.0
+    # How callers that standardise descriptor nodes on the training nodes do it
+    # (:func:`repair_jax.ood_experiment.standardize_nodes`): "dim" z-scores every dimension,
+    # "global" keeps the descriptor's geometry (one scale).
+    standardize: str = "dim"
 
 
 def _classifier_loss(model, params, batch, rng):

@@ -28,10 +28,11 @@ VARIANTS = {
     "baseline": {},
     "max aggregation": {"aggregate": "max"},
     "DropNode 0.2": {"node_dropout": 0.2},
-    "noise 0.15": {"feature_noise": 0.15},
     "noise 0.3": {"feature_noise": 0.3},
-    "noise 0.5": {"feature_noise": 0.5},
     "noise 1.0": {"feature_noise": 1.0},
+    "global scale": {"standardize": "global"},
+    "global scale + noise 0.3": {"standardize": "global", "feature_noise": 0.3},
+    "global scale + noise 1.0": {"standardize": "global", "feature_noise": 1.0},
 }
 
 

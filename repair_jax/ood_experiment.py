@@ -245,10 +245,22 @@ def split_indices(
     return np.sort(tr), np.sort(te)
 
 
-def _standardize(train_nodes: Sequence[np.ndarray], *sets: Sequence[np.ndarray]):
+def standardize_nodes(
+    train_nodes: Sequence[np.ndarray], *sets: Sequence[np.ndarray], mode: str = "dim"
+) -> list[list[np.ndarray]]:
+    """Centre node descriptors on the training nodes' mean and scale them: ``"dim"`` by each
+    dimension's std (z-scores), ``"global"`` by one scale for all dimensions (the root mean
+    per-dimension variance), which keeps the descriptor's own geometry (the isotropic distance
+    that the gaussian node kernels see). Returns ``[train_nodes, *sets]`` transformed."""
     x = np.concatenate(train_nodes)
-    mu, sd = x.mean(0), x.std(0)
-    sd = np.where(sd > 1e-6 * max(float(sd.max()), 1e-12), sd, 1.0)
+    mu = x.mean(0)
+    if mode == "dim":
+        sd = x.std(0)
+        sd = np.where(sd > 1e-6 * max(float(sd.max()), 1e-12), sd, 1.0)
+    elif mode == "global":
+        sd = max(float(np.sqrt(np.mean(x.var(0)))), 1e-12)
+    else:
+        raise ValueError(f"mode must be 'dim' or 'global', got {mode!r}")
     return [[(a - mu) / sd for a in s] for s in (train_nodes, *sets)]
 
 
@@ -353,10 +365,13 @@ def fit_predict_graph_network(
     feats, adjacency, y, train_idx, evals: dict, *, max_parts, config, seed, num_classes
 ) -> dict:
     """Train the descriptor graph network (an ensemble of ``config.ensemble``) on the objects
-    ``train_idx`` (node features z-scored on their nodes) and predict the objects of each
-    ``evals[name]`` (index arrays into ``feats``): ``{name: class indices}``."""
-    node_sets = _standardize(
-        [feats[i] for i in train_idx], *[[feats[i] for i in idx] for idx in evals.values()]
+    ``train_idx`` (node features standardised on their nodes, ``config.standardize``) and
+    predict the objects of each ``evals[name]`` (index arrays into ``feats``): ``{name: class
+    indices}``."""
+    node_sets = standardize_nodes(
+        [feats[i] for i in train_idx],
+        *[[feats[i] for i in idx] for idx in evals.values()],
+        mode=config.standardize,
     )
     train_b = pad_graphs(
         node_sets[0], [adjacency[i] for i in train_idx], y[train_idx], max_parts=max_parts

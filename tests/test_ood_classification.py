@@ -106,3 +106,25 @@ def test_gnn_ablation_baseline_is_the_experiments_graph_network(smoke_run, tmp_p
     assert abl["command"].startswith("python -m experiments.ood_gnn_ablation")
     with pytest.raises(SystemExit):
         ood_gnn_ablation.main([*args, "--variants", "bogus"])
+
+
+def test_standardize_nodes_dim_and_global():
+    rng = np.random.default_rng(0)
+    scales = np.array([1.0, 10.0, 0.01])
+    train = [rng.normal(size=(5, 3)) * scales + 4.0 for _ in range(40)]
+    test = [rng.normal(size=(3, 3)) * scales for _ in range(4)]
+    (tr_d, te_d) = ood_experiment.standardize_nodes(train, test, mode="dim")
+    x = np.concatenate(tr_d)
+    np.testing.assert_allclose(x.mean(0), 0.0, atol=1e-9)
+    np.testing.assert_allclose(x.std(0), 1.0, atol=1e-9)  # every dimension weighs the same
+    (tr_g, te_g) = ood_experiment.standardize_nodes(train, test, mode="global")
+    x = np.concatenate(tr_g)
+    assert np.mean(x.var(0)) == pytest.approx(1.0)
+    # one scale: the dimensions keep their relative spread, distances keep their ratios
+    ratio = x.std(0) / np.concatenate(train).std(0)
+    np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)
+    d_raw = np.linalg.norm(test[0][0] - test[1][0]) / np.linalg.norm(test[0][1] - test[2][2])
+    d_new = np.linalg.norm(te_g[0][0] - te_g[1][0]) / np.linalg.norm(te_g[0][1] - te_g[2][2])
+    assert d_new == pytest.approx(d_raw)
+    with pytest.raises(ValueError, match="mode"):
+        ood_experiment.standardize_nodes(train, mode="minmax")
