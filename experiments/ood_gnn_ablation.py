@@ -23,6 +23,9 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
     parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument(
+        "--rewrite", default=None, help="only re-render results.md from this results.json"
+    )
     parser.add_argument("--segmentation", default="gt", help="gt or coacd")
     parser.add_argument(
         "--variants", nargs="+", default=None, help=f"subset of {list(ood_ablation.VARIANTS)}"
@@ -32,6 +35,14 @@ def main(argv=None) -> dict:
     parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
     parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
     args = parser.parse_args(argv)
+    if args.rewrite:
+        import json
+
+        with open(args.rewrite) as f:
+            report = json.load(f)
+        paths = ood_ablation.write_ablation(report, args.out)
+        print("wrote", ", ".join(paths.values()))
+        return report
     from benchmarks.roofline import machine_description
 
     variants = None

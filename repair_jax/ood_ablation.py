@@ -23,7 +23,10 @@ from repair_jax.ood_experiment import (
     split_indices,
 )
 
-# Variants of the ablation: name -> GraphNetConfig fields replaced in the preset's config.
+# The reference of the ablation: the preset's graph network with these fields (per-dimension
+# z-scores, mean aggregation, no augmentation: the experiment's network before the ablation).
+REFERENCE = {"standardize": "dim", "aggregate": "mean", "node_dropout": 0.0, "feature_noise": 0.0}
+# Variants of the ablation: name -> GraphNetConfig fields replaced in the reference.
 VARIANTS = {
     "baseline": {},
     "max aggregation": {"aggregate": "max"},
@@ -46,7 +49,8 @@ def run_gnn_ablation(
     cache_dir: str | None = None,
     log: Callable[[str], None] = print,
 ) -> dict:
-    """Accuracy of every graph-network variant on the ID test, OOD and large OOD sets.
+    """Accuracy of every graph-network variant (fields over the preset's network with
+    :data:`REFERENCE`) on the ID test, OOD and large OOD sets.
 
     Returns:
       ``{"accuracy": {variant: {descriptor: {set: [accuracy per seed]}}}, "variants": {name:
@@ -54,8 +58,9 @@ def run_gnn_ablation(
       part graph is unusable (:func:`repair_jax.classify.graph_is_classifiable`) count wrong.
     """
     variants = dict(VARIANTS if variants is None else variants)
+    base = dataclasses.replace(preset.gnn, **REFERENCE)
     for fields in variants.values():
-        dataclasses.replace(preset.gnn, **fields)  # unknown fields fail before any work
+        dataclasses.replace(base, **fields)  # unknown fields fail before any work
     if segmentation not in preset.segmentations:
         raise ValueError(f"segmentation {segmentation!r} not in {preset.segmentations}")
     seeds = tuple(preset.seeds if seeds is None else seeds)
@@ -83,7 +88,7 @@ def run_gnn_ablation(
         feats = node_features(pool, desc, segmentation, run["codes"], where["id"])
         for variant, fields in variants.items():
             tv = time.perf_counter()
-            config = dataclasses.replace(preset.gnn, **fields)
+            config = dataclasses.replace(base, **fields)
             for seed in seeds:
                 tr_id, te_id = splits[seed]
                 tr = where["id"][tr_id]
@@ -112,7 +117,7 @@ def run_gnn_ablation(
     return {
         "accuracy": acc,
         "variants": variants,
-        "base_config": dataclasses.asdict(preset.gnn),
+        "base_config": dataclasses.asdict(base),
         "preset": preset.name,
         "seeds": list(seeds),
         "segmentation": segmentation,
@@ -120,6 +125,12 @@ def run_gnn_ablation(
         "unclassified_label": UNCLASSIFIED,
         "timings_s": timings,
     }
+
+
+def mean_accuracy(report: dict, variant: str, set_name: str) -> float:
+    """Accuracy of ``variant`` on ``set_name`` in %, mean over descriptors and seeds."""
+    per_desc = report["accuracy"][variant]
+    return float(100 * np.mean([np.mean(per_desc[d][set_name]) for d in per_desc]))
 
 
 def ablation_markdown(report: dict) -> str:
@@ -141,20 +152,36 @@ def ablation_markdown(report: dict) -> str:
         "",
         f"Seeds {report['seeds']}; test sets {report['sizes']} objects. Every variant is the "
         f"experiment's graph network (hidden {base['hidden']}, {base['layers']} GraphConv, "
-        f"{base['num_steps']} Adam steps, deep ensemble of {base['ensemble']}) with these "
-        "fields changed: "
+        f"{base['num_steps']} Adam steps, deep ensemble of {base['ensemble']}) with the "
+        f"reference settings (standardize {base['standardize']!r}, aggregate "
+        f"{base['aggregate']!r}, no augmentation) and these fields changed: "
         + "; ".join(f"{k}: {v or 'none'}" for k, v in report["variants"].items())
         + ". Run time "
         f"{report['timings_s']['total_s']:.0f} s. Accuracy in %, mean ± std over seeds.",
     ]
+    if "ood" in report["sizes"]:
+        best = max(variants, key=lambda v: mean_accuracy(report, v, "ood"))
+        lines += [
+            "",
+            f"Highest mean OOD accuracy over the descriptors (the seed's OOD set): **{best}** "
+            f"({mean_accuracy(report, best, 'ood'):.1f}%, reference "
+            f"{mean_accuracy(report, variants[0], 'ood'):.1f}%). Choosing by this set makes its "
+            "OOD figures optimistic for the chosen variant"
+            + (
+                "; the larger OOD set (other objects, same kinds of shift) is the check."
+                if "ood_large" in report["sizes"]
+                else "."
+            ),
+        ]
     for set_name in next(iter(next(iter(acc.values())).values())):
-        lines += ["", f"## {set_name}", "", "| variant | " + " | ".join(descs) + " |"]
-        lines.append("|---" * (len(descs) + 1) + "|")
+        lines += ["", f"## {set_name}", "", "| variant | " + " | ".join(descs) + " | mean |"]
+        lines.append("|---" * (len(descs) + 2) + "|")
         for v in variants:
             cells = []
             for d in descs:
                 x = 100 * np.asarray(acc[v][d][set_name])
                 cells.append(f"{x.mean():.1f} ± {x.std():.1f}")
+            cells.append(f"{mean_accuracy(report, v, set_name):.1f}")
             lines.append(f"| {v} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

@@ -125,7 +125,12 @@ def make_preset(name: str) -> OODPreset:
                 code=16, encoder_features=(16, 32), grid_size=4, fold_hidden=(16,), num_steps=5
             ),
             gnn=GraphNetConfig(
-                hidden=16, layers=1, pointnet_features=(16, 32), num_steps=5, ensemble=2
+                hidden=16,
+                layers=1,
+                pointnet_features=(16, 32),
+                num_steps=5,
+                ensemble=2,
+                standardize="global",
             ),
             seeds=(0,),
             Cs=(1.0, 10.0),
@@ -146,7 +151,9 @@ def make_preset(name: str) -> OODPreset:
             segmentations=("gt", "coacd"),
             prepare=PrepareSettings(num_points=2048, part_points=128, esf_samples=2500),
             folding=FoldingConfig(),
-            gnn=GraphNetConfig(ensemble=5),
+            # standardize: the variant of the graph-network ablation with the highest mean OOD
+            # accuracy (docs/ood_classification/gnn_ablation/results.md)
+            gnn=GraphNetConfig(ensemble=5, standardize="global"),
             seeds=(0, 1, 2),
             workers=2,
             descriptors=(*DESCRIPTORS, "vfh" + PLACE_SUFFIX, "foldingnet" + PLACE_SUFFIX),
@@ -646,6 +653,26 @@ def _ensemble_words(members: int) -> str:
     )
 
 
+def _scaling_words(gnn: dict) -> str:
+    if gnn.get("standardize", "dim") == "global":
+        return (
+            "centred on the training nodes and divided by one scale for all dimensions, so "
+            "the network sees the descriptor's own geometry, like the gaussian node kernels"
+        )
+    return "z-scored per dimension on the training nodes"
+
+
+def _augment_words(gnn: dict) -> str:
+    out = []
+    if gnn.get("feature_noise", 0.0) > 0:
+        out.append(f"gaussian noise of std {gnn['feature_noise']} on the training descriptors")
+    if gnn.get("node_dropout", 0.0) > 0:
+        out.append(f"parts dropped with probability {gnn['node_dropout']}")
+    if not out:
+        return ""
+    return " (training augmentation: " + ", ".join(out) + "; see `gnn_ablation/`)"
+
+
 def _fmt(values: Sequence[float] | None) -> str:
     if not values:
         return "-"
@@ -699,8 +726,9 @@ def results_markdown(report: dict) -> str:
         f"columns every shortest path (GraKeL's kernels; see the explanation below). WWL: 3 "
         f"iterations, exact EMD, exp(-f D / median D), f in {pre['wwl_gamma_factors']}. Global: "
         f"RBF on the whole-cloud descriptor, f in {pre['rbf_gamma_factors']}. Graph network: "
-        f"descriptors (z-scored on the training nodes) -> MLP -> {pre['gnn']['layers']} "
-        f"GraphConv -> masked max -> class head, {pre['gnn']['num_steps']} Adam steps, "
+        f"descriptors ({_scaling_words(pre['gnn'])}) -> MLP -> {pre['gnn']['layers']} "
+        f"GraphConv ({pre['gnn'].get('aggregate', 'mean')} over neighbours) -> masked max -> "
+        f"class head, {pre['gnn']['num_steps']} Adam steps{_augment_words(pre['gnn'])}, "
         f"{_ensemble_words(pre['gnn'].get('ensemble', 1))}; row `pointnet` is the same network "
         f"with a PointNet per part on the raw part points instead of a descriptor "
         f"({_ensemble_words(pre['gnn'].get('pointnet_ensemble', 1))}). Rows `*+place`: "

@@ -92,18 +92,23 @@ def test_gnn_ablation_baseline_is_the_experiments_graph_network(smoke_run, tmp_p
     _, report = smoke_run
     out = tmp_path / "ablation"
     args = ["--preset", "smoke", "--out", str(out), "--descriptors", "vfh", "foldingnet"]
-    abl = ood_gnn_ablation.main([*args, "--variants", "baseline", "noise 0.3"])
+    abl = ood_gnn_ablation.main([*args, "--variants", "baseline", "global scale"])
+    # the smoke preset's network is the reference with a global scale
+    assert ood_experiment.make_preset("smoke").gnn.standardize == "global"
     for desc in ("vfh", "foldingnet"):
         for set_name in ("id", "ood"):
             # same objects, split, seed and config: the same predictions as the experiment's
             assert (
-                abl["accuracy"]["baseline"][desc][set_name]
+                abl["accuracy"]["global scale"][desc][set_name]
                 == report["accuracy"]["gt"][desc]["graph_network"][set_name]
             )
-            assert len(abl["accuracy"]["noise 0.3"][desc][set_name]) == 1
+            assert len(abl["accuracy"]["baseline"][desc][set_name]) == 1
     md = (out / "results.md").read_text()
-    assert "| noise 0.3 |" in md and "## ood" in md and "feature_noise" in md
+    assert "| global scale |" in md and "## ood" in md and "'standardize': 'global'" in md
     assert abl["command"].startswith("python -m experiments.ood_gnn_ablation")
+    again = tmp_path / "again"
+    ood_gnn_ablation.main(["--rewrite", str(out / "results.json"), "--out", str(again)])
+    assert (again / "results.md").read_text() == md
     with pytest.raises(SystemExit):
         ood_gnn_ablation.main([*args, "--variants", "bogus"])
 
