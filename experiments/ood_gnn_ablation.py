@@ -7,7 +7,8 @@
 Trains only the graph network of :mod:`repair_jax.ood_experiment` (same objects, splits and
 seeds; the preparation cache of ``experiments.ood_classification`` is shared through
 ``--cache``) for every variant of :data:`repair_jax.ood_ablation.VARIANTS` and writes
-``results.json`` and ``results.md`` into ``--out``.
+``results.json`` and ``results.md`` into ``--out``; ``--node-distances`` instead measures how far
+test parts lie from the nearest training part at the network's input (``node_distances.*``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,11 @@ def main(argv=None) -> dict:
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument(
         "--rewrite", default=None, help="only re-render results.md from this results.json"
+    )
+    parser.add_argument(
+        "--node-distances",
+        action="store_true",
+        help="only measure test parts' distances to the nearest training part (node_distances.md)",
     )
     parser.add_argument("--segmentation", default="gt", help="gt or coacd")
     parser.add_argument(
@@ -54,20 +60,34 @@ def main(argv=None) -> dict:
     preset = ood_experiment.make_preset(args.preset)
     if args.workers is not None:
         preset = dataclasses.replace(preset, workers=args.workers)
-    report = ood_ablation.run_gnn_ablation(
-        preset,
-        variants,
-        segmentation=args.segmentation,
-        descriptors=args.descriptors,
-        seeds=args.seeds,
-        cache_dir=args.cache,
-        log=lambda s: print(s, flush=True),
-    )
+
+    def log(line: str) -> None:
+        print(line, flush=True)
+
+    if args.node_distances:
+        report = ood_ablation.node_distance_shift(
+            preset,
+            segmentation=args.segmentation,
+            descriptors=args.descriptors,
+            cache_dir=args.cache,
+            log=log,
+        )
+    else:
+        report = ood_ablation.run_gnn_ablation(
+            preset,
+            variants,
+            segmentation=args.segmentation,
+            descriptors=args.descriptors,
+            seeds=args.seeds,
+            cache_dir=args.cache,
+            log=log,
+        )
     words = sys.argv[1:] if argv is None else list(argv)
     report["command"] = " ".join(["python -m experiments.ood_gnn_ablation", *words])
     report["machine"] = machine_description()
     paths = ood_ablation.write_ablation(report, args.out)
-    print(ood_ablation.ablation_markdown(report))
+    with open(paths["md"]) as f:
+        print(f.read())
     print("wrote", ", ".join(paths.values()))
     return report
 

@@ -127,6 +127,15 @@ def run_gnn_ablation(
     }
 
 
+def _header(title: str, report: dict) -> list[str]:
+    lines = [f"# {title}", ""]
+    if report.get("command"):
+        lines.append(f"Command: `{report['command']}`  ")
+    if report.get("machine"):
+        lines.append(f"Machine: {report['machine']}")
+    return lines
+
+
 def mean_accuracy(report: dict, variant: str, set_name: str) -> float:
     """Accuracy of ``variant`` on ``set_name`` in %, mean over descriptors and seeds."""
     per_desc = report["accuracy"][variant]
@@ -139,15 +148,11 @@ def ablation_markdown(report: dict) -> str:
     variants = list(report["variants"])
     descs = list(next(iter(acc.values())))
     base = report["base_config"]
-    lines = [
-        f"# Graph-network ablation (preset `{report['preset']}`, segmentation "
+    lines = _header(
+        f"Graph-network ablation (preset `{report['preset']}`, segmentation "
         f"`{report['segmentation']}`)",
-        "",
-    ]
-    if report.get("command"):
-        lines.append(f"Command: `{report['command']}`  ")
-    if report.get("machine"):
-        lines.append(f"Machine: {report['machine']}")
+        report,
+    )
     lines += [
         "",
         f"Seeds {report['seeds']}; test sets {report['sizes']} objects. Every variant is the "
@@ -187,17 +192,94 @@ def ablation_markdown(report: dict) -> str:
 
 
 def write_ablation(report: dict, out_dir: str) -> dict:
-    """``results.json`` and ``results.md`` in ``out_dir``; returns ``{name: path}``."""
+    """Write a report of :func:`run_gnn_ablation` (``results.json``, ``results.md``) or of
+    :func:`node_distance_shift` (``node_distances.json``, ``.md``) into ``out_dir``; returns
+    ``{name: path}``."""
     import json
     import os
 
+    ablation = "accuracy" in report
+    stem = "results" if ablation else "node_distances"
     os.makedirs(out_dir, exist_ok=True)
     paths = {
-        "json": os.path.join(out_dir, "results.json"),
-        "md": os.path.join(out_dir, "results.md"),
+        "json": os.path.join(out_dir, f"{stem}.json"),
+        "md": os.path.join(out_dir, f"{stem}.md"),
     }
     with open(paths["json"], "w") as f:
         json.dump(report, f, indent=1)
     with open(paths["md"], "w") as f:
-        f.write(ablation_markdown(report) + "\n")
+        f.write((ablation_markdown if ablation else distance_markdown)(report) + "\n")
     return paths
+
+
+def node_distance_shift(
+    preset: OODPreset,
+    *,
+    segmentation: str = "gt",
+    descriptors: Sequence[str] | None = None,
+    seed: int = 0,
+    modes: Sequence[str] = ("dim", "global"),
+    cache_dir: str | None = None,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """How far test parts lie from the nearest training part at the network's input, per
+    standardisation mode: the euclidean distance of every node of the ID test and OOD objects
+    (seed ``seed``'s split) to its nearest training node, after
+    :func:`repair_jax.ood_experiment.standardize_nodes`.
+
+    Returns:
+      ``{"distances": {desc: {mode: {set: {"median", "p95"}}}}, "seed", "segmentation"}``.
+    """
+    from repair_jax.ood_experiment import standardize_nodes
+
+    descriptors = tuple(preset.descriptors if descriptors is None else descriptors)
+    run = prepare_run(preset, cache_dir=cache_dir, log=log)
+    recs = run["recs"]
+    pool = recs["id"] + recs["ood"]
+    where_id = np.arange(len(recs["id"]))
+    tr, te = split_indices([r.label for r in recs["id"]], preset.train_per_class, seed)
+    out: dict = {}
+    for desc in descriptors:
+        feats = node_features(pool, desc, segmentation, run["codes"], where_id)
+        sets = {"id": [feats[i] for i in te], "ood": feats[len(recs["id"]) :]}
+        for mode in modes:
+            scaled = standardize_nodes([feats[i] for i in tr], *sets.values(), mode=mode)
+            x = np.concatenate(scaled[0])
+            x2 = np.sum(x * x, 1)
+            for name, nodes in zip(sets, scaled[1:], strict=True):
+                y = np.concatenate(nodes)
+                d2 = np.sum(y * y, 1)[:, None] + x2[None] - 2.0 * y @ x.T
+                d = np.sqrt(np.maximum(d2.min(1), 0.0))
+                out.setdefault(desc, {}).setdefault(mode, {})[name] = {
+                    "median": float(np.median(d)),
+                    "p95": float(np.percentile(d, 95)),
+                }
+    return {"distances": out, "seed": seed, "segmentation": segmentation}
+
+
+def distance_markdown(report: dict) -> str:
+    """A table of :func:`node_distance_shift`: OOD over ID-test nearest-training-node distances."""
+    lines = _header(
+        f"Distance of test parts to the nearest training part (segmentation "
+        f"`{report['segmentation']}`, seed {report['seed']}'s split)",
+        report,
+    )
+    lines += [
+        "",
+        "Euclidean distance of every part (node) of the ID test objects and of the OOD objects "
+        "to its nearest training part, in the graph network's input space: per-dimension "
+        "z-scores (`dim`) or one global scale (`global`). Ratio: OOD over ID test, 95th "
+        "percentile. A ratio near 1 means the OOD parts look like the parts of unseen "
+        "in-distribution objects.",
+        "",
+        "| descriptor | scaling | ID test median / p95 | OOD median / p95 | p95 ratio OOD / ID |",
+        "|---|---|---|---|---|",
+    ]
+    for desc, modes in report["distances"].items():
+        for mode, sets in modes.items():
+            a, b = sets["id"], sets["ood"]
+            lines.append(
+                f"| {desc} | {mode} | {a['median']:.2f} / {a['p95']:.2f} | "
+                f"{b['median']:.2f} / {b['p95']:.2f} | {b['p95'] / a['p95']:.2f} |"
+            )
+    return "\n".join(lines)

@@ -10,9 +10,17 @@ from repair_jax import classify, ood_experiment
 
 
 @pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory):
+def smoke_cache(tmp_path_factory):
+    """A preparation cache shared by the smoke runs of this module (prepared once)."""
+    return str(tmp_path_factory.mktemp("ood_cache"))
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory, smoke_cache):
     out = tmp_path_factory.mktemp("ood_smoke")
-    report = ood_classification.main(["--preset", "smoke", "--out", str(out)])
+    report = ood_classification.main(
+        ["--preset", "smoke", "--out", str(out), "--cache", smoke_cache]
+    )
     return out, report
 
 
@@ -86,12 +94,13 @@ def test_part_placement_tells_a_seat_from_a_table_top():
     assert classify.median_sq_distance(nodes[:, d[0].shape[1] :]) == pytest.approx(1.0, rel=1e-4)
 
 
-def test_gnn_ablation_baseline_is_the_experiments_graph_network(smoke_run, tmp_path):
+def test_gnn_ablation_baseline_is_the_experiments_graph_network(smoke_run, smoke_cache, tmp_path):
     from experiments import ood_gnn_ablation
 
     _, report = smoke_run
     out = tmp_path / "ablation"
-    args = ["--preset", "smoke", "--out", str(out), "--descriptors", "vfh", "foldingnet"]
+    args = ["--preset", "smoke", "--out", str(out), "--cache", smoke_cache]
+    args += ["--descriptors", "vfh", "foldingnet"]
     abl = ood_gnn_ablation.main([*args, "--variants", "baseline", "global scale"])
     # the smoke preset's network is the reference with a global scale
     assert ood_experiment.make_preset("smoke").gnn.standardize == "global"
@@ -133,3 +142,20 @@ def test_standardize_nodes_dim_and_global():
     assert d_new == pytest.approx(d_raw)
     with pytest.raises(ValueError, match="mode"):
         ood_experiment.standardize_nodes(train, mode="minmax")
+
+
+def test_node_distances_smoke(smoke_run, smoke_cache, tmp_path):
+    from experiments import ood_gnn_ablation
+
+    out = tmp_path / "dist"
+    rep = ood_gnn_ablation.main(
+        ["--preset", "smoke", "--out", str(out), "--cache", smoke_cache, "--node-distances"]
+    )
+    assert set(rep["distances"]) == set(ood_experiment.make_preset("smoke").descriptors)
+    d = rep["distances"]["vfh"]
+    assert set(d) == {"dim", "global"}
+    for mode in d.values():
+        for stats in mode.values():
+            assert 0.0 < stats["median"] <= stats["p95"]
+    md = (out / "node_distances.md").read_text()
+    assert "| vfh | dim |" in md and "| vfh | global |" in md
