@@ -657,7 +657,9 @@ def _scaling_words(gnn: dict) -> str:
     if gnn.get("standardize", "dim") == "global":
         return (
             "centred on the training nodes and divided by one scale for all dimensions, so "
-            "the network sees the descriptor's own geometry, like the gaussian node kernels"
+            "the network sees the descriptor's own geometry, like the gaussian node kernels; "
+            "chosen over per-dimension z-scores by the graph-network ablation, "
+            "`gnn_ablation/results.md`, whose `node_distances.md` shows why"
         )
     return "z-scored per dimension on the training nodes"
 
