@@ -13,7 +13,9 @@ budget pays for, so the useful rate is that fraction of the printed one.
 
 Variants (same run, same batch): the full step (model + part Chamfer + object term), the model
 without edge features, the forward pass alone, and the edge geometry alone, so the share of
-each piece is measured rather than guessed.
+each piece is measured rather than guessed. The peer row is the same step with the PointNet's
+fused dense max pool looping over one part at a time (``models.POOL_POINTS_PER_STEP = 1``, the
+previous code) instead of about 1024 points per step; the ratio is printed.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.roofline import best_time, machine_description, sgemm_gflops
-from repair_jax import repair
+from repair_jax import models, repair
 from repair_jax.part_graph import edge_geometry
 from repair_jax.repair_experiment import RepairConfig, build_model, model_spec
 from repair_jax.train import create_train_state, make_optimizer, make_train_step
@@ -109,8 +111,16 @@ def main(argv=None) -> None:
     pm = jnp.asarray(b.point_mask & b.part_mask[..., None])
     edges = jax.jit(edge_geometry)
     edge_args = (jnp.where(pm[..., None], jnp.asarray(b.points), 0.0), pm, jnp.asarray(b.centers))
+    default_step = step_time(base)
+    saved = models.POOL_POINTS_PER_STEP
+    models.POOL_POINTS_PER_STEP = 1  # read when the step is traced: one part per pool step
+    try:
+        one_part_step = step_time(base)
+    finally:
+        models.POOL_POINTS_PER_STEP = saved
     rows = [
-        ("train step (model + part/object Chamfer)", step_time(base), 3 * fwd),
+        ("train step (model + part/object Chamfer)", default_step, 3 * fwd),
+        ("  peer: same, pool one part per step", one_part_step, 3 * fwd),
         (
             "train step, no edge features",
             step_time(dataclasses.replace(base, edge_features=False)),
@@ -137,6 +147,7 @@ def main(argv=None) -> None:
             useful = rate * args.real_parts / base.max_parts
             line += f"  [real parts only {useful:.1f} GFLOP/s]"
         print(line, flush=True)
+    print(f"ratio: pool one part per step / default = {one_part_step / default_step:.2f}x")
 
 
 if __name__ == "__main__":

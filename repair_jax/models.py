@@ -51,9 +51,15 @@ HYPOTHESIS_ROTATIONS = (
 )
 
 
+# Points per iteration of the row loop of :func:`dense_max_pool`: short rows (parts of a few
+# hundred points) are taken several at a time, so each step is one GEMM of about this many
+# rows (1.6x faster for 256 rows of 256 points on 2 cores; rows of 1024 and more: one at a time).
+POOL_POINTS_PER_STEP = 1024
+
+
 def _dense_max_pool_impl(x, kernel, mask):
     """Returns ``(pooled [B, D], argmax [B, D] int32)``; pooled is ``-inf`` for empty rows."""
-    n = x.shape[1]
+    rows, n = x.shape[:2]
 
     def one(args):
         xb, mb = args  # [N, C], [N]
@@ -63,7 +69,8 @@ def _dense_max_pool_impl(x, kernel, mask):
         idx = jnp.min(jnp.where(y == m, jnp.arange(n, dtype=jnp.int32)[:, None], n), axis=0)
         return m, jnp.minimum(idx, n - 1)
 
-    return jax.lax.map(one, (x, mask))
+    batch = max(1, min(rows, POOL_POINTS_PER_STEP // n))
+    return jax.lax.map(one, (x, mask), batch_size=batch if batch > 1 else None)
 
 
 @jax.custom_vjp
