@@ -94,9 +94,9 @@ def save_checkpoint(
     if path.exists():
         raise FileExistsError(f"{path} exists; remove it or choose another path")
     path.mkdir(parents=True)
-    checkpointer = ocp.StandardCheckpointer()
-    checkpointer.save(path / "params", params)
-    checkpointer.wait_until_finished()
+    with ocp.StandardCheckpointer() as checkpointer:  # closed: no background threads left
+        checkpointer.save(path / "params", params)
+        checkpointer.wait_until_finished()
     config = {
         "format": FORMAT,
         "model": model_spec,
@@ -140,7 +140,8 @@ def load_checkpoint(name_or_path) -> tuple[Any, Any, repair_lib.RepairBudgets, d
     model = build_model(config.get("model", {}))
     abstract = jax.eval_shape(lambda: model.init(jax.random.key(0), *_example_inputs(budgets)))
     try:
-        params = ocp.StandardCheckpointer().restore(path / "params", abstract)
+        with ocp.StandardCheckpointer() as checkpointer:
+            params = checkpointer.restore(path / "params", abstract)
     except Exception as e:  # orbax raises many kinds: give one message naming the folder
         first = (str(e).strip().splitlines() or [""])[0][:300]
         raise CheckpointError(
