@@ -4,7 +4,8 @@
     python -m experiments.ood_classification --preset default --out docs/ood_classification
 
 Writes ``results.json``, ``results.md`` and ``confusion_difference.png`` into ``--out``. The logic
-lives in :mod:`repair_jax.ood_experiment` (presets: :func:`repair_jax.ood_experiment.make_preset`)
+lives in :mod:`repair_jax.ood_experiment` (presets: :func:`repair_jax.ood_experiment.make_preset`;
+the report: :mod:`repair_jax.ood_report`)
 over :mod:`repair_jax.classify`.
 """
 
@@ -15,45 +16,55 @@ import dataclasses
 import json
 import sys
 
-from repair_jax import ood_experiment
+from repair_jax import ood_experiment, ood_report
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments every OOD command shares: --preset, --out, --seeds, --workers, --cache."""
+    parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
+    parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
+    parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
+
+
+def preset_from_args(args) -> ood_experiment.OODPreset:
+    """The preset named by ``--preset`` with ``--workers`` applied."""
+    preset = ood_experiment.make_preset(args.preset)
+    if args.workers is not None:
+        preset = dataclasses.replace(preset, workers=args.workers)
+    return preset
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
-    parser.add_argument("--out", required=True, help="output folder")
+    add_run_arguments(parser)
     parser.add_argument(
         "--rewrite",
         default=None,
         help="only re-render results.md and the PNG from this results.json (no new run)",
     )
-    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
-    parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
-    parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
     args = parser.parse_args(argv)
     if args.rewrite:
         with open(args.rewrite) as f:
             report = json.load(f)
-        paths = ood_experiment.write_report(report, args.out)
+        paths = ood_report.write_report(report, args.out)
         print("wrote", ", ".join(paths.values()))
         return report
     from benchmarks.roofline import machine_description
 
-    preset = ood_experiment.make_preset(args.preset)
-    if args.workers is not None:
-        preset = dataclasses.replace(preset, workers=args.workers)
     report = ood_experiment.run_ood_experiment(
-        preset,
+        preset_from_args(args),
         seeds=args.seeds,
         log=lambda s: print(s, flush=True),
         cache_dir=args.cache,
-        on_partial=lambda r: ood_experiment.write_report(r, args.out),
+        on_partial=lambda r: ood_report.write_report(r, args.out),
     )
     words = sys.argv[1:] if argv is None else list(argv)
     report["command"] = " ".join(["python -m experiments.ood_classification", *words])
     report["machine"] = machine_description()
-    paths = ood_experiment.write_report(report, args.out)
-    print(ood_experiment.results_markdown(report))
+    paths = ood_report.write_report(report, args.out)
+    print(ood_report.results_markdown(report))
     print("wrote", ", ".join(paths.values()))
     return report
 

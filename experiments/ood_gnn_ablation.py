@@ -14,16 +14,15 @@ test parts lie from the nearest training part at the network's input (``node_dis
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 
-from repair_jax import ood_ablation, ood_experiment
+from experiments.ood_classification import add_run_arguments, preset_from_args
+from repair_jax import ood_ablation
 
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
-    parser.add_argument("--out", required=True, help="output folder")
+    add_run_arguments(parser)
     parser.add_argument(
         "--rewrite", default=None, help="only re-render results.md from this results.json"
     )
@@ -37,9 +36,6 @@ def main(argv=None) -> dict:
         "--variants", nargs="+", default=None, help=f"subset of {list(ood_ablation.VARIANTS)}"
     )
     parser.add_argument("--descriptors", nargs="+", default=None, help="override the rows")
-    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
-    parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
-    parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
     args = parser.parse_args(argv)
     if args.rewrite:
         import json
@@ -57,9 +53,7 @@ def main(argv=None) -> dict:
         if unknown:
             parser.error(f"unknown variants {unknown}; choose from {list(ood_ablation.VARIANTS)}")
         variants = {v: ood_ablation.VARIANTS[v] for v in args.variants}
-    preset = ood_experiment.make_preset(args.preset)
-    if args.workers is not None:
-        preset = dataclasses.replace(preset, workers=args.workers)
+    preset = preset_from_args(args)
 
     def log(line: str) -> None:
         print(line, flush=True)

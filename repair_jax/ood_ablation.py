@@ -19,6 +19,7 @@ from repair_jax.ood_experiment import (
     OODPreset,
     fit_predict_graph_network,
     node_features,
+    pool_sets,
     prepare_run,
     split_indices,
 )
@@ -72,9 +73,7 @@ def run_gnn_ablation(
     names = [k for k in ("id", "ood", "ood_large") if recs[k]]
     if segmentation != "gt":
         names = [k for k in names if k != "ood_large"]
-    pool = [r for k in names for r in recs[k]]
-    offs = np.cumsum([0] + [len(recs[k]) for k in names])
-    where = {k: np.arange(offs[i], offs[i + 1]) for i, k in enumerate(names)}
+    pool, where = pool_sets({k: recs[k] for k in names})
     labels = np.array([r.label for r in pool])
     y = np.array([classes.index(c) for c in labels])
     ok = np.array([graph_is_classifiable(r.segmentations[segmentation]) for r in pool])

@@ -134,6 +134,35 @@ def test_dense_max_pool_matches_dense_reference_value_and_gradient():
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
+def test_dense_max_pool_several_rows_per_step_equals_one_row_per_step(monkeypatch):
+    """Rows of 256 points go 4 per loop step (7 rows: a remainder step too, one row empty);
+    values and gradients are bit-identical to one row per step, with and without jit."""
+    from repair_jax import models
+
+    x = jax.nn.relu(jax.random.normal(jax.random.PRNGKey(0), (7, 256, 16)))
+    w = jax.random.normal(jax.random.PRNGKey(1), (16, 32))
+    mask = jax.random.uniform(jax.random.PRNGKey(2), (7, 256)) > 0.3
+    mask = mask.at[3].set(False)
+    valid = mask.any(1)[:, None]
+
+    def loss(x, w):
+        return jnp.sum(jnp.where(valid, dense_max_pool(x, w, mask), 0.0) ** 2)
+
+    def run(points_per_step, jit):
+        monkeypatch.setattr(models, "POOL_POINTS_PER_STEP", points_per_step)
+        f = jax.jit(dense_max_pool) if jit else dense_max_pool
+        g = jax.jit(jax.grad(loss, (0, 1))) if jit else jax.grad(loss, (0, 1))
+        return [np.asarray(a) for a in (f(x, w, mask), *g(x, w))]
+
+    default = models.POOL_POINTS_PER_STEP
+    assert default // 256 > 1  # the default does take several rows per step here
+    one = run(1, jit=False)
+    assert np.all(np.isneginf(one[0][3])) and np.all(np.isfinite(one[0][valid[:, 0]]))
+    for jit in (False, True):
+        for a, b in zip(run(default, jit), one, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_rotation_6d_head_can_represent_a_given_pose():
     # Setting the 6D head's bias to a rotation's first two columns outputs that rotation.
     model = PointNetPose(rotation="6d", **SMALL)

@@ -153,5 +153,14 @@ def test_graph_conv_aggregation_of_a_repeated_neighbour(aggregate):
     same = np.allclose(np.asarray(with_dup[0]), np.asarray(without[0]), atol=1e-6)
     assert same == (aggregate == "max")
     np.testing.assert_allclose(with_dup[1], without[1], atol=1e-6)  # leaf a: only the hub
+    # padded == unpadded (garbage in the padded rows), jit == no jit
+    xp = np.concatenate([x[:3], rng.normal(size=(3, 8)).astype(np.float32) * 50])
+    ap = np.zeros((6, 6), bool)
+    ap[:3, :3] = adj[:3, :3]
+    ap[0, 4] = ap[4, 0] = True  # an edge to a padded part is ignored
+    pmask = np.array([True] * 3 + [False] * 3)
+    padded = jax.jit(conv.apply)(params, xp, ap, pmask)
+    np.testing.assert_allclose(padded[:3], without[:3], atol=1e-6)
+    assert np.all(np.asarray(padded[3:]) == 0)
     with pytest.raises(ValueError, match="aggregate"):
         GraphConv(8, aggregate="sum").init(jax.random.PRNGKey(0), x, adj, np.ones(4, bool))
