@@ -16,7 +16,7 @@ import platform
 import tempfile
 import time
 
-from repair_jax import datasets
+from repair_jax.data import datasets
 
 
 def machine_line() -> str:

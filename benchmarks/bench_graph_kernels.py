@@ -18,13 +18,13 @@ import warnings
 
 import numpy as np
 
-from benchmarks.roofline import machine_description
-from repair_jax.graph_kernels import (
+from repair_jax.classify.kernels import (
     AttributedGraph,
     graphhopper_kernel,
     shortest_path_attr_kernel,
     wwl_distance_matrix,
 )
+from repair_jax.machine import machine_description
 
 
 def random_graphs(count: int, dim: int, seed: int = 0) -> list[AttributedGraph]:

@@ -19,8 +19,9 @@ import jax
 import numpy as np
 
 from benchmarks.roofline import best_time, machine_description, sgemm_gflops
-from repair_jax import inference, repair
-from repair_jax.repair_experiment import RepairConfig, model_spec
+from experiments.repair.run import RepairConfig, model_spec
+from repair_jax import repair
+from repair_jax.repair import inference
 
 
 def main(argv=None) -> None:

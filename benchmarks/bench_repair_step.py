@@ -28,9 +28,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.roofline import best_time, machine_description, sgemm_gflops
-from repair_jax import models, repair
-from repair_jax.part_graph import edge_geometry
-from repair_jax.repair_experiment import RepairConfig, build_model, model_spec
+from experiments.repair.run import RepairConfig, build_model, model_spec
+from repair_jax import repair
+from repair_jax.nn import pointnet as models
+from repair_jax.nn.part_graph import edge_geometry
 from repair_jax.train import create_train_state, make_optimizer, make_train_step
 
 

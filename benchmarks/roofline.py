@@ -7,11 +7,11 @@ whichever is faster. ``python -m benchmarks.roofline`` prints it alone.
 
 from __future__ import annotations
 
-import os
-import platform
 import time
 
 import numpy as np
+
+from repair_jax.machine import machine_description  # noqa: F401  (re-exported for the benchmarks)
 
 
 def best_time(fn, *, repeats: int = 5, min_time: float = 0.2) -> float:
@@ -46,27 +46,6 @@ def sgemm_gflops(n: int = 1024) -> dict[str, float]:
     out = {"numpy": flops / t_np / 1e9, "jax": flops / t_jax / 1e9}
     out["roof"] = max(out.values())
     return out
-
-
-def machine_description() -> str:
-    """One line naming the machine: CPU model, cores, platform, jax backend and version."""
-    import jax
-
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    devices = ", ".join(sorted({d.device_kind for d in jax.devices()}))
-    return (
-        f"{cpu}; {os.cpu_count()} cores; {platform.system()} {platform.release()}; "
-        f"python {platform.python_version()}; jax {jax.__version__} on {jax.default_backend()} "
-        f"({devices})"
-    )
 
 
 def main() -> None:

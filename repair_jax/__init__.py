@@ -18,12 +18,12 @@ and ``part_graph`` (Flax models), ``train`` (jitted step, resumable loop), ``sha
 __version__ = "0.1.0"
 
 _LAZY = {
-    "Repairer": "repair_jax.inference",
-    "RepairResult": "repair_jax.inference",
-    "CheckpointError": "repair_jax.inference",
-    "available_checkpoints": "repair_jax.inference",
+    "Repairer": "repair_jax.repair.inference",
+    "RepairResult": "repair_jax.repair.inference",
+    "CheckpointError": "repair_jax.repair.inference",
+    "available_checkpoints": "repair_jax.repair.inference",
     "RepairBatch": "repair_jax.repair",
-    "PartedObject": "repair_jax.shapes",
+    "PartedObject": "repair_jax.objects",
 }
 
 __all__ = sorted(_LAZY)

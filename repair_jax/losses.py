@@ -30,7 +30,9 @@ value and gradient are then exact for the chosen pairs.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -353,9 +355,28 @@ def _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages, stag
     return value, info
 
 
-_SINKHORN_DEFAULTS = dict(
-    epsilon=1e-3, num_iters=220, eps_start=1.0, num_stages=12, stage_iters=10, omega=1.8
-)
+@dataclasses.dataclass(frozen=True)
+class SinkhornSettings:
+    """The static settings of :func:`sinkhorn_emd` (hashable: a change recompiles, by design).
+
+    Attributes:
+      epsilon: final entropic regularisation, relative to the cost scale.
+      num_iters: total scaling iterations (split over the stages).
+      eps_start: first stage's epsilon (relative).
+      num_stages: epsilon-scaling stages from ``eps_start`` down to ``epsilon``.
+      stage_iters: iterations per stage.
+      omega: over-relaxation of the matrix-vector iterations.
+    """
+
+    epsilon: float = 1e-3
+    num_iters: int = 220
+    eps_start: float = 1.0
+    num_stages: int = 12
+    stage_iters: int = 10
+    omega: float = 1.8
+
+
+_SINKHORN_DEFAULTS = dataclasses.asdict(SinkhornSettings())
 
 
 def sinkhorn_emd_with_info(
@@ -486,3 +507,19 @@ def exact_emd(x, y) -> float:
     c = np.sqrt(np.sum((x[:, None, :] - y[None, :, :]) ** 2, axis=-1))
     r, k = linear_sum_assignment(c)
     return float(c[r, k].mean())
+
+
+def distance_fn(name: str, sinkhorn: SinkhornSettings | None = None) -> Callable[..., jax.Array]:
+    """The batched cloud distance of a name: ``"chamfer"`` or ``"emd"`` (Sinkhorn).
+
+    Returns ``fn(x [..., N, 3], y [..., M, 3], x_mask, y_mask) -> [...]``; ``sinkhorn`` (EMD only;
+    None: the defaults) holds the solver's static settings.
+    """
+    if name == "chamfer":
+        if sinkhorn is not None:
+            raise ValueError("chamfer takes no Sinkhorn settings")
+        return chamfer_distance_batched
+    if name == "emd":
+        kwargs = dataclasses.asdict(sinkhorn or SinkhornSettings())
+        return lambda x, y, xm=None, ym=None: sinkhorn_emd_batched(x, y, xm, ym, **kwargs)
+    raise ValueError(f"loss must be 'chamfer' or 'emd', got {name!r}")

@@ -15,6 +15,9 @@ set before JAX is imported.
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
@@ -63,3 +66,24 @@ def shard_batch(batch, mesh: Mesh):
 def replicate(tree, mesh: Mesh):
     """Place every array leaf of ``tree`` on all devices of the mesh."""
     return jax.device_put(tree, replicated(mesh))
+
+
+def _single_threaded_worker() -> None:
+    # One process per core: keep CoACD's (OpenMP) threads from oversubscribing the cores.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def process_map(fn, items, *, workers: int, ordered: bool = True):
+    """``fn`` over ``items`` in ``workers`` spawned processes (in this process when ``workers <= 1``
+    or there are fewer than 2 items), yielding results as they come: in order when ``ordered``,
+    else as each finishes. The one worker pool of the library (dataset builds, test sets,
+    classification preparation); each worker runs single-threaded native code
+    (``OMP_NUM_THREADS=1``). ``fn`` and the items must be picklable (a module-level function).
+    """
+    items = list(items)
+    if workers <= 1 or len(items) < 2:
+        yield from map(fn, items)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(min(int(workers), len(items)), initializer=_single_threaded_worker) as pool:
+        yield from (pool.imap if ordered else pool.imap_unordered)(fn, items)

@@ -59,15 +59,46 @@ def _check_cloud(points: np.ndarray, part_ids: np.ndarray) -> tuple[np.ndarray, 
     return pts.astype(np.float64), contiguous.astype(np.int64)
 
 
+def contact_tolerance(points: np.ndarray, factor: float = 3.0) -> float:
+    """``factor`` x the median nearest-neighbour distance of ``points: [N, 3]``: a contact distance
+    that follows the sampling density (used where no fixed ``contact_tol`` is given)."""
+    pts = np.asarray(points, np.float64)
+    if len(pts) < 2:
+        raise ValueError("contact_tolerance needs at least 2 points")
+    dist, _ = cKDTree(pts).query(pts, k=2)
+    return float(factor * np.median(dist[:, 1]))
+
+
 def part_adjacency(
-    points: np.ndarray, part_ids: np.ndarray, *, contact_tol: float, num_parts: int | None = None
+    points: np.ndarray,
+    part_ids: np.ndarray,
+    *,
+    contact_tol: float | None = None,
+    num_parts: int | None = None,
 ) -> np.ndarray:
     """Contact graph: parts ``a != b`` touch when a point of ``a`` lies within ``contact_tol`` of a
-    point of ``b``. ``points: [M, 3]``, ``part_ids: [M]`` in ``0..K-1``. ``[K, K] bool``."""
-    ids = np.asarray(part_ids)
-    k = int(ids.max()) + 1 if num_parts is None else int(num_parts)
+    point of ``b`` (euclidean). The one contact graph of the library (repair and classification).
+
+    Args:
+      points: ``[M, 3]`` float, finite.
+      part_ids: ``[M]`` int in ``0..K-1``.
+      contact_tol: contact distance (object units); None: :func:`contact_tolerance` of ``points``.
+      num_parts: ``K`` (default ``max(part_ids) + 1``); parts without points have no edges.
+    Returns:
+      ``[K, K] bool``, symmetric, no self-loops.
+    """
+    pts = np.asarray(points, np.float64)
+    ids = np.asarray(part_ids).reshape(-1)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) != len(ids):
+        raise ValueError(f"points [M, 3] and part_ids [M] expected, got {pts.shape}, {ids.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points contain NaN or inf")
+    k = (int(ids.max()) + 1 if len(ids) else 0) if num_parts is None else int(num_parts)
+    tol = contact_tolerance(pts) if contact_tol is None else float(contact_tol)
+    if not tol > 0:
+        raise ValueError(f"contact_tol must be positive, got {tol}")
     adj = np.zeros((k, k), bool)
-    pairs = cKDTree(np.asarray(points, np.float64)).query_pairs(contact_tol, output_type="ndarray")
+    pairs = cKDTree(pts).query_pairs(tol, output_type="ndarray")
     if len(pairs):
         a, b = ids[pairs[:, 0]], ids[pairs[:, 1]]
         adj[a, b] = True
@@ -190,3 +221,20 @@ def stack_batches(batches: list[PartBatch]) -> PartBatch:
     if len(shapes) > 1:
         raise ValueError(f"stack_batches: batches have different budgets {sorted(shapes)}")
     return PartBatch(*(np.stack(field) for field in zip(*batches, strict=True)))
+
+
+def chunks(batch, size: int):
+    """Split stacked arrays into ``(chunk, real)`` pieces of exactly ``size`` objects (the last
+    padded with empty objects, ``real`` counting the genuine ones): one shape, one compilation.
+
+    ``batch`` is a :class:`RepairBatch` (chunks are RepairBatches) or a list of arrays with a
+    common leading ``[B]`` (chunks are lists).
+    """
+    total = batch[0].shape[0]
+    rebuild = type(batch)._make if hasattr(batch, "_make") else list
+    for start in range(0, total, size):
+        chunk = [f[start : start + size] for f in batch]
+        short = size - chunk[0].shape[0]
+        if short:
+            chunk = [np.concatenate([c, np.zeros((short, *c.shape[1:]), c.dtype)]) for c in chunk]
+        yield rebuild(chunk), size - short

@@ -31,15 +31,12 @@ import optax
 import orbax.checkpoint as ocp
 
 from repair_jax import losses
+from repair_jax.checkpoint import CheckpointError  # noqa: F401  (raised here)
 from repair_jax.geometry import apply_pose
-from repair_jax.models import masked_centroid
+from repair_jax.nn.pointnet import masked_centroid
 
 Batch = Any
 LossFn = Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
-
-
-class CheckpointError(ValueError):
-    """A checkpoint in the work directory cannot be read (corrupt, truncated, wrong structure)."""
 
 
 @flax.struct.dataclass
@@ -83,21 +80,6 @@ class PoseBatch:
     valid: jax.Array
 
 
-def distance_fn(name: str, **kwargs) -> Callable[..., jax.Array]:
-    """The batched cloud distance of a name: ``"chamfer"`` or ``"emd"`` (Sinkhorn).
-
-    Returns ``fn(x [..., N, 3], y [..., M, 3], x_mask, y_mask) -> [...]``; ``kwargs`` go to
-    :func:`repair_jax.losses.sinkhorn_emd_batched` (static settings).
-    """
-    if name == "chamfer":
-        if kwargs:
-            raise ValueError(f"chamfer takes no options, got {sorted(kwargs)}")
-        return losses.chamfer_distance_batched
-    if name == "emd":
-        return lambda x, y, xm=None, ym=None: losses.sinkhorn_emd_batched(x, y, xm, ym, **kwargs)
-    raise ValueError(f"loss must be 'chamfer' or 'emd', got {name!r}")
-
-
 def predict_pose(model, params, batch: PoseBatch) -> tuple[jax.Array, jax.Array]:
     """The model's pose ``(t [..., 3], q [..., 4])`` for a :class:`PoseBatch`."""
     ref_centroid = masked_centroid(batch.reference, batch.reference_mask)
@@ -108,10 +90,10 @@ def pose_loss(name: str, **kwargs) -> LossFn:
     """Reconstruction loss ``loss_fn(model, params, batch, rng) -> (loss, metrics)``.
 
     ``loss = masked mean over valid examples of D(apply_pose(reference, t, q), points)`` with
-    ``D`` the distance named ``name`` (see :func:`distance_fn`). Metrics: ``l2``, the mean
-    distance between the centroids of reconstruction and input (the seed's "l2").
+    ``D`` the distance named ``name`` (see :func:`repair_jax.losses.distance_fn`). Metrics:
+    ``l2``, the mean distance between the centroids of reconstruction and input (the seed's "l2").
     """
-    dist = distance_fn(name, **kwargs)
+    dist = losses.distance_fn(name, losses.SinkhornSettings(**kwargs) if kwargs else None)
 
     def loss_fn(model, params, batch: PoseBatch, rng):
         del rng

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from repair_jax import geometry, metrics
-from repair_jax.damage import DamageConfig, damage_points
+from repair_jax.data.damage import DamageConfig, damage_points
 
 P, N = 4, 32
 

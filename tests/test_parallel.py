@@ -16,7 +16,7 @@ SCRIPT = textwrap.dedent(
     from repair_jax import parallel
     from repair_jax.losses import chamfer_distance_batched
     from repair_jax.geometry import apply_pose_about
-    from repair_jax.part_graph import PartGraphPose
+    from repair_jax.nn.part_graph import PartGraphPose
 
     assert jax.device_count() == 4, jax.devices()
     B, P, N = 8, 3, 16

@@ -9,12 +9,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from repair_jax.box import box_reference_cloud, make_batch_fn
-from repair_jax.models import PointNetPose
+from experiments.box_ablation.run import box_reference_cloud, make_batch_fn
+from repair_jax.losses import distance_fn
+from repair_jax.nn.pointnet import PointNetPose
 from repair_jax.train import (
     CheckpointError,
     create_train_state,
-    distance_fn,
     fit,
     make_optimizer,
     make_train_step,

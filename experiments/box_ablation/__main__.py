@@ -1,0 +1,3 @@
+from experiments.box_ablation.cli import main
+
+main()

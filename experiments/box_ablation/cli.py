@@ -1,0 +1,212 @@
+"""The seed's box-manipulation ablation (section 6.3.1, Fig. 6.4/6.6, Table 6.7).
+
+    python -m experiments.box_ablation                      # default preset (CPU)
+    python -m experiments.box_ablation --preset smoke --out /tmp/box
+    python -m experiments.box_ablation --preset paper       # 50,000 iterations, for a GPU
+
+Writes ``results.json``, ``results.md``, ``curves.png`` (Fig. 6.4) and ``reconstructions.png``
+(Fig. 6.6) into ``--out``; each run checkpoints in ``--out/runs/<loss>_<variant>_<config>`` and a
+killed ablation resumes where it stopped. The protocol and metrics live in ``repair_jax.box``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import time
+
+from experiments.box_ablation import run as box
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """An ablation budget: per-loss run settings and which rows to run.
+
+    Attributes:
+      chamfer: settings of the Chamfer-loss runs.
+      emd: settings of the Sinkhorn-EMD-loss runs (Sinkhorn costs ~B N^2 iters per step, so the
+        CPU presets use fewer points per cloud for it).
+      variants: rows per configuration (``"faithful"``, ``"improved"``).
+      losses: losses run by default.
+      protocol_examples: examples per case of the CD-input convention check.
+    """
+
+    chamfer: box.RunSettings
+    emd: box.RunSettings
+    variants: tuple[str, ...] = ("faithful", "improved")
+    losses: tuple[str, ...] = ("chamfer", "emd")
+    protocol_examples: int = 64
+
+
+SMOKE = Preset(
+    # A few seconds per run on a 2-core CPU (used by the tests): tiny budgets, metrics meaningless.
+    chamfer=box.RunSettings(
+        iterations=6,
+        batch_size=4,
+        model_points=64,
+        feature_dim=64,
+        eval_examples=8,
+        emd_eval_examples=2,
+        curve_every=3,
+        curve_examples=4,
+        checkpoint_every=3,
+    ),
+    emd=box.RunSettings(
+        iterations=4,
+        batch_size=4,
+        model_points=32,
+        feature_dim=64,
+        sinkhorn_iters=10,
+        eval_examples=8,
+        emd_eval_examples=2,
+        curve_every=2,
+        curve_examples=4,
+        checkpoint_every=2,
+    ),
+    variants=("improved",),
+    losses=("chamfer",),
+    protocol_examples=2,
+)
+
+DEFAULT = Preset(
+    # The whole ablation (4 configs x 2 losses x 2 rows = 16 runs) on a 2-core CPU (Xeon).
+    # Measured: 20.5 min (1230 s) end to end on the shared 2-core machine at load average
+    # ~9-10 (other jobs running), docs/box_ablation/results.md; faster on an idle machine.
+    # 300 steps and 128 points per cloud (a 600-step, 256-point version needed ~6 min per run
+    # at that load, i.e. over 1.5 hours for the ablation).
+    chamfer=box.RunSettings(iterations=300, batch_size=32, model_points=128, emd_eval_examples=32),
+    emd=box.RunSettings(
+        iterations=300, batch_size=16, model_points=128, sinkhorn_iters=30, emd_eval_examples=32
+    ),
+    variants=("improved", "faithful"),
+)
+
+PAPER = Preset(
+    # The seed's budget: 50,000 iterations per configuration, 1024 points (hours; a GPU).
+    chamfer=box.RunSettings(
+        iterations=50_000, batch_size=32, model_points=1024, curve_every=500, checkpoint_every=2000
+    ),
+    emd=box.RunSettings(
+        iterations=50_000,
+        batch_size=32,
+        model_points=1024,
+        sinkhorn_iters=100,
+        curve_every=500,
+        checkpoint_every=2000,
+    ),
+)
+
+PRESETS = {"smoke": SMOKE, "default": DEFAULT, "paper": PAPER}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    p.add_argument("--loss", choices=("chamfer", "emd", "both"), default=None)
+    p.add_argument("--configs", nargs="+", choices=box.CONFIGS, default=list(box.CONFIGS))
+    p.add_argument("--variants", nargs="+", choices=sorted(box.VARIANTS), default=None)
+    p.add_argument("--iterations", type=int, default=None)
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument(
+        "--rotation",
+        choices=("quat", "6d"),
+        default=None,
+        help="override the rotation head of every row",
+    )
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="results/box_ablation")
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def _write(out: str, report: dict, results: list[dict]) -> None:
+    with open(os.path.join(out, "results.json"), "w") as f:
+        json.dump(report, f, indent=1)
+    with open(os.path.join(out, "results.md"), "w") as f:
+        f.write(box.results_markdown(report))
+    box.plot_curves(results, os.path.join(out, "curves.png"))
+    box.plot_reconstructions(results, os.path.join(out, "reconstructions.png"))
+
+
+def main(argv=None) -> dict:
+    from repair_jax.machine import machine_description
+
+    args = parse_args(argv)
+    preset = PRESETS[args.preset]
+    # The runs of one loss and row share their train/eval programs (the configuration only
+    # changes the data), so a persistent compilation cache skips their recompiles.
+    import jax
+
+    jax.config.update(
+        "jax_compilation_cache_dir", os.path.abspath(os.path.join(args.out, "jax_cache"))
+    )
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    losses = (
+        preset.losses
+        if args.loss is None
+        else (("chamfer", "emd") if args.loss == "both" else (args.loss,))
+    )
+    variants = [box.VARIANTS[v] for v in (args.variants or preset.variants)]
+    if args.rotation:
+        variants = [dataclasses.replace(v, rotation=args.rotation) for v in variants]
+    overrides = {}
+    if args.iterations is not None:
+        overrides["iterations"] = args.iterations
+    if args.batch_size is not None:
+        overrides["batch_size"] = args.batch_size
+    settings = {
+        name: dataclasses.replace(getattr(preset, name), **overrides) for name in ("chamfer", "emd")
+    }
+    os.makedirs(args.out, exist_ok=True)
+    reference = box.box_reference_cloud(1024, seed=args.seed)
+    start = time.perf_counter()
+    load_start = os.getloadavg()[0]  # a shared machine slows every run: record how busy it was
+    report = {
+        "machine": machine_description(),
+        "preset": args.preset,
+        "argv": argv,
+        "settings": {k: dataclasses.asdict(v) for k, v in settings.items() if k in losses},
+        "variants": [dataclasses.asdict(v) for v in variants],
+        "seed": args.seed,
+        "seed_table_6_7": box.SEED_TABLE_6_7,
+        "protocol_check": box.cd_input_conventions(reference, preset.protocol_examples, args.seed),
+    }
+    results = []
+    runs = [(lo, v, c) for lo in losses for v in variants for c in args.configs]
+    for i, (loss, variant, config) in enumerate(runs):
+        print(f"[{i + 1}/{len(runs)}] {loss} / {variant.name} / {config}", flush=True)
+        r = box.run_box(
+            reference,
+            config,
+            loss,
+            variant,
+            settings[loss],
+            seed=args.seed,
+            workdir=os.path.join(args.out, "runs", f"{loss}_{variant.name}_{config}"),
+            progress=not args.no_progress,
+        )
+        s = r["summary"]
+        print(
+            f"    CD input {s['cd_input']:.4f}  CD recon {s['cd_recon']:.5f}  ratio "
+            f"{100 * s['ratio']:.2f}%  rot {s['rot_err_deg_median']:.2f} deg  "
+            f"({r['train_seconds']:.0f} s)",
+            flush=True,
+        )
+        results.append(r)
+        # Written after every run, so an interrupted ablation still leaves its finished rows.
+        report["total_seconds"] = time.perf_counter() - start
+        report["load_average"] = [round(load_start, 1), round(os.getloadavg()[0], 1)]
+        report["complete"] = i + 1 == len(runs)
+        report["runs"] = [{k: v for k, v in r.items() if k != "example"} for r in results]
+        _write(args.out, report, results)
+    print(
+        f"wrote {args.out}/results.md, results.json, curves.png, reconstructions.png "
+        f"({report['total_seconds']:.0f} s)"
+    )
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,3 @@
+from experiments.ood_classification.cli import main
+
+main()

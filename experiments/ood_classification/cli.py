@@ -1,0 +1,74 @@
+"""Out-of-distribution part-graph classification (seed section 5.5).
+
+    python -m experiments.ood_classification --preset smoke --out /tmp/ood_smoke
+    python -m experiments.ood_classification --preset default --out docs/ood_classification
+
+Writes ``results.json``, ``results.md`` and ``confusion_difference.png`` into ``--out``. The logic
+lives in :mod:`repair_jax.ood_experiment` (presets: :func:`repair_jax.ood_experiment.make_preset`;
+the report: :mod:`repair_jax.ood_report`)
+over :mod:`repair_jax.classify`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from experiments.ood_classification import report as ood_report
+from experiments.ood_classification import run as ood_experiment
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments every OOD command shares: --preset, --out, --seeds, --workers, --cache."""
+    parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
+    parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
+    parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
+
+
+def preset_from_args(args) -> ood_experiment.OODPreset:
+    """The preset named by ``--preset`` with ``--workers`` applied."""
+    preset = ood_experiment.make_preset(args.preset)
+    if args.workers is not None:
+        preset = dataclasses.replace(preset, workers=args.workers)
+    return preset
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_run_arguments(parser)
+    parser.add_argument(
+        "--rewrite",
+        default=None,
+        help="only re-render results.md and the PNG from this results.json (no new run)",
+    )
+    args = parser.parse_args(argv)
+    if args.rewrite:
+        with open(args.rewrite) as f:
+            report = json.load(f)
+        paths = ood_report.write_report(report, args.out)
+        print("wrote", ", ".join(paths.values()))
+        return report
+    from repair_jax.machine import machine_description
+
+    report = ood_experiment.run_ood_experiment(
+        preset_from_args(args),
+        seeds=args.seeds,
+        log=lambda s: print(s, flush=True),
+        cache_dir=args.cache,
+        on_partial=lambda r: ood_report.write_report(r, args.out),
+    )
+    words = sys.argv[1:] if argv is None else list(argv)
+    report["command"] = " ".join(["python -m experiments.ood_classification", *words])
+    report["machine"] = machine_description()
+    paths = ood_report.write_report(report, args.out)
+    print(ood_report.results_markdown(report))
+    print("wrote", ", ".join(paths.values()))
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,3 @@
+from experiments.ood_gnn_ablation.cli import main
+
+main()

@@ -1,0 +1,90 @@
+"""Graph-network ablation for the OOD classification experiment (which training generalises).
+
+    python -m experiments.ood_gnn_ablation --preset smoke --out /tmp/gnn_ablation
+    python -m experiments.ood_gnn_ablation --preset default --cache cache/ood \
+        --out docs/ood_classification/gnn_ablation
+
+Trains only the graph network of :mod:`repair_jax.ood_experiment` (same objects, splits and
+seeds; the preparation cache of ``experiments.ood_classification`` is shared through
+``--cache``) for every variant of :data:`repair_jax.ood_ablation.VARIANTS` and writes
+``results.json`` and ``results.md`` into ``--out``; ``--node-distances`` instead measures how far
+test parts lie from the nearest training part at the network's input (``node_distances.*``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from experiments.ood_classification.cli import add_run_arguments, preset_from_args
+from experiments.ood_gnn_ablation import run as ood_ablation
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_run_arguments(parser)
+    parser.add_argument(
+        "--rewrite", default=None, help="only re-render results.md from this results.json"
+    )
+    parser.add_argument(
+        "--node-distances",
+        action="store_true",
+        help="only measure test parts' distances to the nearest training part (node_distances.md)",
+    )
+    parser.add_argument("--segmentation", default="gt", help="gt or coacd")
+    parser.add_argument(
+        "--variants", nargs="+", default=None, help=f"subset of {list(ood_ablation.VARIANTS)}"
+    )
+    parser.add_argument("--descriptors", nargs="+", default=None, help="override the rows")
+    args = parser.parse_args(argv)
+    if args.rewrite:
+        import json
+
+        with open(args.rewrite) as f:
+            report = json.load(f)
+        paths = ood_ablation.write_ablation(report, args.out)
+        print("wrote", ", ".join(paths.values()))
+        return report
+    from repair_jax.machine import machine_description
+
+    variants = None
+    if args.variants:
+        unknown = sorted(set(args.variants) - set(ood_ablation.VARIANTS))
+        if unknown:
+            parser.error(f"unknown variants {unknown}; choose from {list(ood_ablation.VARIANTS)}")
+        variants = {v: ood_ablation.VARIANTS[v] for v in args.variants}
+    preset = preset_from_args(args)
+
+    def log(line: str) -> None:
+        print(line, flush=True)
+
+    if args.node_distances:
+        report = ood_ablation.node_distance_shift(
+            preset,
+            segmentation=args.segmentation,
+            descriptors=args.descriptors,
+            cache_dir=args.cache,
+            log=log,
+        )
+    else:
+        report = ood_ablation.run_gnn_ablation(
+            preset,
+            variants,
+            segmentation=args.segmentation,
+            descriptors=args.descriptors,
+            seeds=args.seeds,
+            cache_dir=args.cache,
+            log=log,
+        )
+    words = sys.argv[1:] if argv is None else list(argv)
+    report["command"] = " ".join(["python -m experiments.ood_gnn_ablation", *words])
+    report["machine"] = machine_description()
+    paths = ood_ablation.write_ablation(report, args.out)
+    with open(paths["md"]) as f:
+        print(f.read())
+    print("wrote", ", ".join(paths.values()))
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,3 @@
+from experiments.repair.cli import main
+
+main()

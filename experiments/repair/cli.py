@@ -1,0 +1,124 @@
+"""Object repair end to end (seed 6.3.2): train, evaluate against baselines, write figures.
+
+    python -m experiments.repair --split chairs                 # default preset (CPU, < 1 h)
+    python -m experiments.repair --split mugs --preset smoke --out /tmp/repair
+    python -m experiments.repair --split all --preset paper     # for a GPU
+
+Builds (or reuses, under ``--cache``) the training objects and the test sets, trains the
+part-graph model and the baselines (resuming from ``--out/train_<model>`` if a run was killed),
+evaluates on held-out procedural objects with ``gt`` and ``coacd`` segmentation and on the
+out-of-distribution set, and writes ``results.json``, ``results.md``, ``curves.png`` and
+``repairs.png`` into ``--out``; the part-graph model's final weights go to
+``--out/checkpoint_graph`` (loadable with ``repair_jax.Repairer.from_pretrained(path)``).
+The library code is in ``repair_jax.repair_experiment``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from experiments.repair.run import RepairConfig, run
+
+PRESETS = {
+    # Seconds to a minute on 2 CPU cores (used by the tests); numbers are meaningless.
+    "smoke": RepairConfig(
+        train_objects=8,
+        steps=6,
+        batch_size=2,
+        num_points=512,
+        points_per_part=32,
+        feature_dim=32,
+        backbone=(32,),
+        node_dim=32,
+        hidden=(32,),
+        test_objects=4,
+        coacd_test_objects=2,
+        crease_test_objects=2,
+        ood_test_objects=2,
+        checkpoint_every=3,
+        warmup_steps=2,
+    ),
+    # One split on a 2-core CPU in under an hour (see docs/repair/ for the measured time).
+    "default": RepairConfig(),
+    # For a GPU: more objects, steps and points.
+    "paper": RepairConfig(
+        train_objects=4096,
+        steps=50_000,
+        batch_size=32,
+        points_per_part=512,
+        feature_dim=1024,
+        backbone=(64, 64, 64, 128),
+        node_dim=512,
+        test_objects=512,
+        coacd_test_objects=256,
+        crease_test_objects=256,
+        ood_test_objects=256,
+        checkpoint_every=2000,
+        warmup_steps=1000,
+    ),
+}
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--split", choices=("chairs", "tables", "mugs", "all"), default="chairs")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    p.add_argument("--loss", choices=("chamfer", "emd"), default=None)
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--graph-layers", type=int, default=None, help="0 turns the graph off")
+    p.add_argument(
+        "--models", nargs="+", choices=("graph", "nograph", "global", "identity"), default=None
+    )
+    p.add_argument("--train-segmentation", choices=("gt", "coacd"), default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--out", default=None, help="output folder (default results/repair/<split>)")
+    p.add_argument("--cache", default="cache", help="cache folder for datasets and test sets")
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="evaluate this checkpoint (a shipped name such as 'chairs', or a checkpoint folder) "
+        "as the first of --models instead of training it",
+    )
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> dict:
+    from repair_jax.machine import machine_description
+
+    args = parse_args(argv)
+    overrides = {
+        k: v
+        for k, v in dict(
+            split=args.split,
+            loss=args.loss,
+            steps=args.steps,
+            batch_size=args.batch_size,
+            graph_layers=args.graph_layers,
+            models=tuple(args.models) if args.models else None,
+            train_segmentation=args.train_segmentation,
+            seed=args.seed,
+        ).items()
+        if v is not None
+    }
+    config = dataclasses.replace(PRESETS[args.preset], **overrides)
+    out = args.out or f"results/repair/{args.split}"
+    command = "python -m experiments.repair " + " ".join(sys.argv[1:] if argv is None else argv)
+    results = run(
+        config,
+        out,
+        cache_dir=args.cache,
+        progress=not args.no_progress,
+        command=command,
+        machine=machine_description(),
+        checkpoint=args.checkpoint,
+    )
+    print(open(f"{out}/results.md").read())
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,3 @@
+from experiments.segmentation.cli import main
+
+main()

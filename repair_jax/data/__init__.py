@@ -1,0 +1,2 @@
+"""Data: procedural objects (``shapes``), mesh files (``meshio``), surface sampling
+(``sampling``), damage (``damage``) and cached training sets (``datasets``)."""

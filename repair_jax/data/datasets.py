@@ -1,0 +1,298 @@
+"""Cached datasets of procedural objects as sharded ``.npz`` files of padded parts.
+
+``build_dataset(split, count, seed, segmentation, budgets)`` generates ``count`` objects
+(:mod:`repair_jax.shapes`), samples a cloud on each (:mod:`repair_jax.sampling`), segments it
+(:func:`repair_jax.segment.segment`), pads it (:func:`repair_jax.parts.pad_parts`) and writes the
+results in shards under ``cache_dir/<split>-<segmentation>-<key>/``, ``key`` a hash of every
+parameter and of :data:`FORMAT_VERSION`. Shards are built in parallel worker processes
+(``spawn`` context), each written to a temporary file and renamed when complete, so an interrupted
+build resumes from the shards it finished. Object ``i`` uses seeds derived from ``(seed, i)`` only,
+and the zip members are written in a fixed order with a fixed timestamp, so the same parameters
+give byte-identical shards. ``manifest.json`` (written last) lists the shards and their sha256.
+
+What a shard holds (``S`` objects; ``M = budgets.num_points``, ``P``, ``N`` the part budgets), all
+in the undamaged object, so that a damage applied later knows where every point belongs:
+
+* the :class:`~repair_jax.parts.PartBatch` fields with a leading ``[S]``: ``points [S, P, N, 3]``,
+  ``point_mask``, ``part_mask``, ``centers``, ``adjacency``, ``num_parts``, ``point_index``;
+* ``part_gt_ids [S, P, N] int32``: the ground-truth part of every slot (-1 for padded parts);
+* ``cloud [S, M, 3] float32``, ``cloud_gt_ids [S, M] int32`` and ``cloud_seg_ids [S, M] int32``:
+  the raw sampled cloud, its ground-truth part ids and the segmentation the parts came from;
+* ``label [S] int32`` (index into ``shapes.CLASSES``), ``gt_num_parts [S] int32``,
+  ``object_seed [S] int64``, ``extra_parts [S] int32`` (redundant parts of the OOD variants).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import multiprocessing
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from repair_jax import parts as parts_lib
+from repair_jax import segment as segment_lib
+from repair_jax.data import sampling, shapes
+
+FORMAT_VERSION = "datasets-v1"
+SPLITS = {"chairs": ("chair",), "tables": ("table",), "mugs": ("mug",), "all": shapes.CLASSES}
+SEGMENTATIONS = ("gt", "coacd")
+_PART_FIELDS = parts_lib.PartBatch._fields
+_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+
+
+@dataclasses.dataclass(frozen=True)
+class Budgets:
+    """Sizes of the stored tensors and how parts are padded.
+
+    Attributes:
+      num_points: points sampled on each object (``M``).
+      max_parts: part budget ``P``.
+      points_per_part: point budget ``N`` of every part.
+      adjacency: ``"contact"`` or ``"full"`` part graph.
+      contact_tol: contact distance of the part graph (object units).
+      merge_excess: merge the smallest parts of an object with more than ``P`` parts (else the
+        build fails with the object's name).
+    """
+
+    num_points: int = 4096
+    max_parts: int = 16
+    points_per_part: int = 512
+    adjacency: str = "contact"
+    contact_tol: float = 0.03
+    merge_excess: bool = True
+
+
+def _derived_seed(*values: int) -> int:
+    return int(np.random.SeedSequence([int(v) for v in values]).generate_state(1)[0])
+
+
+def object_spec(split: str, index: int, seed: int, ood: bool) -> tuple[str, int, int]:
+    """``(label, object_seed, extra_parts)`` of object ``index`` of a split.
+
+    Classes of ``"all"`` alternate (chair, table, mug, chair, ...); object ``j`` of a class is
+    object ``j`` of ``shapes.generate_many(label, count, seed, ood=ood)``.
+    """
+    labels = SPLITS[split]
+    label = labels[index % len(labels)]
+    j = index // len(labels)
+    extra = int(np.random.default_rng([int(seed), j, 7]).integers(1, 7)) if ood else 0
+    return label, shapes.object_seed(seed, j), extra
+
+
+def segmentation_configs(split: str) -> dict:
+    """The CoACD settings of every class of a split, ``{label: settings dict}`` (cache keys)."""
+    return {lab: dataclasses.asdict(segment_lib.config_for(lab)) for lab in SPLITS[split]}
+
+
+def _params(split, count, seed, segmentation, budgets, ood, shard_size) -> dict:
+    coacd = segmentation_configs(split) if segmentation == "coacd" else None
+    out = {
+        "version": FORMAT_VERSION,
+        "split": split,
+        "count": int(count),
+        "seed": int(seed),
+        "segmentation": segmentation,
+        "coacd": coacd,
+        "budgets": dataclasses.asdict(budgets),
+        "ood": bool(ood),
+        "shard_size": int(shard_size),
+    }
+    if segmentation != "gt":
+        out["segmentation_version"] = segment_lib.ALGORITHM_VERSION
+    return out
+
+
+def dataset_key(params: dict) -> str:
+    """Hash of the build parameters: the cache folder's name suffix."""
+    blob = json.dumps(params, sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def build_object(split: str, index: int, seed: int, segmentation: str, budgets: Budgets, ood: bool):
+    """All stored arrays of one object (no leading dimension); see the module docstring."""
+    label, obj_seed, extra = object_spec(split, index, seed, ood)
+    obj = shapes.generate(label, obj_seed, extra_parts=extra)
+    cloud, gt_ids = sampling.sample_surface_points(
+        obj, budgets.num_points, _derived_seed(seed, index, 1)
+    )
+    seg_ids = segment_lib.segment(obj, cloud, method=segmentation, gt_part_ids=gt_ids)
+    try:
+        batch = parts_lib.pad_parts(
+            cloud,
+            seg_ids,
+            max_parts=budgets.max_parts,
+            points_per_part=budgets.points_per_part,
+            seed=_derived_seed(seed, index, 2),
+            adjacency=budgets.adjacency,
+            contact_tol=budgets.contact_tol,
+            merge_excess=budgets.merge_excess,
+        )
+    except ValueError as err:
+        raise ValueError(f"{obj.name}: {err}") from err
+    part_gt = np.where(batch.point_index >= 0, gt_ids[np.maximum(batch.point_index, 0)], -1)
+    out = {name: np.asarray(value) for name, value in batch._asdict().items()}
+    out.update(
+        part_gt_ids=part_gt.astype(np.int32),
+        cloud=cloud.astype(np.float32),
+        cloud_gt_ids=gt_ids.astype(np.int32),
+        cloud_seg_ids=seg_ids.astype(np.int32),
+        label=np.asarray(shapes.CLASSES.index(label), np.int32),
+        gt_num_parts=np.asarray(obj.num_parts, np.int32),
+        object_seed=np.asarray(obj_seed, np.int64),
+        extra_parts=np.asarray(extra, np.int32),
+    )
+    return out
+
+
+def write_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` as an ``.npz`` (readable by ``np.load``) with sorted members and a fixed
+    timestamp, so equal arrays give equal bytes; atomically (temporary file, then rename)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
+        for key in sorted(arrays):
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.ascontiguousarray(arrays[key]), allow_pickle=False)
+            zf.writestr(zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE), buf.getvalue())
+    os.replace(tmp, path)
+
+
+def _shard_name(i: int) -> str:
+    return f"shard-{i:05d}.npz"
+
+
+def _build_shard(job: tuple) -> tuple[int, int]:
+    folder, shard, start, stop, split, seed, segmentation, budgets, ood = job
+    objects = [build_object(split, i, seed, segmentation, budgets, ood) for i in range(start, stop)]
+    arrays = {key: np.stack([o[key] for o in objects]) for key in objects[0]}
+    write_npz_deterministic(Path(folder) / _shard_name(shard), arrays)
+    return shard, stop - start
+
+
+def _worker_init() -> None:
+    # One process per core: keep CoACD's (OpenMP) threads from oversubscribing the cores.
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def build_dataset(
+    split: str,
+    count: int,
+    seed: int,
+    segmentation: str,
+    budgets: Budgets,
+    *,
+    cache_dir: str | os.PathLike = "cache/datasets",
+    workers: int | None = None,
+    ood: bool = False,
+    progress: bool = True,
+    shard_size: int = 32,
+) -> Path:
+    """Build (or finish, or reuse) a cached dataset; returns its folder.
+
+    Args:
+      split: ``"chairs"``, ``"tables"``, ``"mugs"`` or ``"all"`` (classes alternate).
+      count: number of objects.
+      seed: base seed; object ``i`` depends on ``(seed, i)`` only.
+      segmentation: ``"gt"`` or ``"coacd"`` (per-class settings of ``segment.config_for``).
+      budgets: :class:`Budgets`.
+      cache_dir: parent folder of the dataset folders.
+      workers: worker processes (``None``: one per CPU core; 1: in this process).
+      ood: the out-of-distribution variants (1 to 6 redundant legs or handles).
+      progress: show a tqdm bar over objects.
+      shard_size: objects per shard (part of the key).
+    """
+    if split not in SPLITS:
+        raise ValueError(f"build_dataset: split must be one of {sorted(SPLITS)}, got {split!r}")
+    if segmentation not in SEGMENTATIONS:
+        raise ValueError(
+            f"build_dataset: segmentation must be one of {SEGMENTATIONS}, got {segmentation!r}"
+        )
+    if int(count) != count or count < 1:
+        raise ValueError(f"build_dataset: count must be a positive integer, got {count!r}")
+    if shard_size < 1:
+        raise ValueError(f"build_dataset: shard_size must be positive, got {shard_size}")
+    params = _params(split, count, seed, segmentation, budgets, ood, shard_size)
+    folder = Path(cache_dir) / f"{split}-{segmentation}-{dataset_key(params)}"
+    manifest_path = folder / "manifest.json"
+    if manifest_path.exists():
+        return folder
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "params.json").write_text(json.dumps(params, indent=1, sort_keys=True) + "\n")
+
+    bounds = [(s, min(s + shard_size, count)) for s in range(0, count, shard_size)]
+    todo = [i for i in range(len(bounds)) if not (folder / _shard_name(i)).exists()]
+    jobs = [
+        (str(folder), i, *bounds[i], split, int(seed), segmentation, budgets, bool(ood))
+        for i in todo
+    ]
+    done = count - sum(bounds[i][1] - bounds[i][0] for i in todo)
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=count, initial=done, desc=folder.name, unit="obj")
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            results = map(_build_shard, jobs)
+            for _, n in results:
+                if bar is not None:
+                    bar.update(n)
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with ctx.Pool(min(workers, len(jobs)), initializer=_worker_init) as pool:
+                for _, n in pool.imap_unordered(_build_shard, jobs):
+                    if bar is not None:
+                        bar.update(n)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    manifest = {
+        "params": params,
+        "shards": [
+            {"file": _shard_name(i), "count": b - a, "sha256": _sha256(folder / _shard_name(i))}
+            for i, (a, b) in enumerate(bounds)
+        ],
+    }
+    tmp = folder / "manifest.json.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, manifest_path)
+    return folder
+
+
+def _load_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    folder = Path(path)
+    manifest_path = folder / "manifest.json"
+    if not manifest_path.exists():
+        raise ValueError(f"{folder}: no manifest.json (not a dataset, or its build did not finish)")
+    manifest = json.loads(manifest_path.read_text())
+    shards = []
+    for entry in manifest["shards"]:
+        with np.load(folder / entry["file"], allow_pickle=False) as data:
+            shards.append({key: data[key] for key in data.files})
+    return {key: np.concatenate([s[key] for s in shards]) for key in shards[0]}
+
+
+def load_dataset(path: str | os.PathLike) -> parts_lib.PartBatch:
+    """The padded parts of a built dataset: a PartBatch with a leading ``[B]`` on every field."""
+    arrays = _load_arrays(path)
+    return parts_lib.PartBatch(*(arrays[name] for name in _PART_FIELDS))
+
+
+def load_dataset_extras(path: str | os.PathLike) -> dict[str, np.ndarray]:
+    """Everything else a dataset stores, ``[B, ...]`` each: ``part_gt_ids``, ``cloud``,
+    ``cloud_gt_ids``, ``cloud_seg_ids``, ``label``, ``gt_num_parts``, ``object_seed``,
+    ``extra_parts`` (see the module docstring)."""
+    arrays = _load_arrays(path)
+    return {key: value for key, value in arrays.items() if key not in _PART_FIELDS}

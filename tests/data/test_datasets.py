@@ -1,0 +1,113 @@
+"""Tests for repair_jax.datasets: byte-identical builds, resume, shapes of what loads back."""
+
+import json
+
+import numpy as np
+import pytest
+
+from repair_jax import parts
+from repair_jax.data import datasets, shapes
+
+BUDGETS = datasets.Budgets(num_points=512, max_parts=16, points_per_part=32)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """One tiny gt dataset (5 chairs, shards of 2), built in this process."""
+    cache = tmp_path_factory.mktemp("cache")
+    path = datasets.build_dataset(
+        "chairs", 5, 0, "gt", BUDGETS, cache_dir=cache, workers=1, progress=False, shard_size=2
+    )
+    return cache, path
+
+
+def _shard_bytes(path):
+    return {p.name: p.read_bytes() for p in sorted(path.glob("shard-*.npz"))}
+
+
+def test_load_dataset_shapes_and_contents(built):
+    _, path = built
+    b = datasets.load_dataset(path)
+    assert isinstance(b, parts.PartBatch)
+    assert b.points.shape == (5, 16, 32, 3) and b.points.dtype == np.float32
+    assert b.point_mask.shape == (5, 16, 32) and b.part_mask.shape == (5, 16)
+    assert b.adjacency.shape == (5, 16, 16) and b.num_parts.shape == (5,)
+    extras = datasets.load_dataset_extras(path)
+    assert extras["cloud"].shape == (5, 512, 3)
+    assert extras["cloud_gt_ids"].shape == (5, 512)
+    assert extras["part_gt_ids"].shape == (5, 16, 32)
+    assert np.all(extras["label"] == shapes.CLASSES.index("chair"))
+    # gt segmentation: one part per ground-truth part, and each slot knows its true part.
+    np.testing.assert_array_equal(b.num_parts, extras["gt_num_parts"])
+    np.testing.assert_array_equal(extras["cloud_seg_ids"], extras["cloud_gt_ids"])
+    i = 3
+    idx = b.point_index[i][b.part_mask[i]]
+    np.testing.assert_array_equal(b.points[i][b.part_mask[i]], extras["cloud"][i][idx])
+    np.testing.assert_array_equal(
+        extras["part_gt_ids"][i][b.part_mask[i]], extras["cloud_gt_ids"][i][idx]
+    )
+    # Object 0 is object 0 of shapes.generate_many.
+    assert extras["object_seed"][0] == shapes.object_seed(0, 0)
+
+
+def test_same_parameters_give_identical_bytes_and_resume(built, tmp_path):
+    cache, path = built
+    other = datasets.build_dataset(
+        "chairs", 5, 0, "gt", BUDGETS, cache_dir=tmp_path, workers=1, progress=False, shard_size=2
+    )
+    assert other.name == path.name
+    first = _shard_bytes(path)
+    assert len(first) == 3 and first == _shard_bytes(other)
+    # Interrupted build: a shard and the manifest are gone; the rebuild fills in the same bytes.
+    (other / "shard-00001.npz").unlink()
+    (other / "manifest.json").unlink()
+    untouched = (other / "shard-00000.npz").stat().st_mtime_ns
+    datasets.build_dataset(
+        "chairs", 5, 0, "gt", BUDGETS, cache_dir=tmp_path, workers=1, progress=False, shard_size=2
+    )
+    assert (other / "shard-00000.npz").stat().st_mtime_ns == untouched
+    assert _shard_bytes(other) == first
+    manifest = json.loads((other / "manifest.json").read_text())
+    assert [s["count"] for s in manifest["shards"]] == [2, 2, 1]
+
+
+def test_parameters_change_the_key(built, tmp_path):
+    _, path = built
+    other = datasets.build_dataset(
+        "chairs", 2, 1, "gt", BUDGETS, cache_dir=tmp_path, workers=1, progress=False, shard_size=2
+    )
+    assert other.name != path.name
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="split"):
+        datasets.build_dataset("sofas", 2, 0, "gt", BUDGETS, cache_dir=tmp_path, progress=False)
+    with pytest.raises(ValueError, match="segmentation"):
+        datasets.build_dataset("chairs", 2, 0, "acd", BUDGETS, cache_dir=tmp_path, progress=False)
+    with pytest.raises(ValueError, match="manifest"):
+        datasets.load_dataset(tmp_path)
+
+
+def test_two_worker_processes_give_the_same_bytes(built, tmp_path):
+    _, path = built
+    other = datasets.build_dataset(
+        "chairs", 5, 0, "gt", BUDGETS, cache_dir=tmp_path, workers=2, progress=False, shard_size=2
+    )
+    assert _shard_bytes(other) == _shard_bytes(path)
+
+
+def test_coacd_dataset_one_table(tmp_path):
+    path = datasets.build_dataset(
+        "tables", 1, 0, "coacd", BUDGETS, cache_dir=tmp_path, workers=1, progress=False
+    )
+    params = json.loads((path / "params.json").read_text())
+    assert (
+        params["coacd"]["table"]["threshold"] == datasets.segment_lib.config_for("table").threshold
+    )
+    b = datasets.load_dataset(path)
+    extras = datasets.load_dataset_extras(path)
+    k = int(b.num_parts[0])
+    assert k == extras["cloud_seg_ids"][0].max() + 1
+    assert b.part_mask[0].sum() == k
+    # Every slot's ground-truth id is recorded even when a segment straddles true parts.
+    assert np.all(extras["part_gt_ids"][0][b.part_mask[0]] >= 0)

@@ -1,0 +1,166 @@
+"""Part-graph pose model and the global baseline: shapes, identity at init, masks, symmetry."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from repair_jax.nn.part_graph import GlobalPose, PartGraphPose, identity_poses
+
+B, P, N = 2, 5, 16
+SMALL = dict(feature_dim=32, backbone=(16,), node_dim=32, hidden=(32,))
+
+
+@pytest.fixture(scope="module")
+def batch():
+    k = jax.random.split(jax.random.key(0), 3)
+    points = jax.random.normal(k[0], (B, P, N, 3))
+    point_mask = jax.random.uniform(k[1], (B, P, N)) > 0.2
+    part_mask = jnp.array([[True, True, True, True, False], [True, True, True, False, False]])
+    centers = jax.random.normal(k[2], (B, P, 3))
+    adjacency = jnp.ones((B, P, P), bool)
+    return points, point_mask, part_mask, centers, adjacency
+
+
+def _perturbed(params, seed=1):
+    """Random weights everywhere (the heads start at zero, which would hide every effect)."""
+    leaves, tree = jax.tree_util.tree_flatten(params)
+    keys = jax.random.split(jax.random.key(seed), len(leaves))
+    new = [x + 0.1 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
+    return jax.tree_util.tree_unflatten(tree, new)
+
+
+@pytest.mark.parametrize("rotation", ["quat", "6d"])
+def test_identity_at_init_and_shapes(batch, rotation):
+    model = PartGraphPose(rotation=rotation, **SMALL)
+    params = model.init(jax.random.key(0), *batch)
+    t, q = model.apply(params, *batch)
+    assert t.shape == (B, P, 3) and q.shape == (B, P, 4)
+    ti, qi = identity_poses(batch[2])
+    np.testing.assert_allclose(t, ti, atol=1e-6)
+    np.testing.assert_allclose(q, qi, atol=1e-6)
+
+
+@pytest.mark.parametrize("edge_features", [False, True])
+def test_padded_parts_and_points_do_not_matter(batch, edge_features):
+    points, point_mask, part_mask, centers, adjacency = batch
+    model = PartGraphPose(edge_features=edge_features, **SMALL)
+    params = _perturbed(model.init(jax.random.key(0), *batch))
+    t, q = model.apply(params, *batch)
+    garbage = jnp.where(point_mask[..., None], points, 1e3)
+    garbage = jnp.where(part_mask[..., None, None], garbage, -7e2)
+    t2, q2 = model.apply(
+        params,
+        garbage,
+        point_mask,
+        part_mask,
+        jnp.where(part_mask[..., None], centers, 50.0),
+        adjacency,
+    )
+    np.testing.assert_allclose(t2, t, atol=1e-5)
+    np.testing.assert_allclose(q2, q, atol=1e-5)
+    assert not np.allclose(np.asarray(t)[part_mask], 0)  # the perturbed model does move parts
+
+
+@pytest.mark.parametrize("edge_features", [False, True])
+def test_part_permutation_equivariance(batch, edge_features):
+    model = PartGraphPose(edge_features=edge_features, **SMALL)
+    params = _perturbed(model.init(jax.random.key(0), *batch))
+    perm = jnp.array([2, 0, 3, 1, 4])
+    points, point_mask, part_mask, centers, adjacency = batch
+    t, q = model.apply(params, *batch)
+    tp, qp = model.apply(
+        params,
+        points[:, perm],
+        point_mask[:, perm],
+        part_mask[:, perm],
+        centers[:, perm],
+        adjacency[:, perm][:, :, perm],
+    )
+    np.testing.assert_allclose(tp, t[:, perm], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(qp, q[:, perm], rtol=1e-5, atol=1e-5)
+
+
+def test_graph_edges_change_the_prediction(batch):
+    points, point_mask, part_mask, centers, adjacency = batch
+    model = PartGraphPose(global_context=False, **SMALL)
+    params = _perturbed(model.init(jax.random.key(0), *batch))
+    t_full, _ = model.apply(params, *batch)
+    t_none, _ = model.apply(
+        params, points, point_mask, part_mask, centers, jnp.zeros_like(adjacency)
+    )
+    assert np.abs(np.asarray(t_full - t_none)).max() > 1e-3
+    # Without graph layers and context, edges cannot matter.
+    flat = PartGraphPose(graph_layers=0, global_context=False, **SMALL)
+    fp = _perturbed(flat.init(jax.random.key(0), *batch))
+    a, _ = flat.apply(fp, *batch)
+    b, _ = flat.apply(fp, points, point_mask, part_mask, centers, jnp.zeros_like(adjacency))
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_jit_equals_no_jit(batch):
+    model = PartGraphPose(edge_features=True, **SMALL)
+    params = _perturbed(model.init(jax.random.key(0), *batch))
+    eager = model.apply(params, *batch)
+    jitted = jax.jit(model.apply)(params, *batch)
+    for a, b in zip(eager, jitted, strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_global_baseline(batch):
+    model = GlobalPose(num_parts=P, feature_dim=32, backbone=(16,), hidden=(32,))
+    params = model.init(jax.random.key(0), *batch)
+    t, q = model.apply(params, *batch)
+    assert t.shape == (B, P, 3) and q.shape == (B, P, 4)
+    np.testing.assert_allclose(q, identity_poses(batch[2])[1], atol=1e-6)
+    with pytest.raises(ValueError, match="built for 5 parts"):
+        model.apply(params, *(x[:, :4] if x.ndim > 1 else x for x in batch[:4]), None)
+
+
+def test_edge_geometry_gap_and_offsets():
+    from repair_jax.nn.part_graph import edge_geometry
+
+    a = jnp.zeros((4, 3)).at[:, 0].set(jnp.arange(4.0))  # x = 0..3
+    b = a + jnp.array([5.0, 0.0, 0.0])  # x = 5..8: gap 2 to part a
+    pts = jnp.stack([a, b])[None]
+    mask = jnp.ones((1, 2, 4), bool).at[0, 1, 0].set(False)  # hide x = 5: gap becomes 3
+    centers = jnp.array([[[1.5, 0, 0], [6.5, 0, 0]]])
+    e = edge_geometry(pts, mask, centers)
+    assert e.shape == (1, 2, 2, 7)
+    # closest pair: x = 3 of a and x = 6 of b (x = 5 is masked)
+    np.testing.assert_allclose(e[0, 0, 1], [5.0, 0, 0, 3.0, 3.0, 0, 0], atol=1e-5)
+    np.testing.assert_allclose(e[0, 1, 0], [-5.0, 0, 0, 3.0, -3.0, 0, 0], atol=1e-5)
+    np.testing.assert_allclose(e[0, 0, 0, 3], 0.0, atol=1e-6)
+
+
+@pytest.mark.parametrize("aggregate", ["mean", "max"])
+def test_graph_conv_aggregation_of_a_repeated_neighbour(aggregate):
+    """A hub with neighbours {a, b} and then {a, b, b}: max aggregation gives the hub the same
+    output (a repeated message changes no maximum), mean does not (b weighs more); padded
+    parts stay zero and ignored either way."""
+    from repair_jax.nn.part_graph import GraphConv
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(4, 8)).astype(np.float32)
+    x[3] = x[2]  # part 3 repeats part 2
+    adj = np.zeros((4, 4), bool)
+    adj[0, 1:] = adj[1:, 0] = True
+    conv = GraphConv(8, aggregate=aggregate)
+    params = conv.init(jax.random.PRNGKey(0), x, adj, np.ones(4, bool))
+    with_dup = conv.apply(params, x, adj, np.ones(4, bool))
+    without = conv.apply(params, x, adj, np.array([True, True, True, False]))
+    assert np.all(np.asarray(without[3]) == 0)
+    same = np.allclose(np.asarray(with_dup[0]), np.asarray(without[0]), atol=1e-6)
+    assert same == (aggregate == "max")
+    np.testing.assert_allclose(with_dup[1], without[1], atol=1e-6)  # leaf a: only the hub
+    # padded == unpadded (garbage in the padded rows), jit == no jit
+    xp = np.concatenate([x[:3], rng.normal(size=(3, 8)).astype(np.float32) * 50])
+    ap = np.zeros((6, 6), bool)
+    ap[:3, :3] = adj[:3, :3]
+    ap[0, 4] = ap[4, 0] = True  # an edge to a padded part is ignored
+    pmask = np.array([True] * 3 + [False] * 3)
+    padded = jax.jit(conv.apply)(params, xp, ap, pmask)
+    np.testing.assert_allclose(padded[:3], without[:3], atol=1e-6)
+    assert np.all(np.asarray(padded[3:]) == 0)
+    with pytest.raises(ValueError, match="aggregate"):
+        GraphConv(8, aggregate="sum").init(jax.random.PRNGKey(0), x, adj, np.ones(4, bool))

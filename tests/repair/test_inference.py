@@ -1,0 +1,142 @@
+"""Batched inference: checkpoints round-trip, bad checkpoints fail clearly, no recompilation."""
+
+import json
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+from repair_jax import repair
+from repair_jax.data import shapes
+from repair_jax.parts import pad_parts, stack_batches
+from repair_jax.repair import inference
+
+BUDGETS = repair.RepairBudgets(num_points=512, max_parts=16, points_per_part=32)
+SPEC = {
+    "class": "PartGraphPose",
+    "kwargs": {"feature_dim": 16, "backbone": [16], "node_dim": 16, "hidden": [16]},
+}
+
+
+def _perturbed(params):
+    leaves, tree = jax.tree_util.tree_flatten(params)
+    keys = jax.random.split(jax.random.key(3), len(leaves))
+    return jax.tree_util.tree_unflatten(
+        tree, [x + 0.05 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
+    )
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    model = inference.build_model(SPEC)
+    params = _perturbed(model.init(jax.random.key(0), *inference._example_inputs(BUDGETS)))
+    path = tmp_path_factory.mktemp("ckpt") / "tiny"
+    inference.save_checkpoint(path, model_spec=SPEC, params=params, budgets=BUDGETS)
+    return path, model, params
+
+
+@pytest.fixture(scope="module")
+def chairs():
+    return [shapes.generate("chair", s) for s in range(3)]
+
+
+def test_roundtrip_and_predict_matches_model(checkpoint, chairs):
+    path, model, params = checkpoint
+    rep = inference.Repairer.from_pretrained(path, batch_size=2)
+    ex = repair.stack(
+        [repair.make_repair_example(c, i, budgets=BUDGETS) for i, c in enumerate(chairs)]
+    )
+    t, q = rep.predict_poses(ex)
+    assert t.shape == (3, 16, 3) and q.shape == (3, 16, 4)
+    t_ref, q_ref = model.apply(params, *repair.model_inputs(ex))
+    np.testing.assert_allclose(t, t_ref, atol=1e-5)
+    np.testing.assert_allclose(q, q_ref, atol=1e-5)
+    # 3 objects in chunks of 2 (the last padded) and then 1 object: one compilation only.
+    rep.predict_poses(repair.RepairBatch(*(f[:1] for f in ex)))
+    assert rep._apply._cache_size() == 1
+
+
+def test_repair_objects_clouds_and_meshes(checkpoint, chairs):
+    rep = inference.Repairer.from_pretrained(checkpoint[0], batch_size=2)
+    results = rep.repair(chairs[:2])
+    assert len(results) == 2
+    r = results[0]
+    assert r.points_before.shape == r.points_after.shape == (512, 3)
+    assert r.translations.shape == (chairs[0].num_parts, 3)
+    assert r.mesh is not None and len(r.mesh.faces) == len(chairs[0].combined().faces)
+    # A pre-segmented cloud gives the same repair as its parted object.
+    cloud = rep.repair([(r.points_before, r.part_ids)])[0]
+    np.testing.assert_allclose(cloud.points_after, r.points_after, atol=1e-5)
+    assert cloud.mesh is None
+
+
+def test_bad_inputs_are_clear_errors(checkpoint, chairs):
+    rep = inference.Repairer.from_pretrained(checkpoint[0])
+    pts = np.random.default_rng(0).normal(size=(100, 3))
+    bad = pts.copy()
+    bad[5] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        rep.repair([(bad, np.repeat([0, 1], 50))])
+    with pytest.raises(ValueError, match="one segment"):
+        rep.repair([(pts, np.zeros(100, int))])
+    with pytest.raises(ValueError, match="16"):
+        rep.repair([(np.tile(pts, (2, 1)), np.repeat(np.arange(20), 10))])
+    with pytest.raises(TypeError, match="PartedObject"):
+        rep.repair(["chair.obj"])
+    pb = stack_batches(
+        [pad_parts(pts, np.repeat([0, 1], 50), max_parts=4, points_per_part=8, seed=0)]
+    )
+    with pytest.raises(ValueError, match="budgets"):
+        rep.predict_poses(pb)
+
+
+def test_corrupt_and_mismatched_checkpoints(checkpoint, tmp_path):
+    path = checkpoint[0]
+    with pytest.raises(inference.CheckpointError, match="no repair checkpoint"):
+        inference.load_checkpoint(tmp_path / "nothing")
+    # Truncated parameter files.
+    broken = tmp_path / "broken"
+    shutil.copytree(path, broken)
+    for f in (broken / "params").rglob("*"):
+        if f.is_file() and f.stat().st_size > 64:
+            f.write_bytes(f.read_bytes()[:32])
+    with pytest.raises(inference.CheckpointError, match="params"):
+        inference.load_checkpoint(broken)
+    # A config that does not match the stored parameters.
+    wrong = tmp_path / "wrong"
+    shutil.copytree(path, wrong)
+    cfg = json.loads((wrong / "config.json").read_text())
+    cfg["model"]["kwargs"]["node_dim"] = 24
+    (wrong / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(inference.CheckpointError, match="does not match"):
+        inference.load_checkpoint(wrong)
+    # Another format version.
+    cfg["format"] = "something-else"
+    (wrong / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(inference.CheckpointError, match="format"):
+        inference.load_checkpoint(wrong)
+    # Nothing is overwritten.
+    with pytest.raises(FileExistsError):
+        inference.save_checkpoint(path, model_spec=SPEC, params=checkpoint[2], budgets=BUDGETS)
+
+
+def test_moved_parts_one_applies_only_the_largest_motion(checkpoint, chairs):
+    path, model, params = checkpoint
+    ex = repair.stack(
+        [repair.make_repair_example(c, i, budgets=BUDGETS) for i, c in enumerate(chairs)]
+    )
+    t_all, q_all = inference.Repairer.from_pretrained(path).predict_poses(ex)
+    rep = inference.Repairer.from_pretrained(path, moved_parts="one")
+    t, q = rep.predict_poses(ex)
+    t_ref, q_ref = repair.keep_one_motion(
+        ex.points, ex.point_mask, ex.part_mask, ex.centers, t_all, q_all
+    )
+    np.testing.assert_allclose(t, t_ref, atol=1e-5)
+    np.testing.assert_allclose(q, q_ref, atol=1e-5)
+    moved = np.any(t != 0.0, axis=-1) | np.any(q != np.float32([1, 0, 0, 0]), axis=-1)
+    assert np.all(moved.sum(-1) >= 1)
+    assert np.all(moved.sum(-1) < ex.part_mask.sum(-1))  # the perturbed model moves them all
+    assert np.all(np.any(t_all != 0.0, axis=-1).sum(-1) == ex.part_mask.sum(-1))
+    with pytest.raises(ValueError, match="moved_parts"):
+        inference.Repairer.from_pretrained(path, moved_parts="some")

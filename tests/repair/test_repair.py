@@ -1,0 +1,187 @@
+"""Repair batches, the on-the-fly damage sampler, the loss, and a short training run."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from repair_jax import geometry, objects, repair
+from repair_jax.data import datasets, shapes
+from repair_jax.data.damage import DamageConfig
+from repair_jax.nn.part_graph import PartGraphPose
+from repair_jax.train import create_train_state, make_train_step
+
+BUDGETS = repair.RepairBudgets(num_points=1024, max_parts=16, points_per_part=64)
+SMALL = dict(feature_dim=32, backbone=(32,), node_dim=32, hidden=(32,))
+
+
+@pytest.fixture(scope="module")
+def chair():
+    return shapes.generate("chair", 3)
+
+
+@pytest.fixture(scope="module")
+def stored():
+    """Four stored (undamaged, gt-segmented) chairs as a dataset would hold them."""
+    b = datasets.Budgets(num_points=1024, max_parts=16, points_per_part=64)
+    objs = [datasets.build_object("chairs", i, 0, "gt", b, False) for i in range(4)]
+    return {k: np.stack([o[k] for o in objs]) for k in objs[0]}
+
+
+def _moved_segments(ex):
+    disp = np.linalg.norm(ex.points - ex.target, axis=-1)
+    return np.flatnonzero((disp * ex.point_mask).max(-1) > 1e-5)
+
+
+def test_example_damages_exactly_one_gt_part(chair):
+    ex = repair.make_repair_example(chair, 11, budgets=BUDGETS)
+    assert ex.points.shape == (16, 64, 3) and ex.target.shape == (16, 64, 3)
+    assert ex.part_mask.sum() == chair.num_parts
+    assert len(_moved_segments(ex)) == 1
+    k = _moved_segments(ex)[0]
+    # The moved segment is a rigid copy of its target: Kabsch explains it exactly.
+    t, q = geometry.kabsch(ex.points[k], ex.target[k], ex.point_mask[k])
+    rep = geometry.apply_pose_about(ex.points[k], ex.centers[k], t, q)
+    np.testing.assert_allclose(
+        np.asarray(rep)[ex.point_mask[k]], ex.target[k][ex.point_mask[k]], atol=1e-4
+    )
+    again = repair.make_repair_example(chair, 11, budgets=BUDGETS)
+    np.testing.assert_array_equal(again.points, ex.points)
+
+
+def test_one_part_object_is_an_error(chair):
+    lone = objects.PartedObject("chair", ("seat",), (chair.meshes[0],), name="lone")
+    with pytest.raises(ValueError, match="lone: one part"):
+        repair.make_repair_example(lone, 0, budgets=BUDGETS)
+
+
+def test_coacd_example_has_targets_for_every_point(chair):
+    ex = repair.make_repair_example(chair, 5, budgets=BUDGETS, segmentation="coacd")
+    assert ex.part_mask.sum() >= 2
+    assert np.all(np.isfinite(ex.target))
+    assert len(_moved_segments(ex)) >= 1
+
+
+def test_sampler_is_a_function_of_the_step(stored):
+    sampler = repair.DamageSampler(stored, batch_size=3, seed=1, damage=DamageConfig())
+    a, b, c = sampler(5), sampler(5), sampler(6)
+    np.testing.assert_array_equal(a.points, b.points)
+    assert not np.array_equal(a.points, c.points)
+    assert a.points.shape == (3, 16, 64, 3)
+    for i in range(3):
+        ex = repair.RepairBatch(*(f[i] for f in a))
+        assert len(_moved_segments(ex)) == 1
+        np.testing.assert_array_equal(ex.adjacency, ex.adjacency.T)
+        assert not ex.adjacency.diagonal().any()
+
+
+def test_sampler_extra_damage_moves_more_parts(stored):
+    one = repair.DamageSampler(stored, 6, 2, DamageConfig(mode="translate"))(0)
+    every = repair.DamageSampler(stored, 6, 2, DamageConfig(mode="translate"), extra_damage=1.0)(0)
+    for i in range(6):
+        ex = repair.RepairBatch(*(f[i] for f in every))
+        # every ground-truth part moved: every real segment has displaced points
+        assert len(_moved_segments(ex)) == int(ex.part_mask.sum())
+        np.testing.assert_array_equal(ex.target, repair.RepairBatch(*(f[i] for f in one)).target)
+    with pytest.raises(ValueError, match="extra_damage"):
+        repair.DamageSampler(stored, 2, 0, DamageConfig(), extra_damage=1.5)
+
+
+class _FixedPoses:
+    """A stand-in model that returns given poses."""
+
+    def __init__(self, t, q):
+        self.t, self.q = t, q
+
+    def apply(self, params, *args):
+        return self.t, self.q
+
+
+def test_loss_is_zero_at_the_true_poses_and_not_at_identity(stored):
+    batch = repair.DamageSampler(stored, 2, 0, DamageConfig(min_translation=0.1))(0)
+    pm = batch.point_mask & batch.part_mask[..., None]
+    t, q = geometry.kabsch(jnp.asarray(batch.points), jnp.asarray(batch.target), jnp.asarray(pm))
+    t = jnp.where(batch.part_mask[..., None], t, 0.0)
+    loss_fn = repair.repair_loss("chamfer", object_weight=1.0)
+    true_loss, _ = loss_fn(_FixedPoses(t, q), None, batch, None)
+    ident = (jnp.zeros_like(t), jnp.tile(jnp.array([1.0, 0, 0, 0]), (*t.shape[:-1], 1)))
+    id_loss, metrics = loss_fn(_FixedPoses(*ident), None, batch, None)
+    assert float(true_loss) < 1e-6
+    assert float(id_loss) > 1e-3
+    assert set(metrics) == {"part_loss", "object_loss"}
+
+
+def test_short_training_lowers_the_loss(stored):
+    sampler = repair.DamageSampler(stored, 4, 0, DamageConfig(mode="translate"))
+    model = PartGraphPose(**SMALL)
+    params = model.init(jax.random.key(0), *repair.model_inputs(sampler(0)))
+    opt = optax.adam(3e-3)
+    step = make_train_step(model, repair.repair_loss("chamfer"), opt)
+    state = create_train_state(params, opt)
+    fixed = sampler(0)
+    losses = []
+    for _ in range(30):
+        state, m = step(state, fixed, jax.random.key(0))
+        losses.append(float(m["loss"]))
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_evaluate_identity_baseline(stored):
+    from repair_jax.nn.part_graph import identity_poses
+
+    batch = repair.DamageSampler(stored, 5, 0, DamageConfig())(0)
+    seen = []
+
+    def predict(chunk):
+        seen.append(chunk.points.shape[0])
+        return identity_poses(jnp.asarray(chunk.part_mask))
+
+    out = repair.evaluate(predict, batch, 2)
+    assert out["count"] == 5 and seen == [2, 2, 2]  # the last chunk is padded, not shorter
+    np.testing.assert_allclose(out["cd_after"], out["cd_before"], rtol=1e-6)
+    assert out["untouched_success"] == 1.0 and out["untouched_displacement"] < 1e-6
+
+
+def _rigid(points, center, t, q):
+    from repair_jax import geometry
+
+    return geometry.apply_pose_about(jnp.asarray(points), jnp.asarray(center), t, q)
+
+
+def test_keep_one_motion_keeps_the_largest_rigid_motion_only():
+    from repair_jax import geometry
+
+    rng = np.random.default_rng(0)
+    p, n = 5, 20
+    pts = rng.normal(size=(p, n, 3)).astype(np.float32) + np.arange(p)[:, None, None] * 2.0
+    pmask = np.ones((p, n), bool)
+    part_mask = np.array([1, 1, 1, 1, 0], bool)
+    centers = pts.mean(1)
+    t = np.zeros((p, 3), np.float32)
+    q = np.tile(np.float32([1, 0, 0, 0]), (p, 1))
+    # Part 1 is moved by a big rigid motion; part 2 is a second segment of the same rigid body
+    # (its pose about its own centre expresses the same world motion); parts 0 and 3 jitter.
+    q_big = np.asarray(geometry.quat_normalize(jnp.float32([0.9, 0.3, -0.2, 0.1])))
+    t_big = np.float32([0.4, -0.3, 0.2])
+    q[1], t[1] = q_big, t_big
+    world = lambda x: _rigid(x, centers[1], t_big, q_big)  # noqa: E731
+    q[2] = q_big
+    t[2] = np.asarray(world(centers[2][None])[0]) - centers[2]
+    t[0], t[3] = 0.01, -0.02
+    t_out, q_out = repair.keep_one_motion(
+        jnp.asarray(pts), pmask, part_mask, jnp.asarray(centers), jnp.asarray(t), jnp.asarray(q)
+    )
+    t_out, q_out = np.asarray(t_out), np.asarray(q_out)
+    np.testing.assert_allclose(t_out[[1, 2]], t[[1, 2]], atol=1e-6)
+    np.testing.assert_allclose(q_out[[1, 2]], q[[1, 2]], atol=1e-6)
+    np.testing.assert_array_equal(t_out[[0, 3, 4]], 0.0)
+    np.testing.assert_array_equal(q_out[[0, 3, 4]], np.tile([1, 0, 0, 0], (3, 1)))
+    # A padded part that the model (wrongly) moves a lot is never the "top" motion.
+    t_pad = t.copy()
+    t_pad[4] = 10.0
+    t2, _ = repair.keep_one_motion(
+        jnp.asarray(pts), pmask, part_mask, jnp.asarray(centers), jnp.asarray(t_pad), q
+    )
+    np.testing.assert_allclose(np.asarray(t2)[1], t_big, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(t2)[4], 0.0)
