@@ -4,7 +4,7 @@
     python -m benchmarks.bench_dataset --count 3  # shorter
 
 Each run builds a fresh dataset (split ``all``) into a temporary cache with
-``repair_jax.datasets.build_dataset`` and times it end to end, worker start-up included. The
+``repair_jax.data.datasets.build_dataset`` and times it end to end, worker start-up included. The
 target of the objects issue: the CoACD path at 2 s per object or less per core.
 """
 
@@ -17,6 +17,7 @@ import tempfile
 import time
 
 from repair_jax.data import datasets
+from repair_jax.parts import Budgets
 
 
 def machine_line() -> str:
@@ -27,7 +28,7 @@ def machine_line() -> str:
     )
 
 
-def time_build(segmentation: str, workers: int, count: int, budgets: datasets.Budgets) -> float:
+def time_build(segmentation: str, workers: int, count: int, budgets: Budgets) -> float:
     with tempfile.TemporaryDirectory() as cache:
         start = time.perf_counter()
         datasets.build_dataset(
@@ -49,7 +50,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--count", type=int, default=6, help="objects per run (all classes)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     args = parser.parse_args(argv)
-    budgets = datasets.Budgets(num_points=2048, max_parts=16, points_per_part=256)
+    budgets = Budgets(num_points=2048, max_parts=16, points_per_part=256, adjacency="contact")
     print(f"machine: {machine_line()}")
     print(f"{args.count} objects (chair, table, mug alternating), budgets {budgets}")
     print("| segmentation | workers | seconds | objects/s | s/object/core |")

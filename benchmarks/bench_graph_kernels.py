@@ -1,4 +1,4 @@
-"""Graph kernels: ours (repair_jax.graph_kernels) against GraKeL on the same random graphs.
+"""Graph kernels: ours (repair_jax.classify.kernels, .wwl) against GraKeL on the same random graphs.
 
 ``python -m benchmarks.bench_graph_kernels [--graphs N] [--sp-graphs M] [--dim D]`` prints the
 machine line, then the wall time of the full ``N x N`` kernel matrix (GraphHopper, gaussian node
@@ -22,8 +22,8 @@ from repair_jax.classify.kernels import (
     AttributedGraph,
     graphhopper_kernel,
     shortest_path_attr_kernel,
-    wwl_distance_matrix,
 )
+from repair_jax.classify.wwl import wwl_distance_matrix
 from repair_jax.machine import machine_description
 
 

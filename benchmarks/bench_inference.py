@@ -20,7 +20,7 @@ import numpy as np
 
 from benchmarks.roofline import best_time, machine_description, sgemm_gflops
 from experiments.repair.run import RepairConfig, model_spec
-from repair_jax import repair
+from repair_jax import checkpoint, repair
 from repair_jax.repair import inference
 
 
@@ -32,8 +32,8 @@ def main(argv=None) -> None:
     print(f"sgemm roof: {sgemm_gflops()['roof']:.1f} GFLOP/s")
     config = dataclasses.replace(RepairConfig(), points_per_part=512)
     budgets = config.budgets
-    model = inference.build_model(model_spec(config, "graph"))
-    params = model.init(jax.random.key(0), *inference._example_inputs(budgets))
+    model = checkpoint.build_model(model_spec(config, "graph"))
+    params = model.init(jax.random.key(0), *checkpoint.example_inputs(budgets))
     rng = np.random.default_rng(0)
     p_, n_ = budgets.max_parts, budgets.points_per_part
 

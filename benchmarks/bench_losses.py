@@ -116,7 +116,9 @@ def _time_once(fn, repeats: int) -> float:
     return best
 
 
-def bench_sinkhorn(n: int, ott_eps: list[float], ours_cfgs: dict, repeats: int) -> None:
+def bench_sinkhorn(
+    n: int, ott_eps: list[float], ours_cfgs: dict[str, losses.SinkhornSettings], repeats: int
+) -> None:
     problems = _problems(n)
     try:
         from ott.geometry import costs, pointcloud
@@ -155,12 +157,12 @@ def bench_sinkhorn(n: int, ott_eps: list[float], ours_cfgs: dict, repeats: int) 
         )
         ours_rows = []
         for cname, cfg in ours_cfgs.items():
-            f = jax.jit(lambda a, b, cfg=cfg: losses.sinkhorn_emd_with_info(a, b, **cfg))
+            f = jax.jit(lambda a, b, cfg=cfg: losses.sinkhorn_emd_with_info(a, b, settings=cfg))
             v, info = f(x, y)
             t = _time_once(lambda f=f, x=x, y=y: jax.block_until_ready(f(x, y)), repeats)
             rel = float(v) / exact - 1
             marg = float(info["marginal_error"])
-            iters = cfg.get("num_iters", losses._SINKHORN_DEFAULTS["num_iters"])
+            iters = cfg.num_iters
             ours_rows.append((cname, rel, marg, t))
             print(
                 f"    {'ours ' + cname:44s} {float(v):8.5f} {rel:+9.3%} {marg:8.1e} {iters:6d} "
@@ -217,9 +219,9 @@ def main() -> None:
         f"sgemm 1024^3 GFLOP/s: numpy {gf['numpy']:.1f}, jax {gf['jax']:.1f}, roof {gf['roof']:.1f}"
     )
     ours_cfgs = {
-        "default (eps 1e-3, 220 it)": {},
-        "light (eps 1e-3, 120 it)": dict(num_iters=120, stage_iters=5),
-        "precise (eps 5e-4, 300 it)": dict(epsilon=5e-4, num_iters=300),
+        "default (eps 1e-3, 220 it)": losses.SinkhornSettings(),
+        "light (eps 1e-3, 120 it)": losses.SinkhornSettings(num_iters=120, stage_iters=5),
+        "precise (eps 5e-4, 300 it)": losses.SinkhornSettings(epsilon=5e-4, num_iters=300),
     }
     if args.quick:
         bench_chamfer(8, 512, gf["roof"], repeats=2)

@@ -28,8 +28,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.roofline import best_time, machine_description, sgemm_gflops
-from experiments.repair.run import RepairConfig, build_model, model_spec
+from experiments.repair.run import RepairConfig, model_spec
 from repair_jax import repair
+from repair_jax.checkpoint import build_model
 from repair_jax.nn import pointnet as models
 from repair_jax.nn.part_graph import edge_geometry
 from repair_jax.train import create_train_state, make_optimizer, make_train_step

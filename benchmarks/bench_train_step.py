@@ -23,9 +23,10 @@ import jax
 import jax.numpy as jnp
 
 from benchmarks.roofline import best_time, machine_description, sgemm_gflops
+from experiments.box_ablation.pose import pose_loss
 from experiments.box_ablation.run import box_reference_cloud, make_batch_fn
 from repair_jax.nn.pointnet import MLP, PointNetPose
-from repair_jax.train import create_train_state, make_optimizer, make_train_step, pose_loss
+from repair_jax.train import create_train_state, make_optimizer, make_train_step
 
 WIDTHS = (3, 64, 64, 64, 128, 1024)
 

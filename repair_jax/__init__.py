@@ -8,11 +8,21 @@ Batched pose inference::
     translations, quaternions = repairer.predict_poses(batch)  # [B, P, 3], [B, P, 4]
     results = repairer.repair(objects)                         # meshes, clouds or part lists
 
-The modules: ``geometry`` (quaternions, poses), ``losses`` (Chamfer, Sinkhorn EMD), ``models``
-and ``part_graph`` (Flax models), ``train`` (jitted step, resumable loop), ``shapes``,
-``meshio``, ``sampling``, ``segment``, ``parts``, ``datasets`` (data), ``damage``, ``repair``,
-``metrics``, ``inference`` (the repair task), ``descriptors``, ``graph_kernels``, ``classify``
-(part-graph classification).
+The package:
+
+* ``objects`` (``PartedObject``: an object as named part meshes), ``geometry`` (quaternions,
+  poses), ``losses`` (Chamfer, Sinkhorn EMD), ``metrics``, ``train`` (jitted step, resumable
+  loop), ``checkpoint``, ``parallel``, ``cache``, ``machine``;
+* ``data``: procedural generators (``data.shapes``), mesh files (``data.meshio``), surface
+  sampling, damage, cached datasets;
+* ``segment``: segmentation backends (``gt``, CoACD, concave creases) behind ``segment.segment``;
+* ``parts``: budgets, padded part tensors, the contact graph;
+* ``nn``: PointNet and pose heads, the part graph, the graph classifier, FoldingNet;
+* ``repair``: preparation, the damage sampler, the loss, evaluation, inference (``Repairer``);
+* ``classify``: part graphs, descriptors, graph kernels, SVMs, the graph network.
+
+The experiments that use it live in ``experiments/`` and the speed measurements in
+``benchmarks/``; neither is imported by the library.
 """
 
 __version__ = "0.1.0"

@@ -1,11 +1,148 @@
-"""Checkpoints: the one error type for a checkpoint that cannot be used.
+"""Repair checkpoints: save, resolve and load, and the one error type for a bad checkpoint.
 
-Saving and loading the repair model's checkpoints lives in :mod:`repair_jax.repair.inference`
-and the resumable training state in :mod:`repair_jax.train`; both raise :class:`CheckpointError`.
+A repair checkpoint is a folder::
+
+    config.json   format version, model class and settings, budgets, the metrics it reached on
+                  its fixed check set, the command that made it
+    params/       the parameters, saved with orbax (StandardCheckpointer)
+
+Checkpoints shipped with the package live in ``repair_jax/checkpoints/<name>/`` and load by name
+(:func:`available_checkpoints`). The resumable training state of :mod:`repair_jax.train` raises
+:class:`CheckpointError` too. Inference on a loaded checkpoint is
+:class:`repair_jax.repair.Repairer`.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import orbax.checkpoint as ocp
+
+from repair_jax.nn.part_graph import GlobalPose, PartGraphPose
+from repair_jax.parts import Budgets
+
+FORMAT = "repair-jax-checkpoint-v1"
+SHIPPED_DIR = Path(__file__).resolve().parent / "checkpoints"
+_MODELS = {"PartGraphPose": PartGraphPose, "GlobalPose": GlobalPose}
+
 
 class CheckpointError(ValueError):
     """A checkpoint folder is missing, incomplete, corrupt or does not fit the requested model."""
+
+
+def available_checkpoints() -> list[str]:
+    """Names of the checkpoints shipped with the package."""
+    if not SHIPPED_DIR.is_dir():
+        return []
+    return sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "config.json").is_file())
+
+
+def build_model(spec: dict):
+    """The Flax module of a checkpoint's ``model`` entry ``{"class": ..., "kwargs": {...}}``."""
+    cls = _MODELS.get(spec.get("class"))
+    if cls is None:
+        raise CheckpointError(
+            f"unknown model class {spec.get('class')!r}; known: {sorted(_MODELS)}"
+        )
+    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.get("kwargs", {}).items()}
+    return cls(**kwargs)
+
+
+def example_inputs(budgets: Budgets, batch: int = 1) -> tuple:
+    """Zero model inputs of ``budgets`` (``points [batch, P, N, 3]``, ``point_mask``,
+    ``part_mask``, ``centers``, ``adjacency``): for ``model.init`` and shape evaluation."""
+    p, n = budgets.max_parts, budgets.points_per_part
+    return (
+        jnp.zeros((batch, p, n, 3)),
+        jnp.ones((batch, p, n), bool),
+        jnp.ones((batch, p), bool),
+        jnp.zeros((batch, p, 3)),
+        jnp.ones((batch, p, p), bool),
+    )
+
+
+def save_checkpoint(
+    path,
+    *,
+    model_spec: dict,
+    params,
+    budgets: Budgets,
+    metrics: dict | None = None,
+    extra: dict | None = None,
+) -> Path:
+    """Write a repair checkpoint folder (refuses to overwrite an existing one)."""
+    path = Path(path).absolute()
+    if path.exists():
+        raise FileExistsError(f"{path} exists; remove it or choose another path")
+    path.mkdir(parents=True)
+    with ocp.StandardCheckpointer() as checkpointer:  # closed: no background threads left
+        checkpointer.save(path / "params", params)
+        checkpointer.wait_until_finished()
+    config = {
+        "format": FORMAT,
+        "model": model_spec,
+        "budgets": dataclasses.asdict(budgets),
+        "metrics": metrics or {},
+        **(extra or {}),
+    }
+    (path / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
+    return path
+
+
+def resolve_checkpoint(name_or_path: str | os.PathLike) -> Path:
+    """A shipped checkpoint's folder by name, or the given folder."""
+    p = Path(name_or_path)
+    if (p / "config.json").is_file():
+        return p.absolute()
+    shipped = SHIPPED_DIR / str(name_or_path)
+    if (shipped / "config.json").is_file():
+        return shipped
+    raise CheckpointError(
+        f"no repair checkpoint at {str(name_or_path)!r} (a folder with config.json) and no shipped "
+        f"checkpoint of that name; shipped: {available_checkpoints()}"
+    )
+
+
+def _read_config(path: Path) -> tuple[dict, Budgets]:
+    try:
+        config = json.loads((path / "config.json").read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{path / 'config.json'}: unreadable ({e})") from None
+    if config.get("format") != FORMAT:
+        raise CheckpointError(
+            f"{path}: format {config.get('format')!r}, this code reads {FORMAT!r}"
+        )
+    try:
+        # Checkpoints written before Budgets had merge_excess load with its default (True, as
+        # the test protocol always merged).
+        budgets = Budgets(**config["budgets"])
+    except (KeyError, TypeError) as e:
+        raise CheckpointError(f"{path}: bad budgets in config.json ({e})") from None
+    return config, budgets
+
+
+def load_checkpoint(name_or_path) -> tuple[Any, Any, Budgets, dict]:
+    """``(model, params, budgets, config)`` of a checkpoint; clear errors for bad ones."""
+    path = resolve_checkpoint(name_or_path)
+    config, budgets = _read_config(path)
+    model = build_model(config.get("model", {}))
+    abstract = jax.eval_shape(lambda: model.init(jax.random.key(0), *example_inputs(budgets)))
+    try:
+        with ocp.StandardCheckpointer() as checkpointer:
+            params = checkpointer.restore(path / "params", abstract)
+    except Exception as e:  # orbax raises many kinds: give one message naming the folder
+        first = (str(e).strip().splitlines() or [""])[0][:300]
+        raise CheckpointError(
+            f"{path / 'params'}: cannot restore parameters for {config['model'].get('class')} "
+            f"({type(e).__name__}: {first}); the checkpoint is corrupt or does not match the model"
+        ) from None
+    leaves = jax.tree_util.tree_leaves(params)
+    if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
+        raise CheckpointError(f"{path / 'params'}: parameters contain NaN or inf")
+    return model, params, budgets, config

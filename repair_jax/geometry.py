@@ -19,6 +19,11 @@ import jax.numpy as jnp
 
 _EPS = 1e-12
 
+# The identity rotation: as a quaternion (w, x, y, z), and in the 6D representation (the first
+# two columns of the identity matrix, :func:`matrix_to_rotation_6d`). Heads initialise to them.
+IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
+IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+
 
 def quat_normalize(q: jax.Array, eps: float = _EPS) -> jax.Array:
     """Unit quaternion. ``q: [..., 4]`` -> ``[..., 4]``; a zero quaternion gives the identity."""

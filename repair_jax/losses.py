@@ -22,10 +22,9 @@ examples one after another with ``lax.map`` (the benchmark shows this faster tha
 CPU: a vmapped dense matrix becomes ``B x N x M``). A fully padded part gives 0 and zero
 gradient, so a per-object mean over parts is ``sum(loss * part_mask) / sum(part_mask)``.
 
-Chamfer's neighbour search packs each squared distance and its index into one int32 key (low
-``ceil(log2 M)`` mantissa bits replaced by the index), so the neighbour chosen is within a
-relative ``2**-(23 - bits)`` (1.2e-4 for 1024 points) of the nearest in squared distance; the
-value and gradient are then exact for the chosen pairs.
+Chamfer's neighbour is within a relative ``2**-(23 - ceil(log2 M))`` (1.2e-4 for 1024 points)
+of the nearest in squared distance (packed keys, ``_nn_indices``); value and gradient are then
+exact for the chosen pairs.
 """
 
 from __future__ import annotations
@@ -33,14 +32,17 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 __all__ = [
+    "SinkhornSettings",
     "chamfer_distance",
     "chamfer_distance_batched",
+    "distance_fn",
     "exact_emd",
     "sinkhorn_emd",
     "sinkhorn_emd_batched",
@@ -48,9 +50,7 @@ __all__ = [
 ]
 
 
-# --------------------------------------------------------------------------------------------
-# Input checking
-# --------------------------------------------------------------------------------------------
+# --- Input checking -------------------------------------------------------------------------
 
 
 def _check_cloud(name: str, p, batch_ndim: int | None = 0) -> None:
@@ -64,8 +64,7 @@ def _check_cloud(name: str, p, batch_ndim: int | None = 0) -> None:
 
 def _prepare(x, y, x_mask, y_mask, batched: bool):
     """Validate shapes (and, eagerly, finiteness of real points); default masks all True."""
-    x = jnp.asarray(x)
-    y = jnp.asarray(y)
+    x, y = jnp.asarray(x), jnp.asarray(y)
     bnd = None if batched else 0
     _check_cloud("x", x, bnd)
     _check_cloud("y", y, bnd)
@@ -99,21 +98,22 @@ def _clean(x, y, xm, ym):
     return jnp.where(xm[..., None], x, 0.0), jnp.where(ym[..., None], y, 0.0), xm, ym
 
 
+def _joint_centre(x, y, xm, ym):
+    """The centroid ``[3]`` of the real points of both clouds (no gradient): both losses centre
+    on it (translation invariant) to limit cancellation in ``|x|^2 - 2 x.y + |y|^2``."""
+    cnt = jnp.maximum(jnp.sum(xm) + jnp.sum(ym), 1).astype(x.dtype)
+    total = jnp.sum(jnp.where(xm[:, None], x, 0.0), 0) + jnp.sum(jnp.where(ym[:, None], y, 0.0), 0)
+    return jax.lax.stop_gradient(total / cnt)
+
+
 def _flatten_batch(x, y, xm, ym):
-    lead = x.shape[:-2]
+    """``[..., N, 3], [..., M, 3], [..., N], [..., M]`` -> ``lead`` and the four as ``[B, ...]``."""
     n, m = x.shape[-2], y.shape[-2]
-    return (
-        lead,
-        x.reshape(-1, n, x.shape[-1]),
-        y.reshape(-1, m, y.shape[-1]),
-        xm.reshape(-1, n),
-        ym.reshape(-1, m),
-    )
+    flat = (x.reshape(-1, n, 3), y.reshape(-1, m, 3), xm.reshape(-1, n), ym.reshape(-1, m))
+    return (x.shape[:-2], *flat)
 
 
-# --------------------------------------------------------------------------------------------
-# Chamfer
-# --------------------------------------------------------------------------------------------
+# --- Chamfer --------------------------------------------------------------------------------
 
 
 _CHAMFER_BLOCK = 128  # rows of x per block: [128, M] f32 blocks stay in L2 for M <= ~4096
@@ -150,14 +150,9 @@ def _nn_indices(x, y, xm, ym):
     by indices, so the neighbour picked is within a relative ``2**-(23 - bits)`` of the nearest
     one; the loss itself is recomputed exactly from the gathered pairs.
     """
-    x = jax.lax.stop_gradient(x)
-    y = jax.lax.stop_gradient(y)
+    x, y = jax.lax.stop_gradient(x), jax.lax.stop_gradient(y)
     n, m = x.shape[0], y.shape[0]
-    # Centre on the real points (translation invariant) to limit cancellation in |x|^2 - 2x.y.
-    cnt = jnp.maximum(jnp.sum(xm) + jnp.sum(ym), 1).astype(x.dtype)
-    centre = (
-        jnp.sum(jnp.where(xm[:, None], x, 0.0), 0) + jnp.sum(jnp.where(ym[:, None], y, 0.0), 0)
-    ) / cnt
+    centre = _joint_centre(x, y, xm, ym)
     x = jnp.where(xm[:, None], x - centre, 0.0)
     y = jnp.where(ym[:, None], y - centre, 0.0)
     inf = jnp.asarray(jnp.inf, x.dtype)
@@ -187,8 +182,7 @@ def _nn_indices(x, y, xm, ym):
 
 
 def _masked_mean(v, m):
-    cnt = jnp.sum(m)
-    return jnp.sum(jnp.where(m, v, 0.0)) / jnp.maximum(cnt, 1).astype(v.dtype)
+    return jnp.sum(jnp.where(m, v, 0.0)) / jnp.maximum(jnp.sum(m), 1).astype(v.dtype)
 
 
 def _chamfer_from_indices(x, y, xm, ym, ix, iy):
@@ -201,21 +195,14 @@ def _chamfer_from_indices(x, y, xm, ym, ix, iy):
     return dx + dy
 
 
-def _chamfer_core(x, y, xm, ym):
-    ix, iy = _nn_indices(x, y, xm, ym)
-    return _chamfer_from_indices(x, y, xm, ym, ix, iy)
-
-
 def chamfer_distance(x, y, x_mask=None, y_mask=None) -> jax.Array:
     """Chamfer distance of one pair of clouds (scalar).
 
     ``mean_{i: x_mask} min_{j: y_mask} |x_i - y_j|^2 + mean_{j: y_mask} min_{i: x_mask} |..|^2``
 
     Args:
-      x: [N, 3] float32.
-      y: [M, 3] float32.
-      x_mask: [N] bool or None (True = real point).
-      y_mask: [M] bool or None.
+      x: [N, 3] float32.  y: [M, 3] float32.
+      x_mask: [N] bool or None (True = real point).  y_mask: [M] bool or None.
 
     Returns:
       [] float32. Nearest neighbours are found without gradient; the gradient flows only
@@ -232,7 +219,8 @@ def chamfer_distance_batched(x, y, x_mask=None, y_mask=None) -> jax.Array:
 
 @jax.jit
 def _chamfer_jit(x, y, xm, ym):
-    return _chamfer_core(*_clean(x, y, xm, ym))
+    x, y, xm, ym = _clean(x, y, xm, ym)
+    return _chamfer_from_indices(x, y, xm, ym, *_nn_indices(x, y, xm, ym))
 
 
 @jax.jit
@@ -245,114 +233,7 @@ def _chamfer_batched_jit(x, y, xm, ym):
     return out.reshape(lead)
 
 
-# --------------------------------------------------------------------------------------------
-# Sinkhorn EMD
-# --------------------------------------------------------------------------------------------
-
-
-def _euclid_cost(x, y):
-    """Euclidean cost ``|x_i - y_j|`` via a matmul, finite gradient at coincident points.
-
-    ``x: [N, 3]``, ``y: [M, 3]`` (already centred) -> ``[N, M]``.
-    """
-    xx = jnp.sum(x * x, axis=-1)
-    yy = jnp.sum(y * y, axis=-1)
-    d2 = jnp.maximum(xx[:, None] + yy[None, :] - 2.0 * jnp.dot(x, y.T), 0.0)
-    safe = d2 > 1e-14
-    return jnp.where(safe, jnp.sqrt(jnp.where(safe, d2, 1.0)), 0.0)
-
-
-_LOG_CLAMP = 80.0  # |log| of scalings and kernel exponents stay inside float32 range
-
-
-def _sinkhorn_core(x, y, xm, ym, epsilon, num_iters, eps_start, num_stages, stage_iters, omega):
-    """Sinkhorn with epsilon scaling, kernel-domain iterations and log-domain absorption.
-
-    Each stage ``k`` (``eps_k`` geometric from ``eps_start`` to ``epsilon``, relative to the cost
-    scale) forms the stabilised kernel ``K = exp((f_i + g_j - C_ij) / eps_k)`` once (the only
-    ``N x M`` exp of the stage), runs ``stage_iters`` over-relaxed scaling iterations with
-    matrix-vector products, then absorbs the scalings into the potentials ``f, g`` (warm start
-    of the next stage). The last stage (at ``epsilon``) gets the rest of the ``num_iters``
-    budget and a final plain column update, so the column marginal is exact.
-    Returns ``(value, info)``; ``value = <P, C>`` with ``P`` constant (envelope theorem).
-    """
-    dtype = x.dtype
-    nx = jnp.sum(xm)
-    ny = jnp.sum(ym)
-    valid = (nx > 0) & (ny > 0)
-    a = jnp.where(xm, 1.0 / jnp.maximum(nx, 1).astype(dtype), 0.0)
-    b = jnp.where(ym, 1.0 / jnp.maximum(ny, 1).astype(dtype), 0.0)
-    log_a = jnp.log(jnp.where(xm, a, 1.0))
-    log_b = jnp.log(jnp.where(ym, b, 1.0))
-
-    # Centre (translation invariant, stop-gradient) to limit cancellation in the matmul cost.
-    cnt = jnp.maximum(nx + ny, 1).astype(dtype)
-    centre = jax.lax.stop_gradient(
-        (jnp.sum(jnp.where(xm[:, None], x, 0.0), 0) + jnp.sum(jnp.where(ym[:, None], y, 0.0), 0))
-        / cnt
-    )
-    cost = _euclid_cost(x - centre, y - centre)
-    pair = xm[:, None] & ym[None, :]
-    c = jax.lax.stop_gradient(cost)
-    # Cost scale (max over real pairs): epsilon is relative to it, so far-apart clouds are fine.
-    scale = jnp.maximum(jnp.max(jnp.where(pair, c, 0.0)), 1e-30)
-    cn = jnp.where(pair, c / scale, 0.0)
-
-    stages = max(int(num_stages), 1)
-    eps_list = np.geomspace(eps_start, epsilon, stages + 1)[:-1].astype(np.float32)
-    final_iters = max(int(num_iters) - stages * int(stage_iters), 1)
-
-    def kernel(f, g, eps):
-        z = (f[:, None] + g[None, :] - cn) / eps
-        return jnp.where(pair, jnp.exp(jnp.minimum(z, _LOG_CLAMP)), 0.0)
-
-    def scalings(k, n_iter, w):
-        """``n_iter`` over-relaxed updates of ``log u, log v`` from 0 (``w = 1``: Sinkhorn)."""
-
-        def step(_, luv):
-            lu, lv = luv
-            kv = jnp.dot(k, jnp.exp(lv))
-            lu = lu + w * (log_a - jnp.log(jnp.maximum(kv, 1e-30)) - lu)
-            lu = jnp.where(xm, jnp.clip(lu, -_LOG_CLAMP, _LOG_CLAMP), 0.0)
-            ku = jnp.dot(jnp.exp(lu), k)
-            lv = lv + w * (log_b - jnp.log(jnp.maximum(ku, 1e-30)) - lv)
-            lv = jnp.where(ym, jnp.clip(lv, -_LOG_CLAMP, _LOG_CLAMP), 0.0)
-            return lu, lv
-
-        zeros = (jnp.zeros(x.shape[0], dtype), jnp.zeros(y.shape[0], dtype))
-        return jax.lax.fori_loop(0, n_iter, step, zeros)
-
-    def stage(fg, eps):
-        f, g = fg
-        lu, lv = scalings(kernel(f, g, eps), int(stage_iters), omega)
-        return (f + eps * lu, g + eps * lv), None
-
-    f0 = jnp.zeros(x.shape[0], dtype)
-    g0 = jnp.zeros(y.shape[0], dtype)
-    if int(stage_iters) > 0:
-        (f0, g0), _ = jax.lax.scan(stage, (f0, g0), jnp.asarray(eps_list))
-    eps_f = jnp.asarray(epsilon, dtype)
-    k = kernel(f0, g0, eps_f)
-    lu, _ = scalings(k, final_iters, omega)
-    # The plan in the log domain, from the absorbed row potential and one exact log-domain
-    # column update: no entry of it can overflow or underflow to a spurious 0 / inf (the kernel
-    # of the iterations is clamped, the plan is not), and its column marginal is exact, so an
-    # unconverged budget shows as a row-marginal error, never as NaN or a plan of mass 0.
-    f1 = f0 + eps_f * lu
-    logit = jnp.where(pair, (f1[:, None] - cn) / eps_f, -jnp.inf)  # [N, M]
-    col = jax.nn.logsumexp(logit, axis=0)  # [M]
-    log_v = jnp.where(ym & jnp.isfinite(col), log_b - col, -jnp.inf)
-    plan = jnp.where(pair, jnp.exp(logit + log_v[None, :]), 0.0)
-    plan = jax.lax.stop_gradient(jnp.where(valid, plan, 0.0))
-    value = jnp.where(valid, jnp.sum(plan * jnp.where(pair, cost, 0.0)), 0.0)
-    row_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=1) - a))
-    col_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=0) - b))
-    info = {
-        "marginal_error": jnp.where(valid, row_err + col_err, 0.0),
-        "cost_scale": scale,
-        "plan_mass": jnp.sum(plan),
-    }
-    return value, info
+# --- Sinkhorn EMD ---------------------------------------------------------------------------
 
 
 @dataclasses.dataclass(frozen=True)
@@ -364,8 +245,8 @@ class SinkhornSettings:
       num_iters: total scaling iterations (split over the stages).
       eps_start: first stage's epsilon (relative).
       num_stages: epsilon-scaling stages from ``eps_start`` down to ``epsilon``.
-      stage_iters: iterations per stage.
-      omega: over-relaxation of the matrix-vector iterations.
+      stage_iters: iterations per stage (0: no stages, every iteration at ``epsilon``).
+      omega: over-relaxation of the matrix-vector iterations (1: plain Sinkhorn).
     """
 
     epsilon: float = 1e-3
@@ -375,47 +256,158 @@ class SinkhornSettings:
     stage_iters: int = 10
     omega: float = 1.8
 
+    def __post_init__(self):
+        if not (self.epsilon > 0 and self.eps_start > 0):
+            raise ValueError(f"epsilon, eps_start must be > 0: {self.epsilon}, {self.eps_start}")
 
-_SINKHORN_DEFAULTS = dataclasses.asdict(SinkhornSettings())
+
+_LOG_CLAMP = 80.0  # |log| of scalings and kernel exponents stay inside float32 range
+
+
+class _Problem(NamedTuple):
+    """One masked problem for the iterations. ``xm [N]``, ``ym [M]``, ``pair [N, M]``: bool
+    masks of real points and pairs. ``a [N]``, ``b [M]``: uniform weights, ``log_a``, ``log_b``
+    their logs (both 0 on padding). ``cost [N, M]``: euclidean (differentiable); ``cn``: it
+    without gradient over ``scale []``, its max over real pairs (the unit of epsilon).
+    ``valid []``: both sides have a real point."""
+
+    xm: jax.Array
+    ym: jax.Array
+    pair: jax.Array
+    a: jax.Array
+    b: jax.Array
+    log_a: jax.Array
+    log_b: jax.Array
+    cost: jax.Array
+    cn: jax.Array
+    scale: jax.Array
+    valid: jax.Array
+
+
+def _problem(x, y, xm, ym) -> _Problem:
+    """Weights, centred euclidean cost and its scale. ``x: [N, 3]``, ``y: [M, 3]``."""
+    nx, ny = jnp.sum(xm), jnp.sum(ym)
+    a = jnp.where(xm, 1.0 / jnp.maximum(nx, 1).astype(x.dtype), 0.0)
+    b = jnp.where(ym, 1.0 / jnp.maximum(ny, 1).astype(x.dtype), 0.0)
+    centre = _joint_centre(x, y, xm, ym)
+    xc, yc = x - centre, y - centre
+    # |x_i - y_j| via a matmul; the sqrt is guarded so that coincident points get a gradient 0.
+    d2 = jnp.maximum(
+        jnp.sum(xc * xc, -1)[:, None] + jnp.sum(yc * yc, -1)[None, :] - 2.0 * jnp.dot(xc, yc.T), 0.0
+    )
+    cost = jnp.where(d2 > 1e-14, jnp.sqrt(jnp.where(d2 > 1e-14, d2, 1.0)), 0.0)
+    pair = xm[:, None] & ym[None, :]
+    c = jax.lax.stop_gradient(cost)
+    # Cost scale (max over real pairs): epsilon is relative to it, so far-apart clouds are fine.
+    scale = jnp.maximum(jnp.max(jnp.where(pair, c, 0.0)), 1e-30)
+    log_a, log_b = jnp.log(jnp.where(xm, a, 1.0)), jnp.log(jnp.where(ym, b, 1.0))
+    cn = jnp.where(pair, c / scale, 0.0)
+    valid = (nx > 0) & (ny > 0)
+    return _Problem(xm, ym, pair, a, b, log_a, log_b, cost, cn, scale, valid)
+
+
+def _kernel(pb: _Problem, f, g, eps):
+    """The stabilised kernel ``exp((f_i + g_j - C_ij) / eps)`` (clamped), ``[N, M]``."""
+    z = (f[:, None] + g[None, :] - pb.cn) / eps
+    return jnp.where(pb.pair, jnp.exp(jnp.minimum(z, _LOG_CLAMP)), 0.0)
+
+
+def _scalings(pb: _Problem, k, n_iter: int, w: float):
+    """``n_iter`` over-relaxed updates of ``log u [N], log v [M]`` from 0 (``w = 1``: Sinkhorn)."""
+
+    def step(_, luv):
+        lu, lv = luv
+        kv = jnp.dot(k, jnp.exp(lv))
+        lu = lu + w * (pb.log_a - jnp.log(jnp.maximum(kv, 1e-30)) - lu)
+        lu = jnp.where(pb.xm, jnp.clip(lu, -_LOG_CLAMP, _LOG_CLAMP), 0.0)
+        ku = jnp.dot(jnp.exp(lu), k)
+        lv = lv + w * (pb.log_b - jnp.log(jnp.maximum(ku, 1e-30)) - lv)
+        lv = jnp.where(pb.ym, jnp.clip(lv, -_LOG_CLAMP, _LOG_CLAMP), 0.0)
+        return lu, lv
+
+    zeros = (jnp.zeros(pb.xm.shape[0], pb.a.dtype), jnp.zeros(pb.ym.shape[0], pb.a.dtype))
+    return jax.lax.fori_loop(0, n_iter, step, zeros)
+
+
+def _staged_potentials(pb: _Problem, settings: SinkhornSettings):
+    """The potentials ``(f [N], g [M])`` after the epsilon-scaling stages (zeros if none)."""
+    f, g = jnp.zeros(pb.xm.shape[0], pb.a.dtype), jnp.zeros(pb.ym.shape[0], pb.a.dtype)
+    if int(settings.stage_iters) <= 0:
+        return f, g
+
+    def stage(fg, eps):
+        f, g = fg
+        lu, lv = _scalings(pb, _kernel(pb, f, g, eps), int(settings.stage_iters), settings.omega)
+        return (f + eps * lu, g + eps * lv), None
+
+    # max(num_stages, 1) epsilons, geometric from eps_start down to (not including) epsilon.
+    stages = max(int(settings.num_stages), 1)
+    eps_list = np.geomspace(settings.eps_start, settings.epsilon, stages + 1)[:-1]
+    (f, g), _ = jax.lax.scan(stage, (f, g), jnp.asarray(eps_list.astype(np.float32)))
+    return f, g
+
+
+def _final_plan(pb: _Problem, f0, g0, settings: SinkhornSettings):
+    """The final phase at ``epsilon``, then the plan ``[N, M]`` (no gradient) in the log domain
+    from the absorbed row potential and one exact column update: no entry can overflow or
+    underflow to a spurious 0 / inf (the iterations' kernel is clamped, the plan is not) and
+    the column marginal is exact, so a short budget shows as a row-marginal error, never as
+    NaN or a plan of mass 0."""
+    eps_f = jnp.asarray(settings.epsilon, pb.a.dtype)
+    k = _kernel(pb, f0, g0, eps_f)
+    stages = max(int(settings.num_stages), 1)  # the rest of the budget, at least 1 iteration
+    final_iters = max(int(settings.num_iters) - stages * int(settings.stage_iters), 1)
+    lu, _ = _scalings(pb, k, final_iters, settings.omega)
+    f1 = f0 + eps_f * lu
+    logit = jnp.where(pb.pair, (f1[:, None] - pb.cn) / eps_f, -jnp.inf)  # [N, M]
+    col = jax.nn.logsumexp(logit, axis=0)  # [M]
+    log_v = jnp.where(pb.ym & jnp.isfinite(col), pb.log_b - col, -jnp.inf)
+    plan = jnp.where(pb.pair, jnp.exp(logit + log_v[None, :]), 0.0)
+    return jax.lax.stop_gradient(jnp.where(pb.valid, plan, 0.0))
+
+
+def _sinkhorn_core(x, y, xm, ym, settings: SinkhornSettings):
+    """Sinkhorn with epsilon scaling, kernel-domain iterations and log-domain absorption.
+
+    Each stage ``k`` (``eps_k`` geometric from ``eps_start`` to ``epsilon``, relative to the cost
+    scale) forms the stabilised kernel ``K = exp((f_i + g_j - C_ij) / eps_k)`` once (the only
+    ``N x M`` exp of the stage), runs ``stage_iters`` over-relaxed scaling iterations with
+    matrix-vector products, then absorbs the scalings into the potentials ``f, g`` (warm start
+    of the next stage). The last stage (at ``epsilon``) gets the rest of the ``num_iters``
+    budget and a final plain column update, so the column marginal is exact.
+    ``x: [N, 3]``, ``y: [M, 3]``, ``xm: [N]``, ``ym: [M]`` bool (cleaned: padding zeroed).
+    Returns ``(value [], info)``; ``value = <P, C>`` with ``P`` constant (envelope theorem).
+    """
+    pb = _problem(x, y, xm, ym)
+    f0, g0 = _staged_potentials(pb, settings)
+    plan = _final_plan(pb, f0, g0, settings)
+    value = jnp.where(pb.valid, jnp.sum(plan * jnp.where(pb.pair, pb.cost, 0.0)), 0.0)
+    row_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=1) - pb.a))
+    col_err = jnp.sum(jnp.abs(jnp.sum(plan, axis=0) - pb.b))
+    info = {
+        "marginal_error": jnp.where(pb.valid, row_err + col_err, 0.0),
+        "cost_scale": pb.scale,
+        "plan_mass": jnp.sum(plan),
+    }
+    return value, info
 
 
 def sinkhorn_emd_with_info(
-    x,
-    y,
-    x_mask=None,
-    y_mask=None,
-    *,
-    epsilon: float = _SINKHORN_DEFAULTS["epsilon"],
-    num_iters: int = _SINKHORN_DEFAULTS["num_iters"],
-    eps_start: float = _SINKHORN_DEFAULTS["eps_start"],
-    num_stages: int = _SINKHORN_DEFAULTS["num_stages"],
-    stage_iters: int = _SINKHORN_DEFAULTS["stage_iters"],
-    omega: float = _SINKHORN_DEFAULTS["omega"],
+    x, y, x_mask=None, y_mask=None, *, settings: SinkhornSettings = SinkhornSettings()
 ):
     """Sinkhorn EMD and diagnostics. Same arguments as :func:`sinkhorn_emd`.
 
     Returns:
       (value [], info) with ``info["marginal_error"]`` the L1 error of both marginals of the
-      final plan (0 = feasible), ``info["cost_scale"]`` the cost normaliser.
+      final plan (0 = feasible), ``info["cost_scale"]`` the cost normaliser and
+      ``info["plan_mass"]`` the plan's total mass (1 = all of it).
     """
     x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=False)
-    return _sinkhorn_jit(
-        x, y, xm, ym, epsilon, num_iters, eps_start, num_stages, stage_iters, omega
-    )
+    return _sinkhorn_jit(x, y, xm, ym, settings=settings)
 
 
 def sinkhorn_emd(
-    x,
-    y,
-    x_mask=None,
-    y_mask=None,
-    *,
-    epsilon: float = _SINKHORN_DEFAULTS["epsilon"],
-    num_iters: int = _SINKHORN_DEFAULTS["num_iters"],
-    eps_start: float = _SINKHORN_DEFAULTS["eps_start"],
-    num_stages: int = _SINKHORN_DEFAULTS["num_stages"],
-    stage_iters: int = _SINKHORN_DEFAULTS["stage_iters"],
-    omega: float = _SINKHORN_DEFAULTS["omega"],
+    x, y, x_mask=None, y_mask=None, *, settings: SinkhornSettings = SinkhornSettings()
 ) -> jax.Array:
     """Approximate EMD (seed eq. 6.1): mean euclidean distance of the optimal matching.
 
@@ -435,57 +427,39 @@ def sinkhorn_emd(
     Args:
       x: [N, 3] float32.  y: [M, 3] float32.
       x_mask: [N] bool or None.  y_mask: [M] bool or None.
-      epsilon, num_iters, eps_start, num_stages, stage_iters, omega: static Python numbers
-        (changing one recompiles).
+      settings: the solver's :class:`SinkhornSettings` (static: a different one recompiles;
+        new shapes recompile too, new values of the arrays never do).
 
     Returns:
       [] float32; 0 (with zero gradient) if either side is fully masked.
     """
-    return sinkhorn_emd_with_info(
-        x,
-        y,
-        x_mask,
-        y_mask,
-        epsilon=epsilon,
-        num_iters=num_iters,
-        eps_start=eps_start,
-        num_stages=num_stages,
-        stage_iters=stage_iters,
-        omega=omega,
-    )[0]
+    return sinkhorn_emd_with_info(x, y, x_mask, y_mask, settings=settings)[0]
 
 
-def sinkhorn_emd_batched(x, y, x_mask=None, y_mask=None, **kw) -> jax.Array:
+def sinkhorn_emd_batched(
+    x, y, x_mask=None, y_mask=None, *, settings: SinkhornSettings = SinkhornSettings()
+) -> jax.Array:
     """Sinkhorn EMD per example. ``x: [..., N, 3]``, ``y: [..., M, 3]``, masks ``[..., N]`` /
-    ``[..., M]`` bool -> ``[...]`` (any leading dims, e.g. ``[B, P]`` parts). ``kw``: the
-    settings of :func:`sinkhorn_emd`. Examples run one after another (``lax.map``): a vmap
-    would hold ``B`` kernels of ``N x M`` at once and runs slower on CPU."""
-    unknown = set(kw) - set(_SINKHORN_DEFAULTS)
-    if unknown:
-        raise ValueError(f"unknown Sinkhorn settings {sorted(unknown)}")
-    opts = {**_SINKHORN_DEFAULTS, **kw}
+    ``[..., M]`` bool -> ``[...]`` (any leading dims, e.g. ``[B, P]`` parts). ``settings``: as
+    in :func:`sinkhorn_emd`. Examples run one after another (``lax.map``): a vmap would hold
+    ``B`` kernels of ``N x M`` at once and runs slower on CPU."""
     x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=True)
-    return _sinkhorn_batched_jit(x, y, xm, ym, *(opts[k] for k in _SETTINGS))
+    return _sinkhorn_batched_jit(x, y, xm, ym, settings=settings)
 
 
-_SETTINGS = ("epsilon", "num_iters", "eps_start", "num_stages", "stage_iters", "omega")
+@functools.partial(jax.jit, static_argnames=("settings",))
+def _sinkhorn_jit(x, y, xm, ym, *, settings: SinkhornSettings):
+    return _sinkhorn_core(*_clean(x, y, xm, ym), settings)
 
 
-@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
-def _sinkhorn_jit(x, y, xm, ym, *settings):
-    return _sinkhorn_core(*_clean(x, y, xm, ym), *settings)
-
-
-@functools.partial(jax.jit, static_argnums=(4, 5, 6, 7, 8, 9))
-def _sinkhorn_batched_jit(x, y, xm, ym, *settings):
+@functools.partial(jax.jit, static_argnames=("settings",))
+def _sinkhorn_batched_jit(x, y, xm, ym, *, settings: SinkhornSettings):
     lead, xf, yf, xmf, ymf = _flatten_batch(*_clean(x, y, xm, ym))
-    out = jax.lax.map(lambda a: _sinkhorn_core(*a, *settings)[0], (xf, yf, xmf, ymf))
+    out = jax.lax.map(lambda a: _sinkhorn_core(*a, settings)[0], (xf, yf, xmf, ymf))
     return out.reshape(lead)
 
 
-# --------------------------------------------------------------------------------------------
-# Exact reference
-# --------------------------------------------------------------------------------------------
+# --- Exact reference ------------------------------------------------------------------------
 
 
 def exact_emd(x, y) -> float:
@@ -520,6 +494,6 @@ def distance_fn(name: str, sinkhorn: SinkhornSettings | None = None) -> Callable
             raise ValueError("chamfer takes no Sinkhorn settings")
         return chamfer_distance_batched
     if name == "emd":
-        kwargs = dataclasses.asdict(sinkhorn or SinkhornSettings())
-        return lambda x, y, xm=None, ym=None: sinkhorn_emd_batched(x, y, xm, ym, **kwargs)
+        settings = SinkhornSettings() if sinkhorn is None else sinkhorn
+        return lambda x, y, xm=None, ym=None: sinkhorn_emd_batched(x, y, xm, ym, settings=settings)
     raise ValueError(f"loss must be 'chamfer' or 'emd', got {name!r}")

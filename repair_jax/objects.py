@@ -112,7 +112,7 @@ def _normalisation(meshes) -> np.ndarray:
 
 def normalize(obj: PartedObject) -> PartedObject:
     """The object moved and scaled to the generator convention: bounding box centred on x/y,
-    min z = 0, largest extent 1 (z-up is assumed; see ``repair_jax.meshio`` for y-up files)."""
+    min z = 0, largest extent 1 (z-up is assumed; see ``repair_jax.data.meshio`` for y-up files)."""
     transform = _normalisation(obj.meshes)
     meshes = tuple(m.copy().apply_transform(transform) for m in obj.meshes)
     return PartedObject(obj.label, obj.part_names, meshes, obj.name)

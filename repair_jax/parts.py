@@ -13,10 +13,37 @@ Padded parts (``part_mask`` False) are all zeros with ``point_mask`` False.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+
+@dataclasses.dataclass(frozen=True)
+class Budgets:
+    """The fixed sizes of a segmented object's tensors and how its parts are padded: the one
+    budgets type of datasets, the repair task, its checkpoints and inference.
+
+    Attributes:
+      num_points: ``M``, points sampled on the whole object's surface.
+      max_parts: ``P``, the part (segment) budget; padded parts have ``part_mask`` False.
+      points_per_part: ``N``, the point budget of every part (see :func:`pad_parts`).
+      adjacency: the part graph: ``"full"`` (every pair of real parts) or ``"contact"`` (parts
+        whose padded points come within ``contact_tol``; :func:`padded_part_adjacency`).
+      contact_tol: contact distance of the ``"contact"`` graph, object units (objects are about
+        unit size).
+      merge_excess: with more than ``P`` parts, merge the smallest into their nearest neighbour
+        (:func:`merge_smallest_parts`) instead of raising. The repair test protocol, inference and
+        the datasets merge; checkpoints written before this field existed load with True.
+    """
+
+    num_points: int = 4096
+    max_parts: int = 16
+    points_per_part: int = 256
+    adjacency: str = "full"
+    contact_tol: float = 0.03
+    merge_excess: bool = True
 
 
 class PartBatch(NamedTuple):
@@ -124,6 +151,27 @@ def merge_smallest_parts(points: np.ndarray, part_ids: np.ndarray, max_parts: in
     return ids
 
 
+def fit_part_budget(
+    points: np.ndarray, part_ids: np.ndarray, *, max_parts: int, merge_excess: bool
+) -> np.ndarray:
+    """Contiguous part ids ``[M] int64`` (``0..K-1`` in increasing order of the input ids) with
+    ``K <= max_parts``: the smallest parts merged (:func:`merge_smallest_parts`) when
+    ``merge_excess``, else ``ValueError`` for too many parts. ``points: [M, 3]`` float.
+
+    The ids :func:`pad_parts` pads, so a caller can map every input point to its padded part.
+    """
+    ids = np.unique(np.asarray(part_ids), return_inverse=True)[1].astype(np.int64).reshape(-1)
+    k = int(ids.max()) + 1 if ids.size else 0
+    if k <= max_parts:
+        return ids
+    if not merge_excess:
+        raise ValueError(
+            f"pad_parts: the object has {k} parts, more than the budget max_parts={max_parts} "
+            "(raise the budget or pass merge_excess=True to merge the smallest parts)"
+        )
+    return merge_smallest_parts(np.asarray(points, np.float64), ids, max_parts)
+
+
 def pad_parts(
     points: np.ndarray,
     part_ids: np.ndarray,
@@ -167,15 +215,8 @@ def pad_parts(
             f"pad_parts: the cloud has {pts.shape[0]} points, fewer than the budget of "
             f"{points_per_part} points per part"
         )
+    ids = fit_part_budget(pts, ids, max_parts=max_parts, merge_excess=merge_excess)
     k = int(ids.max()) + 1
-    if k > max_parts:
-        if not merge_excess:
-            raise ValueError(
-                f"pad_parts: the object has {k} parts, more than the budget max_parts={max_parts} "
-                "(raise the budget or pass merge_excess=True to merge the smallest parts)"
-            )
-        ids = merge_smallest_parts(pts, ids, max_parts)
-        k = int(ids.max()) + 1
 
     rng = np.random.default_rng(seed)
     n = points_per_part
@@ -211,6 +252,38 @@ def pad_parts(
         num_parts=np.asarray(k, np.int32),
         point_index=point_index,
     )
+
+
+def padded_part_adjacency(
+    points: np.ndarray,
+    point_mask: np.ndarray,
+    part_mask: np.ndarray,
+    *,
+    adjacency: str,
+    contact_tol: float,
+) -> np.ndarray:
+    """The part graph of one padded object, from its padded points (e.g. after a damage moved
+    some of them).
+
+    Args:
+      points: ``[P, N, 3]`` float; point_mask: ``[P, N]`` bool; part_mask: ``[P]`` bool.
+      adjacency: ``"full"`` (every pair of real parts) or ``"contact"``
+        (:func:`part_adjacency` over the real points, ``contact_tol`` apart).
+      contact_tol: contact distance (object units).
+
+    Returns:
+      ``[P, P] bool``, symmetric, no self loops, False for padded parts.
+    """
+    p = part_mask.shape[0]
+    if adjacency == "full":
+        adj = part_mask[:, None] & part_mask[None, :]
+        np.fill_diagonal(adj, False)
+        return adj
+    if adjacency != "contact":
+        raise ValueError(f"adjacency must be 'contact' or 'full', got {adjacency!r}")
+    ids = np.broadcast_to(np.arange(p)[:, None], point_mask.shape)
+    sel = point_mask & part_mask[:, None]
+    return part_adjacency(points[sel], ids[sel], contact_tol=contact_tol, num_parts=p)
 
 
 def stack_batches(batches: list[PartBatch]) -> PartBatch:

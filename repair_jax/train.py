@@ -4,14 +4,16 @@
 * :func:`make_train_step` builds ``train_step(state, batch, rng) -> (state, metrics)``, jitted,
   with the state donated and ``rng`` folded with ``state.step`` (so the randomness of step ``k``
   depends only on ``(rng, k)``).
-* :func:`pose_loss` is the loss of the seed's experiment: the predicted pose is applied to the
-  reference cloud and compared with the input by Chamfer or Sinkhorn EMD (chosen by name). It
-  works for any leading dims (``[B]`` clouds or ``[B, P]`` parts with a part mask).
+* :func:`make_optimizer`: Adam, constant or warmup+cosine, optional gradient clipping.
 * :func:`fit` is the plain Python loop: a tqdm bar, orbax checkpoints every ``checkpoint_every``
   steps in ``workdir/checkpoints`` (last ``keep`` kept), automatic resume from the latest one,
   and metrics appended to ``workdir/metrics.jsonl`` (so curves survive resumes). The batch of
   step ``k`` must come from ``batch_fn(k)`` depending only on ``(seed, k)``; then a killed run
   that is started again ends with exactly the result of an uninterrupted run.
+
+Only the generic loop lives here; losses and batches belong to their experiments (the box
+experiment's pose loss is ``experiments.box_ablation.pose``, the repair loss
+``repair_jax.repair``).
 """
 
 from __future__ import annotations
@@ -30,10 +32,7 @@ import numpy as np
 import optax
 import orbax.checkpoint as ocp
 
-from repair_jax import losses
 from repair_jax.checkpoint import CheckpointError  # noqa: F401  (raised here)
-from repair_jax.geometry import apply_pose
-from repair_jax.nn.pointnet import masked_centroid
 
 Batch = Any
 LossFn = Callable[..., tuple[jax.Array, dict[str, jax.Array]]]
@@ -59,56 +58,6 @@ def create_train_state(params: Any, optimizer: optax.GradientTransformation) -> 
     return TrainState(
         step=jnp.zeros((), jnp.int32), params=params, opt_state=optimizer.init(params)
     )
-
-
-@flax.struct.dataclass
-class PoseBatch:
-    """A batch for pose regression by reconstruction (any leading dims ``[...]``, e.g. ``[B]``).
-
-    Fields:
-      points: ``[..., N, 3]`` float32, the input (manipulated) clouds the model sees.
-      mask: ``[..., N]`` bool, True for real input points.
-      reference: ``[..., M, 3]`` float32, the clouds the predicted pose is applied to.
-      reference_mask: ``[..., M]`` bool.
-      valid: ``[...]`` bool, False for padded examples/parts (excluded from the loss).
-    """
-
-    points: jax.Array
-    mask: jax.Array
-    reference: jax.Array
-    reference_mask: jax.Array
-    valid: jax.Array
-
-
-def predict_pose(model, params, batch: PoseBatch) -> tuple[jax.Array, jax.Array]:
-    """The model's pose ``(t [..., 3], q [..., 4])`` for a :class:`PoseBatch`."""
-    ref_centroid = masked_centroid(batch.reference, batch.reference_mask)
-    return model.apply(params, batch.points, batch.mask, ref_centroid)
-
-
-def pose_loss(name: str, **kwargs) -> LossFn:
-    """Reconstruction loss ``loss_fn(model, params, batch, rng) -> (loss, metrics)``.
-
-    ``loss = masked mean over valid examples of D(apply_pose(reference, t, q), points)`` with
-    ``D`` the distance named ``name`` (see :func:`repair_jax.losses.distance_fn`). Metrics:
-    ``l2``, the mean distance between the centroids of reconstruction and input (the seed's "l2").
-    """
-    dist = losses.distance_fn(name, losses.SinkhornSettings(**kwargs) if kwargs else None)
-
-    def loss_fn(model, params, batch: PoseBatch, rng):
-        del rng
-        t, q = predict_pose(model, params, batch)
-        recon = apply_pose(batch.reference, t, q)
-        d = dist(recon, batch.points, batch.reference_mask, batch.mask)  # [...]
-        valid = batch.valid.astype(d.dtype)
-        count = jnp.maximum(jnp.sum(valid), 1.0)
-        c_recon = masked_centroid(recon, batch.reference_mask)
-        c_in = masked_centroid(batch.points, batch.mask)
-        l2 = jnp.sqrt(jnp.sum((c_recon - c_in) ** 2, axis=-1) + 1e-20)
-        loss = jnp.sum(d * valid) / count
-        return loss, {"l2": jnp.sum(l2 * valid) / count}
-
-    return loss_fn
 
 
 def make_optimizer(
@@ -270,6 +219,110 @@ def training_seconds(history: list[dict]) -> float:
     return total + last
 
 
+class _Run:
+    """The side effects of one :func:`fit` call: history rows (in memory and appended to
+    ``workdir/metrics.jsonl``), orbax checkpoints and the progress bar."""
+
+    def __init__(self, workdir: str | None, manager, bar):
+        self.workdir, self.manager, self.bar = workdir, manager, bar
+        self.history: list[dict] = []
+
+    def log(self, row: dict) -> None:
+        self.history.append(row)
+        if self.workdir is not None:
+            with open(os.path.join(self.workdir, METRICS_FILE), "a") as f:
+                f.write(json.dumps(row) + "\n")
+
+    def save(self, step: int, state: TrainState) -> None:
+        if self.manager is not None:
+            self.manager.save(step, args=ocp.args.StandardSave(state))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+        if self.manager is not None:
+            self.manager.wait_until_finished()
+            self.manager.close()
+
+
+def _open_workdir(
+    workdir: str | None, config: dict | None, keep: int, state: TrainState
+) -> tuple[ocp.CheckpointManager | None, TrainState]:
+    """Create ``workdir``, check its config and restore the latest checkpoint if there is one."""
+    if workdir is None:
+        return None, state
+    os.makedirs(workdir, exist_ok=True)
+    _check_config(workdir, config)
+    manager = _manager(workdir, keep)
+    latest = manager.latest_step()
+    if latest is not None:
+        state = _restore(manager, latest, state)
+    return manager, state
+
+
+def _progress_bar(progress: bool, total: int, initial: int, desc: str):
+    if not progress:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, dynamic_ncols=True, leave=False)
+
+
+def _train_row(pending: list[dict], step: int, t0: float) -> dict:
+    """The logged row of a block of steps: the mean of each metric, and the elapsed time."""
+    values = jax.device_get(pending)
+    row = {"step": step, "kind": "train"}
+    row.update({m: float(np.mean([v[m] for v in values])) for m in values[0]})
+    row["time_s"] = time.perf_counter() - t0
+    if not math.isfinite(row["loss"]):
+        raise FloatingPointError(f"loss is {row['loss']} at step {step}")
+    return row
+
+
+def _train_steps(
+    run: _Run,
+    train_step: Callable,
+    state: TrainState,
+    batch_fn: Callable[[int], Batch],
+    rng: jax.Array,
+    steps: range,
+    *,
+    num_steps: int,
+    log_every: int,
+    checkpoint_every: int,
+    eval_fn: Callable[[TrainState], dict[str, float]] | None,
+    eval_every: int | None,
+) -> TrainState:
+    """Steps ``steps`` of the run: log every ``log_every``, evaluate every ``eval_every`` (and
+    at ``num_steps``), checkpoint every ``checkpoint_every`` and at ``num_steps``."""
+
+    def run_eval(step: int, state: TrainState) -> None:
+        run.log({"step": step, "kind": "eval", **{k: float(v) for k, v in eval_fn(state).items()}})
+
+    end = steps.stop
+    pending: list[dict] = []
+    t0 = time.perf_counter()
+    for k in steps:
+        state, metrics = train_step(state, batch_fn(k), rng)
+        pending.append(metrics)
+        step = k + 1
+        if step % log_every == 0 or step == end:
+            row = _train_row(pending, step, t0)
+            run.log(row)
+            pending = []
+            if run.bar is not None:
+                run.bar.set_postfix(loss=f"{row['loss']:.4g}")
+        if eval_fn is not None and eval_every and step % eval_every == 0 and step != end:
+            run_eval(step, state)
+        if step % checkpoint_every == 0 or step == num_steps:
+            run.save(step, state)
+        if run.bar is not None:
+            run.bar.update(1)
+    if eval_fn is not None and end == num_steps and end > steps.start:
+        run_eval(end, state)
+    return state
+
+
 def fit(
     *,
     train_step: Callable,
@@ -315,66 +368,24 @@ def fit(
     """
     if num_steps < 0:
         raise ValueError(f"num_steps must be >= 0, got {num_steps}")
-    history: list[dict] = []
-    manager = None
-    if workdir is not None:
-        os.makedirs(workdir, exist_ok=True)
-        _check_config(workdir, config)
-        manager = _manager(workdir, keep)
-        latest = manager.latest_step()
-        if latest is not None:
-            state = _restore(manager, latest, state)
+    manager, state = _open_workdir(workdir, config, keep, state)
     start = int(state.step)
-
-    def log(row: dict) -> None:
-        history.append(row)
-        if workdir is not None:
-            with open(os.path.join(workdir, METRICS_FILE), "a") as f:
-                f.write(json.dumps(row) + "\n")
-
-    def run_eval(step: int) -> dict:
-        values = {k: float(v) for k, v in eval_fn(state).items()}
-        log({"step": step, "kind": "eval", **values})
-        return values
-
     end = num_steps if stop_after is None else min(num_steps, start + stop_after)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=num_steps, initial=start, desc=desc, dynamic_ncols=True, leave=False)
-    pending: list[dict] = []
-    t0 = time.perf_counter()
+    run = _Run(workdir, manager, _progress_bar(progress, num_steps, start, desc))
     try:
-        for k in range(start, end):
-            state, metrics = train_step(state, batch_fn(k), rng)
-            pending.append(metrics)
-            step = k + 1
-            if step % log_every == 0 or step == end:
-                values = jax.device_get(pending)
-                row = {"step": step, "kind": "train"}
-                row.update({m: float(np.mean([v[m] for v in values])) for m in values[0]})
-                row["time_s"] = time.perf_counter() - t0
-                if not math.isfinite(row["loss"]):
-                    raise FloatingPointError(f"loss is {row['loss']} at step {step}")
-                log(row)
-                pending = []
-                if bar is not None:
-                    bar.set_postfix(loss=f"{row['loss']:.4g}")
-            if eval_fn is not None and eval_every and step % eval_every == 0 and step != end:
-                run_eval(step)
-            if manager is not None and (step % checkpoint_every == 0 or step == num_steps):
-                manager.save(step, args=ocp.args.StandardSave(state))
-            if bar is not None:
-                bar.update(1)
-        if eval_fn is not None and end == num_steps and end > start:
-            run_eval(end)
+        state = _train_steps(
+            run,
+            train_step,
+            state,
+            batch_fn,
+            rng,
+            range(start, end),
+            num_steps=num_steps,
+            log_every=log_every,
+            checkpoint_every=checkpoint_every,
+            eval_fn=eval_fn,
+            eval_every=eval_every,
+        )
     finally:
-        if bar is not None:
-            bar.close()
-        if manager is not None:
-            manager.wait_until_finished()
-            manager.close()
-    if workdir is not None:
-        history = read_metrics(workdir)
-    return state, history
+        run.close()
+    return state, (run.history if workdir is None else read_metrics(workdir))

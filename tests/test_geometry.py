@@ -187,3 +187,15 @@ def test_kabsch_recovers_pose_and_ignores_padding(quats):
     )
     np.testing.assert_allclose(t_pad, t, atol=1e-4)
     np.testing.assert_allclose(g.quat_angle(q_pad, quats), 0.0, atol=3e-3)
+
+
+def test_identity_constants_are_the_identity_rotation():
+    # The one definition the pose heads initialise to (nn.pointnet, nn.part_graph).
+    from repair_jax.nn.pointnet import HYPOTHESIS_ROTATIONS, _quat_to_6d
+
+    eye = np.eye(3, dtype=np.float32)
+    np.testing.assert_array_equal(g.quat_to_matrix(jnp.asarray(g.IDENTITY_QUAT)), eye)
+    np.testing.assert_array_equal(g.rotation_6d_to_matrix(jnp.asarray(g.IDENTITY_6D)), eye)
+    np.testing.assert_array_equal(g.matrix_to_rotation_6d(jnp.asarray(eye)), g.IDENTITY_6D)
+    assert _quat_to_6d(g.IDENTITY_QUAT) == g.IDENTITY_6D
+    assert HYPOTHESIS_ROTATIONS[0] == g.IDENTITY_QUAT

@@ -9,6 +9,7 @@ import pytest
 
 from repair_jax import losses
 from repair_jax.geometry import apply_pose, random_quaternion
+from repair_jax.losses import SinkhornSettings
 
 
 def _cloud(rng, n, offset=0.0, scale=1.0):
@@ -140,14 +141,18 @@ def test_sinkhorn_close_to_exact(rng, box_pair, kind):
     assert abs(float(value) / exact - 1) < 0.01
     assert float(info["marginal_error"]) < 1e-2  # the plan is (nearly) feasible
     # An unconverged plan is reported as such.
-    _, bad = losses.sinkhorn_emd_with_info(x, y, num_iters=3, num_stages=1, stage_iters=1)
+    _, bad = losses.sinkhorn_emd_with_info(
+        x, y, settings=SinkhornSettings(num_iters=3, num_stages=1, stage_iters=1)
+    )
     assert float(bad["marginal_error"]) > 10 * float(info["marginal_error"])
 
 
 def test_sinkhorn_gradient_is_exact_emd_gradient(rng):
     # Envelope theorem: the gradient of <P, C> with P fixed tends to the exact EMD gradient.
     x, y = _cloud(rng, 32), _cloud(rng, 32) + 0.3
-    g = np.asarray(jax.grad(losses.sinkhorn_emd)(x, y, epsilon=1e-4, num_iters=400))
+    g = np.asarray(
+        jax.grad(losses.sinkhorn_emd)(x, y, settings=SinkhornSettings(epsilon=1e-4, num_iters=400))
+    )
     ref = _emd_ref_grad(x, y)
     assert np.linalg.norm(g - ref) < 0.05 * np.linalg.norm(ref)
 
@@ -194,11 +199,11 @@ def test_sinkhorn_jit_equals_eager_and_batched(rng):
 )
 def test_sinkhorn_finite(rng, case):
     x, y = _cloud(rng, 50), _cloud(rng, 50)
-    kw, xm = {}, None
+    settings, xm = SinkhornSettings(), None
     if case == "far_apart":
         y = y + 1e4
     elif case == "tiny_epsilon":
-        kw = dict(epsilon=1e-7)
+        settings = SinkhornSettings(epsilon=1e-7)
     elif case == "fully_masked":
         xm = np.zeros(50, bool)
     elif case == "identical":
@@ -206,7 +211,9 @@ def test_sinkhorn_finite(rng, case):
     elif case == "huge_scale":
         x, y = x * 1e6, y * 1e6
     (v, info), (gx, gy) = jax.value_and_grad(
-        lambda a, b: losses.sinkhorn_emd_with_info(a, b, xm, **kw), argnums=(0, 1), has_aux=True
+        lambda a, b: losses.sinkhorn_emd_with_info(a, b, xm, settings=settings),
+        argnums=(0, 1),
+        has_aux=True,
     )(x, y)
     assert np.isfinite(float(v)) and np.isfinite(float(info["marginal_error"]))
     assert np.all(np.isfinite(np.asarray(gx))) and np.all(np.isfinite(np.asarray(gy)))
@@ -221,17 +228,108 @@ def test_sinkhorn_short_budget_is_flagged_not_nan_or_empty():
     with all its mass (the column marginal is exact) and a large marginal error that says so:
     the kernel-domain plan of an earlier version overflowed to NaN (1024 points) or underflowed
     to a plan of mass 0 and value 0 (128 points, epsilon 1e-4)."""
-    for n, kw in (
-        (1024, dict(epsilon=1e-3, num_iters=60, num_stages=8, stage_iters=5)),
-        (128, dict(epsilon=1e-4, num_iters=30, num_stages=4, stage_iters=5)),
+    for n, settings in (
+        (1024, SinkhornSettings(epsilon=1e-3, num_iters=60, num_stages=8, stage_iters=5)),
+        (128, SinkhornSettings(epsilon=1e-4, num_iters=30, num_stages=4, stage_iters=5)),
     ):
         r = np.random.default_rng(0)
         x, y = r.random((n, 3), dtype=np.float32), r.random((n, 3), dtype=np.float32)
-        v, info = losses.sinkhorn_emd_with_info(x, y, **kw)
+        v, info = losses.sinkhorn_emd_with_info(x, y, settings=settings)
         assert np.isfinite(float(v)) and float(v) > 0.0
         # all the mass (float32 rounding of logits ~1e5 / epsilon leaves ~1%)
         np.testing.assert_allclose(float(info["plan_mass"]), 1.0, rtol=0.03)
         assert float(info["marginal_error"]) > 0.1  # unconverged, and reported as such
+
+
+def _sinkhorn_numpy(x, y, s: SinkhornSettings, dtype=np.float32):
+    """An independent numpy transcription of the solver's schedule: epsilon-scaling stages of
+    over-relaxed scalings absorbed into the potentials, the final phase, the plan from an exact
+    log-domain column update. No padding. Returns ``(value, L1 marginal error)``. In float32,
+    as the solver: the kernel entries below ``exp(-103)`` underflow to 0 there (and not in
+    float64), which over-relaxed, unconverged iterations turn into a different plan."""
+    x, y = x.astype(dtype), y.astype(dtype)
+    n, m = len(x), len(y)
+    c = np.linalg.norm(x[:, None] - y[None], axis=-1)
+    cn = c / c.max()
+    log_a, log_b = np.full(n, np.log(1 / n), dtype), np.full(m, np.log(1 / m), dtype)
+
+    def scalings(k, iters):
+        lu, lv = np.zeros(n, dtype), np.zeros(m, dtype)
+        for _ in range(iters):
+            lu = np.clip(
+                lu + s.omega * (log_a - np.log(np.maximum(k @ np.exp(lv), 1e-30)) - lu), -80, 80
+            )
+            lv = np.clip(
+                lv + s.omega * (log_b - np.log(np.maximum(np.exp(lu) @ k, 1e-30)) - lv), -80, 80
+            )
+        return lu, lv
+
+    kernel = lambda f, g, eps: np.exp(np.minimum((f[:, None] + g[None] - cn) / eps, 80))
+    f, g = np.zeros(n, dtype), np.zeros(m, dtype)
+    stages = max(s.num_stages, 1)
+    if s.stage_iters > 0:
+        for eps in np.geomspace(s.eps_start, s.epsilon, stages + 1)[:-1].astype(dtype):
+            lu, lv = scalings(kernel(f, g, eps), s.stage_iters)
+            f, g = f + eps * lu, g + eps * lv
+    eps = dtype(s.epsilon)
+    lu, _ = scalings(kernel(f, g, eps), max(s.num_iters - stages * s.stage_iters, 1))
+    logit = ((f + eps * lu)[:, None] - cn) / eps
+    top = logit.max(0)
+    col = np.log(np.exp(logit - top).sum(0)) + top
+    plan = np.exp(logit + (log_b - col)[None])
+    err = np.abs(plan.sum(1) - 1 / n).sum() + np.abs(plan.sum(0) - 1 / m).sum()
+    return float((plan * c).sum()), float(err)
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        SinkhornSettings(epsilon=1e-2, num_iters=40, num_stages=4, stage_iters=5),
+        SinkhornSettings(epsilon=1e-2, num_iters=25, num_stages=1, stage_iters=0, omega=1.0),
+        SinkhornSettings(epsilon=1e-3, num_iters=40, eps_start=0.5, num_stages=4, omega=1.0),
+    ],
+)
+def test_sinkhorn_settings_match_a_numpy_transcription(settings):
+    """Every field of the one settings object reaches the solver: value and marginal error
+    follow a numpy float32 transcription (budgets short enough that the plan is unconverged,
+    so a setting that did not arrive would change both).
+
+    Tolerance: the two differ only in float32 summation order (~1e-6 relative per
+    matrix-vector product), amplified by 1/epsilon (<= 1e3) in the kernel exponents, so up to
+    ~1e-3 relative per plan entry; the value averages them (rtol 1e-3) and the marginal error
+    is a sum of differences of them (rtol 5%). Measured over 4 draws: at most 1.8e-4 and 0.9%.
+    """
+    rng = np.random.default_rng(0)  # fixed draw: the tolerance was checked on it and 3 others
+    x, y = _cloud(rng, 40), _cloud(rng, 30) + 0.2
+    v, info = losses.sinkhorn_emd_with_info(x, y, settings=settings)
+    ref_v, ref_err = _sinkhorn_numpy(x, y, settings)
+    np.testing.assert_allclose(float(v), ref_v, rtol=1e-3)
+    np.testing.assert_allclose(float(info["marginal_error"]), ref_err, rtol=0.05)
+    assert ref_err > 1e-3  # unconverged: the settings matter
+
+
+def test_sinkhorn_settings_are_one_static_argument(rng):
+    x, y = _cloud(rng, 24), _cloud(rng, 24)
+    s = SinkhornSettings(num_iters=20, num_stages=2, stage_iters=5)
+    losses._sinkhorn_jit.clear_cache()
+    first = losses.sinkhorn_emd(x, y, settings=s)
+    # An equal object (not the same one) reuses the compiled program: hashed by value.
+    equal = SinkhornSettings(num_iters=20, num_stages=2, stage_iters=5)
+    again = losses.sinkhorn_emd(x + 0.1, y, settings=equal)
+    assert losses._sinkhorn_jit._cache_size() == 1 and float(first) != float(again)
+    other = SinkhornSettings(num_iters=21, num_stages=2, stage_iters=5)
+    losses.sinkhorn_emd(x, y, settings=other)
+    assert losses._sinkhorn_jit._cache_size() == 2  # another setting recompiles, by design
+    # distance_fn("emd", s) is the batched solver with these settings, not the defaults.
+    d = losses.distance_fn("emd", s)(x[None], y[None])
+    batched = losses.sinkhorn_emd_batched(x[None], y[None], settings=s)
+    np.testing.assert_array_equal(np.asarray(d), np.asarray(batched))
+    default = losses.distance_fn("emd")(x[None], y[None])
+    assert abs(float(default[0]) / float(d[0]) - 1) > 1e-3
+    with pytest.raises(TypeError):
+        losses.sinkhorn_emd(x, y, num_iters=20)  # the six loose settings are gone
+    with pytest.raises(ValueError, match="epsilon"):
+        SinkhornSettings(epsilon=0.0)
 
 
 # ------------------------------------------------------------------------------- shared
@@ -244,7 +342,8 @@ def test_no_recompilation_across_batches(rng):
     def step(x, y, xm, ym):
         traces.append(1)  # Python side effect: runs once per trace
         c = losses.chamfer_distance_batched(x, y, xm, ym)
-        e = losses.sinkhorn_emd_batched(x, y, xm, ym, num_iters=20, num_stages=2, stage_iters=5)
+        settings = SinkhornSettings(num_iters=20, num_stages=2, stage_iters=5)
+        e = losses.sinkhorn_emd_batched(x, y, xm, ym, settings=settings)
         return c, e
 
     for _ in range(2):  # two batches of the same budget, different contents and masks

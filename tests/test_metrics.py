@@ -100,7 +100,7 @@ def test_batched_and_jit_agree(example):
 
 
 def test_a_rate_an_object_lacks_is_nan_and_skipped_in_the_mean(example):
-    from repair_jax.repair import _nanmean
+    from repair_jax.repair.evaluate import _nanmean
 
     t = jnp.zeros((P, 3))
     q = jnp.tile(jnp.array([1.0, 0, 0, 0]), (P, 1))

@@ -9,8 +9,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from experiments.box_ablation.pose import pose_loss
 from experiments.box_ablation.run import box_reference_cloud, make_batch_fn
-from repair_jax.losses import distance_fn
+from repair_jax.losses import SinkhornSettings, distance_fn
 from repair_jax.nn.pointnet import PointNetPose
 from repair_jax.train import (
     CheckpointError,
@@ -18,7 +19,6 @@ from repair_jax.train import (
     fit,
     make_optimizer,
     make_train_step,
-    pose_loss,
     read_metrics,
 )
 
@@ -60,6 +60,7 @@ def _fit(setup, workdir, num_steps, **kw):
     )
 
 
+@pytest.mark.slow
 def test_loss_falls_on_a_smoke_run():
     reference = box_reference_cloud(256, seed=0)
     model = PointNetPose(rotation="6d", feature_dim=32, backbone=(16, 16), hidden=(32,))
@@ -154,7 +155,7 @@ def test_no_recompilation_across_steps(setup):
 
 def test_emd_loss_trains_one_step_and_bad_names_raise(setup):
     model, params, optimizer, _, batch_fn = setup
-    step = make_train_step(model, pose_loss("emd", num_iters=10), optimizer)
+    step = make_train_step(model, pose_loss("emd", SinkhornSettings(num_iters=10)), optimizer)
     state, metrics = step(
         create_train_state(jax.tree.map(jnp.copy, params), optimizer),
         batch_fn(0),
@@ -175,3 +176,44 @@ def test_training_seconds_sums_resumed_calls():
     assert training_seconds(one) == 5.0
     assert training_seconds(one + again) == 9.5
     assert training_seconds([]) == 0.0
+
+
+def test_fit_logs_evaluates_and_checkpoints_on_schedule(setup, tmp_path):
+    # 5 steps, every 2: train rows and evals at 2, 4 and the end (5); checkpoints at 2, 4 and 5,
+    # the last `keep=2` kept. eval_fn sees the state of the step it is logged at.
+    workdir = str(tmp_path / "w")
+    _, _, _, train_step, batch_fn = setup
+    state, hist = fit(
+        train_step=train_step,
+        state=_fresh(setup),
+        batch_fn=batch_fn,
+        rng=jax.random.PRNGKey(1),
+        num_steps=5,
+        workdir=workdir,
+        checkpoint_every=2,
+        log_every=2,
+        eval_fn=lambda s: {"step_seen": int(s.step)},
+        eval_every=2,
+        progress=False,
+    )
+    assert int(state.step) == 5
+    assert [h["step"] for h in hist if h["kind"] == "train"] == [2, 4, 5]
+    assert [(h["step"], h["step_seen"]) for h in hist if h["kind"] == "eval"] == [
+        (2, 2),
+        (4, 4),
+        (5, 5),
+    ]
+    assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["4", "5"]
+    # Without a workdir the same history is kept in memory.
+    _, mem = fit(
+        train_step=train_step,
+        state=_fresh(setup),
+        batch_fn=batch_fn,
+        rng=jax.random.PRNGKey(1),
+        num_steps=5,
+        log_every=2,
+        progress=False,
+    )
+    np.testing.assert_allclose(
+        [h["loss"] for h in mem], [h["loss"] for h in hist if h["kind"] == "train"], rtol=1e-6
+    )

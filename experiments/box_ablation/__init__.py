@@ -1,5 +1,7 @@
 """The seed's box-manipulation ablation (section 6.3.1, Fig. 6.4/6.6, Table 6.7).
 
-The command line is in ``cli`` (``python -m experiments.box_ablation``)."""
+``python -m experiments.box_ablation`` runs ``cli`` (flags, preset, write); the budgets are in
+``presets``, the protocol, metrics and training in ``run``, the pose batch and losses in ``pose``,
+the protocol check, figures and Markdown in ``report``."""
 
 from experiments.box_ablation.cli import main  # noqa: F401

@@ -6,7 +6,8 @@
 
 Writes ``results.json``, ``results.md``, ``curves.png`` (Fig. 6.4) and ``reconstructions.png``
 (Fig. 6.6) into ``--out``; each run checkpoints in ``--out/runs/<loss>_<variant>_<config>`` and a
-killed ablation resumes where it stopped. The protocol and metrics live in ``repair_jax.box``.
+killed ablation resumes where it stopped. The presets are in ``experiments.box_ablation.presets``,
+the protocol and training in ``.run``, the report in ``.report``.
 """
 
 from __future__ import annotations
@@ -17,88 +18,9 @@ import json
 import os
 import time
 
+from experiments.box_ablation import report as box_report
 from experiments.box_ablation import run as box
-
-
-@dataclasses.dataclass(frozen=True)
-class Preset:
-    """An ablation budget: per-loss run settings and which rows to run.
-
-    Attributes:
-      chamfer: settings of the Chamfer-loss runs.
-      emd: settings of the Sinkhorn-EMD-loss runs (Sinkhorn costs ~B N^2 iters per step, so the
-        CPU presets use fewer points per cloud for it).
-      variants: rows per configuration (``"faithful"``, ``"improved"``).
-      losses: losses run by default.
-      protocol_examples: examples per case of the CD-input convention check.
-    """
-
-    chamfer: box.RunSettings
-    emd: box.RunSettings
-    variants: tuple[str, ...] = ("faithful", "improved")
-    losses: tuple[str, ...] = ("chamfer", "emd")
-    protocol_examples: int = 64
-
-
-SMOKE = Preset(
-    # A few seconds per run on a 2-core CPU (used by the tests): tiny budgets, metrics meaningless.
-    chamfer=box.RunSettings(
-        iterations=6,
-        batch_size=4,
-        model_points=64,
-        feature_dim=64,
-        eval_examples=8,
-        emd_eval_examples=2,
-        curve_every=3,
-        curve_examples=4,
-        checkpoint_every=3,
-    ),
-    emd=box.RunSettings(
-        iterations=4,
-        batch_size=4,
-        model_points=32,
-        feature_dim=64,
-        sinkhorn_iters=10,
-        eval_examples=8,
-        emd_eval_examples=2,
-        curve_every=2,
-        curve_examples=4,
-        checkpoint_every=2,
-    ),
-    variants=("improved",),
-    losses=("chamfer",),
-    protocol_examples=2,
-)
-
-DEFAULT = Preset(
-    # The whole ablation (4 configs x 2 losses x 2 rows = 16 runs) on a 2-core CPU (Xeon).
-    # Measured: 20.5 min (1230 s) end to end on the shared 2-core machine at load average
-    # ~9-10 (other jobs running), docs/box_ablation/results.md; faster on an idle machine.
-    # 300 steps and 128 points per cloud (a 600-step, 256-point version needed ~6 min per run
-    # at that load, i.e. over 1.5 hours for the ablation).
-    chamfer=box.RunSettings(iterations=300, batch_size=32, model_points=128, emd_eval_examples=32),
-    emd=box.RunSettings(
-        iterations=300, batch_size=16, model_points=128, sinkhorn_iters=30, emd_eval_examples=32
-    ),
-    variants=("improved", "faithful"),
-)
-
-PAPER = Preset(
-    # The seed's budget: 50,000 iterations per configuration, 1024 points (hours; a GPU).
-    chamfer=box.RunSettings(
-        iterations=50_000, batch_size=32, model_points=1024, curve_every=500, checkpoint_every=2000
-    ),
-    emd=box.RunSettings(
-        iterations=50_000,
-        batch_size=32,
-        model_points=1024,
-        sinkhorn_iters=100,
-        curve_every=500,
-        checkpoint_every=2000,
-    ),
-)
-
-PRESETS = {"smoke": SMOKE, "default": DEFAULT, "paper": PAPER}
+from experiments.box_ablation.presets import DEFAULT, PAPER, PRESETS, SMOKE, Preset  # noqa: F401
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -121,33 +43,21 @@ def parse_args(argv=None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def _write(out: str, report: dict, results: list[dict]) -> None:
-    with open(os.path.join(out, "results.json"), "w") as f:
-        json.dump(report, f, indent=1)
-    with open(os.path.join(out, "results.md"), "w") as f:
-        f.write(box.results_markdown(report))
-    box.plot_curves(results, os.path.join(out, "curves.png"))
-    box.plot_reconstructions(results, os.path.join(out, "reconstructions.png"))
-
-
-def main(argv=None) -> dict:
-    from repair_jax.machine import machine_description
-
-    args = parse_args(argv)
-    preset = PRESETS[args.preset]
+def _use_compilation_cache(out: str) -> None:
     # The runs of one loss and row share their train/eval programs (the configuration only
     # changes the data), so a persistent compilation cache skips their recompiles.
     import jax
 
-    jax.config.update(
-        "jax_compilation_cache_dir", os.path.abspath(os.path.join(args.out, "jax_cache"))
-    )
+    jax.config.update("jax_compilation_cache_dir", os.path.abspath(os.path.join(out, "jax_cache")))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    losses = (
-        preset.losses
-        if args.loss is None
-        else (("chamfer", "emd") if args.loss == "both" else (args.loss,))
-    )
+
+
+def _choices(args: argparse.Namespace, preset: Preset):
+    """``(losses, variants, settings per loss)`` of the preset with the flags' overrides."""
+    if args.loss is None:
+        losses = preset.losses
+    else:
+        losses = ("chamfer", "emd") if args.loss == "both" else (args.loss,)
     variants = [box.VARIANTS[v] for v in (args.variants or preset.variants)]
     if args.rotation:
         variants = [dataclasses.replace(v, rotation=args.rotation) for v in variants]
@@ -159,6 +69,35 @@ def main(argv=None) -> dict:
     settings = {
         name: dataclasses.replace(getattr(preset, name), **overrides) for name in ("chamfer", "emd")
     }
+    return losses, variants, settings
+
+
+def _write(out: str, report: dict, results: list[dict]) -> None:
+    with open(os.path.join(out, "results.json"), "w") as f:
+        json.dump(report, f, indent=1)
+    with open(os.path.join(out, "results.md"), "w") as f:
+        f.write(box_report.results_markdown(report))
+    box_report.plot_curves(results, os.path.join(out, "curves.png"))
+    box_report.plot_reconstructions(results, os.path.join(out, "reconstructions.png"))
+
+
+def _print_run(r: dict) -> None:
+    s = r["summary"]
+    print(
+        f"    CD input {s['cd_input']:.4f}  CD recon {s['cd_recon']:.5f}  ratio "
+        f"{100 * s['ratio']:.2f}%  rot {s['rot_err_deg_median']:.2f} deg  "
+        f"({r['train_seconds']:.0f} s)",
+        flush=True,
+    )
+
+
+def main(argv=None) -> dict:
+    from repair_jax.machine import machine_description
+
+    args = parse_args(argv)
+    preset = PRESETS[args.preset]
+    _use_compilation_cache(args.out)
+    losses, variants, settings = _choices(args, preset)
     os.makedirs(args.out, exist_ok=True)
     reference = box.box_reference_cloud(1024, seed=args.seed)
     start = time.perf_counter()
@@ -171,12 +110,15 @@ def main(argv=None) -> dict:
         "variants": [dataclasses.asdict(v) for v in variants],
         "seed": args.seed,
         "seed_table_6_7": box.SEED_TABLE_6_7,
-        "protocol_check": box.cd_input_conventions(reference, preset.protocol_examples, args.seed),
+        "protocol_check": box_report.cd_input_conventions(
+            reference, preset.protocol_examples, args.seed
+        ),
     }
     results = []
     runs = [(lo, v, c) for lo in losses for v in variants for c in args.configs]
     for i, (loss, variant, config) in enumerate(runs):
         print(f"[{i + 1}/{len(runs)}] {loss} / {variant.name} / {config}", flush=True)
+        workdir = os.path.join(args.out, "runs", f"{loss}_{variant.name}_{config}")
         r = box.run_box(
             reference,
             config,
@@ -184,16 +126,10 @@ def main(argv=None) -> dict:
             variant,
             settings[loss],
             seed=args.seed,
-            workdir=os.path.join(args.out, "runs", f"{loss}_{variant.name}_{config}"),
+            workdir=workdir,
             progress=not args.no_progress,
         )
-        s = r["summary"]
-        print(
-            f"    CD input {s['cd_input']:.4f}  CD recon {s['cd_recon']:.5f}  ratio "
-            f"{100 * s['ratio']:.2f}%  rot {s['rot_err_deg_median']:.2f} deg  "
-            f"({r['train_seconds']:.0f} s)",
-            flush=True,
-        )
+        _print_run(r)
         results.append(r)
         # Written after every run, so an interrupted ablation still leaves its finished rows.
         report["total_seconds"] = time.perf_counter() - start

@@ -1,4 +1,4 @@
-"""The seed's box experiment (section 6.3.1, Fig. 6.4-6.7, Table 6.7): data protocol and metrics.
+"""The seed's box experiment (section 6.3.1, Fig. 6.4-6.7, Table 6.7): protocol, metrics, training.
 
 A fixed reference cloud is sampled from a box mesh (extents ``[0.2, 0.4, 1.0]``, centred at the
 origin). Each example draws a manipulation, the model sees the manipulated cloud, predicts a
@@ -12,7 +12,10 @@ Configurations (the ground-truth pose ``(t, q)`` is such that ``input = R(q) ref
 * ``translation_rotation``: translate by ``t0`` first, then rotate about the origin:
   ``input = R (ref + t0)``, i.e. pose ``(R t0, q)`` (the seed's order).
 
-The batch of step ``k`` depends only on ``(seed, k)`` (``jax.random.fold_in``).
+The batch of step ``k`` depends only on ``(seed, k)`` (``jax.random.fold_in``). One run
+(:func:`run_box`) trains a :class:`Variant` on one configuration with one loss under a
+:class:`RunSettings` budget; the losses are in ``pose``, the presets in ``presets``, the report
+and the protocol check in ``report``.
 """
 
 from __future__ import annotations
@@ -25,6 +28,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.box_ablation.pose import (
+    PoseBatch,
+    hypothesis_distances,
+    multi_hypothesis_loss,
+    pose_loss,
+    select_hypothesis,
+)
 from repair_jax import losses
 from repair_jax.geometry import (
     apply_pose,
@@ -36,7 +46,8 @@ from repair_jax.geometry import (
     rotate_points,
     symmetric_quat_angle,
 )
-from repair_jax.train import PoseBatch
+from repair_jax.nn.pointnet import HYPOTHESIS_ROTATIONS, PointNetPose
+from repair_jax.train import create_train_state, fit, make_optimizer, make_train_step
 
 BOX_EXTENTS = (0.2, 0.4, 1.0)
 CONFIGS = ("none", "translation", "rotation", "translation_rotation")
@@ -131,87 +142,13 @@ def make_eval_set(reference: np.ndarray, config: str, count: int, model_points: 
     return _eval_set(key, config, count, model_points, reference.shape[0])
 
 
-def hypothesis_distances(dist, t, q, points, mask, reference, reference_mask) -> jax.Array:
-    """Distance of each pose hypothesis' reconstruction to the input.
-
-    Args:
-      dist: batched cloud distance ``fn(x, y, x_mask, y_mask) -> [...]``.
-      t, q: ``[..., K, 3]``, ``[..., K, 4]`` hypotheses.
-      points, mask: ``[..., N, 3]``, ``[..., N]`` the input.
-      reference, reference_mask: ``[..., M, 3]``, ``[..., M]`` the cloud the poses move.
-
-    Returns:
-      ``[..., K]``: ``dist(apply_pose(reference, t_k, q_k), points)``.
-    """
-    recon = apply_pose(reference[..., None, :, :], t, q)  # [..., K, M, 3]
-    lead = recon.shape[:-2]
-    pts = jnp.broadcast_to(points[..., None, :, :], (*lead, *points.shape[-2:]))
-    pm = jnp.broadcast_to(mask[..., None, :], (*lead, mask.shape[-1]))
-    rm = jnp.broadcast_to(reference_mask[..., None, :], (*lead, reference_mask.shape[-1]))
-    return dist(recon, pts, rm, pm)
-
-
-def select_hypothesis(t, q, d) -> tuple[jax.Array, jax.Array]:
-    """The hypothesis with the smallest ``d`` per example: ``[..., K, 3], [..., K, 4], [..., K]``
-    -> ``(t [..., 3], q [..., 4])``."""
-    k = jnp.argmin(d, axis=-1)[..., None, None]
-    return (
-        jnp.take_along_axis(t, k, axis=-2)[..., 0, :],
-        jnp.take_along_axis(q, k, axis=-2)[..., 0, :],
-    )
-
-
-def multi_hypothesis_loss(name: str, mean_weight: float = 0.05, reference_centroid=None, **kwargs):
-    """Winner-takes-all reconstruction loss for a pose model with ``K >= 1`` hypotheses.
-
-    Per example ``min_k D_k + mean_weight * mean_k D_k`` (no mean term for ``K = 1``) with
-    ``D_k`` the distance (named as in :func:`repair_jax.losses.distance_fn`) between the
-    reference posed by hypothesis ``k`` and the input; the small mean term keeps the losing
-    hypotheses trained. ``reference_centroid`` (``[3]``): the centroid given to the model
-    (``translation_mode="centroid"``); None: the batch reference's. Metrics: ``l2`` of the
-    winning hypothesis (centroid distance, as :func:`repair_jax.train.pose_loss`).
-    Returns ``loss_fn(model, params, batch, rng) -> (loss, metrics)`` for ``make_train_step``.
-    """
-    from repair_jax.nn.pointnet import masked_centroid
-
-    if mean_weight < 0:
-        raise ValueError(f"mean_weight must be >= 0, got {mean_weight}")
-    dist = losses.distance_fn(name, losses.SinkhornSettings(**kwargs) if kwargs else None)
-
-    def loss_fn(model, params, batch: PoseBatch, rng):
-        del rng
-        c = reference_centroid
-        if c is None:
-            c = masked_centroid(batch.reference, batch.reference_mask)
-        t, q = model.apply(params, batch.points, batch.mask, jnp.asarray(c, jnp.float32))
-        if t.ndim == batch.points.ndim - 1:  # one hypothesis: [B, 3] -> [B, 1, 3]
-            t, q = t[..., None, :], q[..., None, :]
-        d = hypothesis_distances(
-            dist, t, q, batch.points, batch.mask, batch.reference, batch.reference_mask
-        )
-        w = mean_weight if d.shape[-1] > 1 else 0.0
-        per = jnp.min(d, axis=-1) + w * jnp.mean(d, axis=-1)
-        valid = batch.valid.astype(per.dtype)
-        count = jnp.maximum(jnp.sum(valid), 1.0)
-        tw, qw = select_hypothesis(t, q, jax.lax.stop_gradient(d))
-        recon = apply_pose(batch.reference, tw, qw)
-        c_recon = masked_centroid(recon, batch.reference_mask)
-        c_in = masked_centroid(batch.points, batch.mask)
-        l2 = jnp.sqrt(jnp.sum((c_recon - c_in) ** 2, axis=-1) + 1e-20)
-        return jnp.sum(per * valid) / count, {"l2": jnp.sum(l2 * valid) / count}
-
-    return loss_fn
-
-
 def cube_rotations() -> np.ndarray:
     """The 24 rotations of the cube group, ``[24, 4]`` quaternions, identity first.
 
-    Each of the 6 axis assignments (:data:`repair_jax.models.HYPOTHESIS_ROTATIONS`) composed
+    Each of the 6 axis assignments (:data:`repair_jax.nn.pointnet.HYPOTHESIS_ROTATIONS`) composed
     with each of the box's 4 symmetries (:func:`repair_jax.geometry.box_symmetries`), ordered
     so that the first 6 are the axis assignments themselves.
     """
-    from repair_jax.nn.pointnet import HYPOTHESIS_ROTATIONS
-
     a = jnp.asarray(HYPOTHESIS_ROTATIONS)[None, :, :]
     return np.asarray(quat_multiply(a, box_symmetries()[:, None, :])).reshape(-1, 4)
 
@@ -438,6 +375,87 @@ def _curve_eval_fn(
     return eval_fn
 
 
+def _model(variant: Variant, settings: RunSettings) -> PointNetPose:
+    return PointNetPose(
+        rotation=variant.rotation,
+        translation_mode=variant.translation_mode,
+        feature_dim=settings.feature_dim,
+        hypotheses=variant.hypotheses,
+    )
+
+
+def _loss_fn(reference: np.ndarray, loss: str, variant: Variant, settings: RunSettings):
+    """The training loss of a row: :func:`pose_loss` for the seed's single absolute pose, else
+    :func:`multi_hypothesis_loss` given the full reference's centroid (a constant, as at
+    evaluation). EMD: Sinkhorn with ``settings.sinkhorn_iters`` iterations."""
+    sinkhorn = losses.SinkhornSettings(num_iters=settings.sinkhorn_iters) if loss == "emd" else None
+    if variant.hypotheses > 1 or variant.translation_mode == "centroid":
+        centroid = np.mean(reference, axis=0)
+        return multi_hypothesis_loss(loss, variant.mean_weight, centroid, sinkhorn=sinkhorn)
+    return pose_loss(loss, sinkhorn)
+
+
+def _run_config(config: str, loss: str, variant: Variant, settings: RunSettings, seed: int):
+    """The ``config.json`` of a run's workdir: a resume with other settings raises."""
+    return {
+        "config": config,
+        "loss": loss,
+        # test_rotations only changes the evaluation, not the checkpoints.
+        "variant": {k: v for k, v in dataclasses.asdict(variant).items() if k != "test_rotations"},
+        "settings": dataclasses.asdict(settings),
+        "seed": seed,
+    }
+
+
+def _train(reference, config, loss, variant, settings, *, seed, workdir, progress):
+    """Train (or resume) one run. -> ``(model, state, history, train_seconds)``."""
+    model = _model(variant, settings)
+    batch_fn = make_batch_fn(reference, config, settings.batch_size, settings.model_points, seed)
+    first = batch_fn(0)
+    params = model.init(jax.random.PRNGKey(seed), first.points, first.mask)
+    optimizer = make_optimizer(
+        settings.learning_rate,
+        schedule=variant.schedule,
+        total_steps=settings.iterations,
+        warmup_steps=max(settings.iterations // 20, 1),
+    )
+    train_step = make_train_step(model, _loss_fn(reference, loss, variant, settings), optimizer)
+    start = time.perf_counter()
+    state, history = fit(
+        train_step=train_step,
+        state=create_train_state(params, optimizer),
+        batch_fn=batch_fn,
+        rng=jax.random.PRNGKey(seed + 1),
+        num_steps=settings.iterations,
+        workdir=workdir,
+        checkpoint_every=settings.checkpoint_every,
+        log_every=min(10, settings.iterations) or 1,
+        eval_fn=_curve_eval_fn(model, reference, config, settings, seed, variant.test_rotations),
+        eval_every=settings.curve_every,
+        config=_run_config(config, loss, variant, settings, seed),
+        progress=progress,
+        desc=f"{loss}/{variant.name}/{config}",
+    )
+    return model, state, history, time.perf_counter() - start
+
+
+def _evaluate(model, params, reference, config, variant: Variant, settings: RunSettings, seed):
+    """Held-out metrics of a trained model. -> ``(summary, example)`` with ``example`` the input
+    and reconstruction ``[N, 3]`` lists of the first held-out manipulation (Fig. 6.6)."""
+    t, q, idx = make_eval_set(
+        reference, config, settings.eval_examples, settings.model_points, seed
+    )
+    tp, qp = predict_eval(
+        model, params, reference, t, q, idx, test_rotations=variant.test_rotations
+    )
+    per = evaluate_poses(
+        reference, np.asarray(t), np.asarray(q), tp, qp, settings.emd_eval_examples
+    )
+    inp = np.asarray(apply_pose(jnp.asarray(reference), t[0], q[0]))
+    rec = np.asarray(apply_pose(jnp.asarray(reference), tp[0], qp[0]))
+    return summarize(per), {"input": inp.tolist(), "reconstruction": rec.tolist()}
+
+
 def run_box(
     reference: np.ndarray,
     config: str,
@@ -453,79 +471,24 @@ def run_box(
 
     Resumes from ``workdir`` (orbax) if it holds a checkpoint of the same run.
 
+    Args:
+      reference: ``[N, 3]`` float32, the box cloud (:func:`box_reference_cloud`).
+      config: one of :data:`CONFIGS`.  loss: ``"chamfer"`` or ``"emd"``.
+
     Returns:
       dict with ``summary`` (:func:`summarize`), ``curves`` (eval rows: step, cd, emd, l2),
       ``train`` (train rows: step, loss, l2), ``train_seconds``, and ``example``: input and
       reconstruction ``[N, 3]`` lists of the first held-out example (for Fig. 6.6).
     """
-    from repair_jax.nn.pointnet import PointNetPose
-    from repair_jax.train import create_train_state, fit, make_optimizer, make_train_step, pose_loss
-
-    model = PointNetPose(
-        rotation=variant.rotation,
-        translation_mode=variant.translation_mode,
-        feature_dim=settings.feature_dim,
-        hypotheses=variant.hypotheses,
+    model, state, history, train_seconds = _train(
+        reference, config, loss, variant, settings, seed=seed, workdir=workdir, progress=progress
     )
-    batch_fn = make_batch_fn(reference, config, settings.batch_size, settings.model_points, seed)
-    first = batch_fn(0)
-    params = model.init(jax.random.PRNGKey(seed), first.points, first.mask)
-    optimizer = make_optimizer(
-        settings.learning_rate,
-        schedule=variant.schedule,
-        total_steps=settings.iterations,
-        warmup_steps=max(settings.iterations // 20, 1),
-    )
-    loss_kw = {"num_iters": settings.sinkhorn_iters} if loss == "emd" else {}
-    if variant.hypotheses > 1 or variant.translation_mode == "centroid":
-        # The model gets the full reference's centroid (a constant), as at evaluation.
-        loss_fn = multi_hypothesis_loss(
-            loss, variant.mean_weight, np.mean(reference, axis=0), **loss_kw
-        )
-    else:
-        loss_fn = pose_loss(loss, **loss_kw)
-    train_step = make_train_step(model, loss_fn, optimizer)
-    run_config = {
-        "config": config,
-        "loss": loss,
-        # test_rotations only changes the evaluation, not the checkpoints.
-        "variant": {k: v for k, v in dataclasses.asdict(variant).items() if k != "test_rotations"},
-        "settings": dataclasses.asdict(settings),
-        "seed": seed,
-    }
-    start = time.perf_counter()
-    state, history = fit(
-        train_step=train_step,
-        state=create_train_state(params, optimizer),
-        batch_fn=batch_fn,
-        rng=jax.random.PRNGKey(seed + 1),
-        num_steps=settings.iterations,
-        workdir=workdir,
-        checkpoint_every=settings.checkpoint_every,
-        log_every=min(10, settings.iterations) or 1,
-        eval_fn=_curve_eval_fn(model, reference, config, settings, seed, variant.test_rotations),
-        eval_every=settings.curve_every,
-        config=run_config,
-        progress=progress,
-        desc=f"{loss}/{variant.name}/{config}",
-    )
-    train_seconds = time.perf_counter() - start
-    t, q, idx = make_eval_set(
-        reference, config, settings.eval_examples, settings.model_points, seed
-    )
-    tp, qp = predict_eval(
-        model, state.params, reference, t, q, idx, test_rotations=variant.test_rotations
-    )
-    per = evaluate_poses(
-        reference, np.asarray(t), np.asarray(q), tp, qp, settings.emd_eval_examples
-    )
-    inp = np.asarray(apply_pose(jnp.asarray(reference), t[0], q[0]))
-    rec = np.asarray(apply_pose(jnp.asarray(reference), tp[0], qp[0]))
+    summary, example = _evaluate(model, state.params, reference, config, variant, settings, seed)
     return {
         "config": config,
         "loss": loss,
         "variant": variant.name,
-        "summary": summarize(per),
+        "summary": summary,
         "curves": [r for r in history if r.get("kind") == "eval"],
         "train": [
             {"step": r["step"], "loss": r["loss"], "l2": r["l2"]}
@@ -533,273 +496,5 @@ def run_box(
             if r.get("kind") == "train"
         ],
         "train_seconds": train_seconds,
-        "example": {"input": inp.tolist(), "reconstruction": rec.tolist()},
+        "example": example,
     }
-
-
-# --------------------------------------------------------------------------------------------
-# The protocol check: which Chamfer convention gives the seed's "mean CD input"?
-# --------------------------------------------------------------------------------------------
-
-
-def cd_input_conventions(reference: np.ndarray, examples: int = 64, seed: int = 0) -> list[dict]:
-    """Mean "CD input" of each manipulated configuration under alternative conventions.
-
-    Conventions: squared or euclidean nearest-neighbour distances; the two directional means
-    summed (ours, PyTorch3D) or averaged; and alternative rotation distributions (uniform
-    Haar; Euler angles uniform in [0, 2 pi); quaternion components uniform in [0, 1]
-    normalised) and translation ranges (U[-0.5, 0.5]; U[-0.25, 0.25]). Host-side (scipy
-    KD-tree). Returns rows ``{config, rotation, translation, convention, value}``.
-    """
-    from scipy.spatial import cKDTree
-    from scipy.spatial.transform import Rotation
-
-    rng = np.random.default_rng(seed)
-    ref = np.asarray(reference, np.float64)
-    tree_ref = cKDTree(ref)
-    rotations = {
-        "haar": lambda: Rotation.random(random_state=rng).as_matrix(),
-        "euler U[0,2pi)": lambda: Rotation.from_euler(
-            "xyz", rng.uniform(0, 2 * np.pi, 3)
-        ).as_matrix(),
-        "quat U[0,1]^4": lambda: Rotation.from_quat(rng.uniform(0, 1, 4)).as_matrix(),
-    }
-    translations = {
-        "U[-0.5,0.5]": lambda: rng.uniform(-0.5, 0.5, 3),
-        "U[-0.25,0.25]": lambda: rng.uniform(-0.25, 0.25, 3),
-    }
-
-    def reductions(cloud):
-        da, _ = tree_ref.query(cloud)
-        db, _ = cKDTree(cloud).query(ref)
-        return {
-            "squared, sum of directional means (ours)": (da**2).mean() + (db**2).mean(),
-            "squared, average of directional means": ((da**2).mean() + (db**2).mean()) / 2,
-            "euclidean, sum of directional means": da.mean() + db.mean(),
-            "euclidean, average of directional means": (da.mean() + db.mean()) / 2,
-        }
-
-    cases = []
-    for tn, tf in translations.items():
-        cases.append(("translation", "-", tn, lambda tf=tf: ref + tf()))
-    for rn, rf in rotations.items():
-        cases.append(("rotation", rn, "-", lambda rf=rf: ref @ rf().T))
-        for tn, tf in translations.items():
-            cases.append(
-                ("translation_rotation", rn, tn, lambda rf=rf, tf=tf: (ref + tf()) @ rf().T)
-            )
-    rows = []
-    for config, rn, tn, make in cases:
-        acc: dict[str, list[float]] = {}
-        for _ in range(examples):
-            for k, v in reductions(make()).items():
-                acc.setdefault(k, []).append(float(v))
-        for k, v in acc.items():
-            rows.append(
-                {
-                    "config": config,
-                    "rotation": rn,
-                    "translation": tn,
-                    "convention": k,
-                    "value": float(np.mean(v)),
-                }
-            )
-    return rows
-
-
-# --------------------------------------------------------------------------------------------
-# Figures (seed Fig. 6.4 and 6.6)
-# --------------------------------------------------------------------------------------------
-
-
-def plot_curves(results: list[dict], path: str) -> None:
-    """Training curves of CD, EMD and l2 (curve set) per configuration; one PNG, rows = metric."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    keys = sorted({(r["loss"], r["variant"]) for r in results})
-    fig, axes = plt.subplots(3, len(keys), figsize=(3.2 * len(keys), 6.6), squeeze=False, dpi=80)
-    for j, (loss, variant) in enumerate(keys):
-        for r in results:
-            if (r["loss"], r["variant"]) != (loss, variant) or not r["curves"]:
-                continue
-            steps = [c["step"] for c in r["curves"]]
-            for i, metric in enumerate(("cd", "emd", "l2")):
-                values = [max(c[metric], 1e-8) for c in r["curves"]]  # log axis: clip zeros
-                axes[i, j].plot(steps, values, label=r["config"], lw=1.2)
-        for i, metric in enumerate(("CD", "EMD", "l2")):
-            ax = axes[i, j]
-            ax.set_yscale("log")
-            ax.grid(alpha=0.3)
-            if j == 0:
-                ax.set_ylabel(metric)
-            if i == 0:
-                ax.set_title(f"{loss} loss, {variant}", fontsize=9)
-            if i == 2:
-                ax.set_xlabel("step")
-    axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
-def plot_reconstructions(results: list[dict], path: str, max_points: int = 400) -> None:
-    """Input (blue) versus reconstruction (red) 3D scatter of one held-out example per run."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    keys = sorted({(r["loss"], r["variant"]) for r in results})
-    configs = [c for c in CONFIGS if any(r["config"] == c for r in results)]
-    fig = plt.figure(figsize=(2.6 * len(configs), 2.6 * len(keys)), dpi=60)
-    for i, key in enumerate(keys):
-        for j, config in enumerate(configs):
-            match = [
-                r for r in results if (r["loss"], r["variant"]) == key and r["config"] == config
-            ]
-            if not match:
-                continue
-            ax = fig.add_subplot(len(keys), len(configs), i * len(configs) + j + 1, projection="3d")
-            inp = np.asarray(match[0]["example"]["input"])[:max_points]
-            rec = np.asarray(match[0]["example"]["reconstruction"])[:max_points]
-            ax.scatter(*inp.T, s=1, c="tab:blue", label="input")
-            ax.scatter(*rec.T, s=1, c="tab:red", label="reconstruction")
-            ax.set_title(f"{config}\n{key[0]}/{key[1]}", fontsize=7)
-            ax.tick_params(labelsize=5)
-            lo, hi = np.minimum(inp.min(0), rec.min(0)), np.maximum(inp.max(0), rec.max(0))
-            c, r = (lo + hi) / 2, (hi - lo).max() / 2 + 1e-3
-            ax.set_xlim(c[0] - r, c[0] + r)
-            ax.set_ylim(c[1] - r, c[1] + r)
-            ax.set_zlim(c[2] - r, c[2] + r)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
-# --------------------------------------------------------------------------------------------
-# Report
-# --------------------------------------------------------------------------------------------
-
-
-def results_markdown(report: dict) -> str:
-    """The Markdown report of an ablation run (see ``experiments/box_ablation.py``)."""
-    lines = [
-        "# Box-manipulation ablation (seed section 6.3.1, Table 6.7)",
-        "",
-        f"Machine: {report['machine']}",
-        f"Preset `{report['preset']}`, seed {report['seed']}, total time "
-        f"{report['total_seconds'] / 60:.1f} min"
-        + ("." if report.get("complete", True) else " (INCOMPLETE: interrupted; rerun resumes).")
-        + (
-            f" Load average (1 min) at start / end: {report['load_average']}."
-            if "load_average" in report
-            else ""
-        )
-        + (f" {report['note']}" if report.get("note") else ""),
-        "",
-        "Chamfer distance (CD): squared nearest-neighbour distances, mean in each direction, the "
-        "two directions summed (PyTorch3D convention), on the full 1024-point clouds. EMD: exact "
-        "assignment (scipy), mean euclidean matched distance (seed eq. 6.1), on the first "
-        "examples of the held-out set. l2: distance between the clouds' means. Rotation error: "
-        "median geodesic angle modulo the box's symmetries. Ratio = CD recon / CD input.",
-        "",
-        "| loss | row | config | CD input (ours) | CD input (seed) | CD recon (ours) | "
-        "CD recon (seed) | ratio (ours) | ratio (seed) | EMD | l2 | rot err (deg, median) | "
-        "trans err | train s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in report["runs"]:
-        s = r["summary"]
-        seed = SEED_TABLE_6_7[r["config"]]
-        seed_ratio = seed["cd_recon"] / seed["cd_input"] if seed["cd_input"] else float("nan")
-        ratio = f"{100 * s['ratio']:.2f}%" if np.isfinite(s["ratio"]) else "-"
-        sr = f"{100 * seed_ratio:.1f}%" if np.isfinite(seed_ratio) else "-"
-        lines.append(
-            f"| {r['loss']} | {r['variant']} | {r['config']} | {s['cd_input']:.4f} | "
-            f"{seed['cd_input']:.4f} | {s['cd_recon']:.5f} | {seed['cd_recon']:.4f} | {ratio} | "
-            f"{sr} | {s['emd']:.4f} | {s['l2']:.4f} | {s['rot_err_deg_median']:.2f} | "
-            f"{s['trans_err']:.4f} | {r['train_seconds']:.0f} |"
-        )
-    lines += [
-        "",
-        "Rows: **faithful** is the seed's plain architecture (PointNet, quaternion head, absolute "
-        "translation, Adam at a constant learning rate, one pose). **improved** is our choice: "
-        "6D rotation head, translation predicted relative to the input's centroid (minus the "
-        "rotated centroid of the full reference), warmup+cosine learning rate, 6 pose "
-        "hypotheses initialised at the 6 axis assignments of the box and trained "
-        "winner-takes-all (min over hypotheses + 0.05 x mean), and at inference 24 test-time "
-        "input rotations (the cube group, mapped back); of the 6 x 24 candidate poses the one "
-        "whose posed full reference cloud has the smallest Chamfer distance to the input is "
-        "kept. That selection uses only the input and the fixed reference, never the true pose. "
-        "Step by step on the rotation configuration (Chamfer loss, 300 steps, batch 32 x 128, "
-        "seed 0; ratio / median rotation error): one hypothesis 15.5% / 39 deg (250 steps, "
-        "with an earlier version that gave the model the centroid of the reference subset); "
-        "6 hypotheses 4.9% / 12.7 deg; + 6 test-time rotations 3.2% / 7.2 deg; + 24: 2.5% / "
-        "5.0 deg.",
-    ]
-    lines += ["", "Settings per loss:", ""]
-    for k, v in report["settings"].items():
-        lines.append(f"- {k}: `{v}`")
-    lines.append("- rows: " + "; ".join(f"`{v}`" for v in report["variants"]))
-    lines += [
-        "",
-        "## Protocol check: mean CD input under alternative conventions",
-        "",
-        "Seed: translation 0.0832, rotation 0.0370, translation+rotation 0.1624. Ours (uniform "
-        "rotations, U[-0.5, 0.5] translations, squared CD summed over both directions) is in the "
-        "first rows; each row below changes one convention. Value / seed in brackets.",
-        "",
-        "| config | rotation | translation | convention | mean CD input | / seed |",
-        "|---|---|---|---|---|---|",
-    ]
-    seeds = {k: v["cd_input"] for k, v in SEED_TABLE_6_7.items()}
-    for p in report["protocol_check"]:
-        lines.append(
-            f"| {p['config']} | {p['rotation']} | {p['translation']} | {p['convention']} | "
-            f"{p['value']:.4f} | {p['value'] / seeds[p['config']]:.2f} |"
-        )
-    lines += ["", *protocol_explanation(report["protocol_check"])]
-    lines += ["", "![curves](curves.png)", "", "![reconstructions](reconstructions.png)", ""]
-    return "\n".join(lines)
-
-
-def protocol_explanation(rows: list[dict]) -> list[str]:
-    """Markdown lines interpreting :func:`cd_input_conventions` against the seed's CD input."""
-    seeds = {k: v["cd_input"] for k, v in SEED_TABLE_6_7.items()}
-    out = ["**Which convention explains the gap?**", ""]
-    for config in ("translation", "rotation", "translation_rotation"):
-        cand = [r for r in rows if r["config"] == config]
-        best = min(cand, key=lambda r: abs(np.log(r["value"] / seeds[config])))
-        out.append(
-            f"- {config}: closest is {best['convention']} (rotation {best['rotation']}, "
-            f"translation {best['translation']}): {best['value']:.4f} vs seed {seeds[config]:.4f}."
-        )
-
-    def ours(config, conv="squared, sum of directional means (ours)"):
-        for r in rows:
-            ok_rot = r["rotation"] in ("haar", "-")
-            ok_tr = r["translation"] in ("U[-0.5,0.5]", "-")
-            if r["config"] == config and r["convention"] == conv and ok_rot and ok_tr:
-                return r["value"]
-        return float("nan")
-
-    t, r, b = ours("translation"), ours("rotation"), ours("translation_rotation")
-    st, sr, sb = seeds["translation"], seeds["rotation"], seeds["translation_rotation"]
-    out += [
-        "",
-        f"Ratios between configurations do not depend on a constant factor (sum vs average of "
-        f"the two directions, or any other rescaling): seed rotation/translation "
-        f"{sr / st:.2f} and both/translation {sb / st:.2f}; ours {r / t:.2f} and {b / t:.2f}. "
-        f"So no reduction convention alone reconciles all three values; the per-config "
-        f"closest matches above need different conventions or rotation/translation "
-        f"distributions for different rows. Our protocol follows the issue text (uniform SO(3) "
-        f"rotations, U[-0.5, 0.5] translations, squared CD with the two directional means "
-        f"summed; this check uses its own random draws, so it differs from the table by sampling "
-        f"noise). The seed does not "
-        f"state its convention, so the comparable figure is the ratio CD recon / CD input, "
-        f"each measured in one convention.",
-    ]
-    return out

@@ -3,10 +3,10 @@
     python -m experiments.ood_classification --preset smoke --out /tmp/ood_smoke
     python -m experiments.ood_classification --preset default --out docs/ood_classification
 
-Writes ``results.json``, ``results.md`` and ``confusion_difference.png`` into ``--out``. The logic
-lives in :mod:`repair_jax.ood_experiment` (presets: :func:`repair_jax.ood_experiment.make_preset`;
-the report: :mod:`repair_jax.ood_report`)
-over :mod:`repair_jax.classify`.
+Writes ``results.json``, ``results.md`` and ``confusion_difference.png`` into ``--out``. Presets
+(with their time and expected results) are in :mod:`experiments.ood_classification.presets`, the
+run in :mod:`experiments.ood_classification.run` over :mod:`repair_jax.classify`, the rendering in
+:mod:`experiments.ood_classification.report`.
 """
 
 from __future__ import annotations
@@ -16,22 +16,23 @@ import dataclasses
 import json
 import sys
 
+from experiments.ood_classification import presets
 from experiments.ood_classification import report as ood_report
 from experiments.ood_classification import run as ood_experiment
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments every OOD command shares: --preset, --out, --seeds, --workers, --cache."""
-    parser.add_argument("--preset", default="smoke", choices=("smoke", "default"))
+    parser.add_argument("--preset", default="smoke", choices=tuple(presets.PRESETS))
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
     parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
     parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
 
 
-def preset_from_args(args) -> ood_experiment.OODPreset:
+def preset_from_args(args) -> presets.OODPreset:
     """The preset named by ``--preset`` with ``--workers`` applied."""
-    preset = ood_experiment.make_preset(args.preset)
+    preset = presets.make_preset(args.preset)
     if args.workers is not None:
         preset = dataclasses.replace(preset, workers=args.workers)
     return preset

@@ -1,6 +1,6 @@
 """The report of the out-of-distribution classification experiment: ``results.md`` (tables,
 the gap to the global SVM and its explanation) and the confusion-difference PNG (seed Fig. 5.10)
-from the report dict of :func:`repair_jax.ood_experiment.run_ood_experiment`.
+from the report dict of :func:`experiments.ood_classification.run.run_ood_experiment`.
 """
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from experiments.ood_classification.run import ALL_PATHS, DESCRIPTORS, METHODS
-from repair_jax.classify import PLACE_SUFFIX
+from experiments.ood_classification.presets import ALL_PATHS, METHODS
+from repair_jax.classify import DESCRIPTORS, PLACE_SUFFIX
 
 
 def _ensemble_words(members: int) -> str:

@@ -4,9 +4,10 @@
     python -m experiments.ood_gnn_ablation --preset default --cache cache/ood \
         --out docs/ood_classification/gnn_ablation
 
-Trains only the graph network of :mod:`repair_jax.ood_experiment` (same objects, splits and
+Trains only the graph network of :mod:`experiments.ood_classification` (same objects, splits and
 seeds; the preparation cache of ``experiments.ood_classification`` is shared through
-``--cache``) for every variant of :data:`repair_jax.ood_ablation.VARIANTS` and writes
+``--cache``) for every variant of :data:`experiments.ood_gnn_ablation.presets.VARIANTS`
+(presets, their time and results: :mod:`experiments.ood_gnn_ablation.presets`) and writes
 ``results.json`` and ``results.md`` into ``--out``; ``--node-distances`` instead measures how far
 test parts lie from the nearest training part at the network's input (``node_distances.*``).
 """
@@ -14,9 +15,13 @@ test parts lie from the nearest training part at the network's input (``node_dis
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import sys
 
-from experiments.ood_classification.cli import add_run_arguments, preset_from_args
+from experiments.ood_classification.cli import add_run_arguments
+from experiments.ood_gnn_ablation import presets
+from experiments.ood_gnn_ablation import report as ablation_report
 from experiments.ood_gnn_ablation import run as ood_ablation
 
 
@@ -33,27 +38,27 @@ def main(argv=None) -> dict:
     )
     parser.add_argument("--segmentation", default="gt", help="gt or coacd")
     parser.add_argument(
-        "--variants", nargs="+", default=None, help=f"subset of {list(ood_ablation.VARIANTS)}"
+        "--variants", nargs="+", default=None, help=f"subset of {list(presets.VARIANTS)}"
     )
     parser.add_argument("--descriptors", nargs="+", default=None, help="override the rows")
     args = parser.parse_args(argv)
     if args.rewrite:
-        import json
-
         with open(args.rewrite) as f:
             report = json.load(f)
-        paths = ood_ablation.write_ablation(report, args.out)
+        paths = ablation_report.write_ablation(report, args.out)
         print("wrote", ", ".join(paths.values()))
         return report
     from repair_jax.machine import machine_description
 
     variants = None
     if args.variants:
-        unknown = sorted(set(args.variants) - set(ood_ablation.VARIANTS))
+        unknown = sorted(set(args.variants) - set(presets.VARIANTS))
         if unknown:
-            parser.error(f"unknown variants {unknown}; choose from {list(ood_ablation.VARIANTS)}")
-        variants = {v: ood_ablation.VARIANTS[v] for v in args.variants}
-    preset = preset_from_args(args)
+            parser.error(f"unknown variants {unknown}; choose from {list(presets.VARIANTS)}")
+        variants = {v: presets.VARIANTS[v] for v in args.variants}
+    preset = presets.make_preset(args.preset)
+    if args.workers is not None:
+        preset = dataclasses.replace(preset, workers=args.workers)
 
     def log(line: str) -> None:
         print(line, flush=True)
@@ -79,7 +84,7 @@ def main(argv=None) -> dict:
     words = sys.argv[1:] if argv is None else list(argv)
     report["command"] = " ".join(["python -m experiments.ood_gnn_ablation", *words])
     report["machine"] = machine_description()
-    paths = ood_ablation.write_ablation(report, args.out)
+    paths = ablation_report.write_ablation(report, args.out)
     with open(paths["md"]) as f:
         print(f.read())
     print("wrote", ", ".join(paths.values()))

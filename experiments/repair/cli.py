@@ -10,7 +10,8 @@ evaluates on held-out procedural objects with ``gt`` and ``coacd`` segmentation 
 out-of-distribution set, and writes ``results.json``, ``results.md``, ``curves.png`` and
 ``repairs.png`` into ``--out``; the part-graph model's final weights go to
 ``--out/checkpoint_graph`` (loadable with ``repair_jax.Repairer.from_pretrained(path)``).
-The library code is in ``repair_jax.repair_experiment``.
+Presets (command, time, expected result) are in ``experiments/repair/presets.py``; the run is
+``experiments/repair/run.py``, the report ``experiments/repair/report.py``.
 """
 
 from __future__ import annotations
@@ -19,46 +20,8 @@ import argparse
 import dataclasses
 import sys
 
-from experiments.repair.run import RepairConfig, run
-
-PRESETS = {
-    # Seconds to a minute on 2 CPU cores (used by the tests); numbers are meaningless.
-    "smoke": RepairConfig(
-        train_objects=8,
-        steps=6,
-        batch_size=2,
-        num_points=512,
-        points_per_part=32,
-        feature_dim=32,
-        backbone=(32,),
-        node_dim=32,
-        hidden=(32,),
-        test_objects=4,
-        coacd_test_objects=2,
-        crease_test_objects=2,
-        ood_test_objects=2,
-        checkpoint_every=3,
-        warmup_steps=2,
-    ),
-    # One split on a 2-core CPU in under an hour (see docs/repair/ for the measured time).
-    "default": RepairConfig(),
-    # For a GPU: more objects, steps and points.
-    "paper": RepairConfig(
-        train_objects=4096,
-        steps=50_000,
-        batch_size=32,
-        points_per_part=512,
-        feature_dim=1024,
-        backbone=(64, 64, 64, 128),
-        node_dim=512,
-        test_objects=512,
-        coacd_test_objects=256,
-        crease_test_objects=256,
-        ood_test_objects=256,
-        checkpoint_every=2000,
-        warmup_steps=1000,
-    ),
-}
+from experiments.repair.presets import PRESETS
+from experiments.repair.run import run
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -1,9 +1,9 @@
 """The object-repair experiment (seed 6.3.2): data, training, baselines, evaluation, figures.
 
-``experiments/repair.py`` only parses flags and picks a :class:`RepairConfig`; everything it runs
-is here so it can be tested and reused:
+``experiments/repair/cli.py`` only parses flags and picks a preset
+(:mod:`experiments.repair.presets`); the report is :mod:`experiments.repair.report`. What runs:
 
-1. training data: a cached :func:`repair_jax.datasets.build_dataset` of undamaged, segmented
+1. training data: a cached :func:`repair_jax.data.datasets.build_dataset` of undamaged, segmented
    objects, damaged afresh at every step by :class:`repair_jax.repair.DamageSampler`;
 2. models: the part-graph model, the global baseline (one PointNet for the whole cloud) and the
    identity baseline, trained with the same loss, steps and schedule;
@@ -16,9 +16,7 @@ is here so it can be tested and reused:
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
-import multiprocessing
 import os
 import time
 from pathlib import Path
@@ -27,12 +25,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.repair.report import plot_curves, render_repairs, results_markdown
 from repair_jax import repair, train
 from repair_jax import segment as segment_lib
+from repair_jax.cache import cache_key
+from repair_jax.checkpoint import build_model, load_checkpoint, save_checkpoint
 from repair_jax.data import datasets, shapes
 from repair_jax.data.damage import DamageConfig
 from repair_jax.nn.part_graph import identity_poses
-from repair_jax.repair.inference import build_model, load_checkpoint, predictor, save_checkpoint
+from repair_jax.parallel import process_map
+from repair_jax.parts import Budgets
+from repair_jax.repair.inference import predictor
 
 FORMAT = "repair-testset-v1"
 
@@ -75,8 +78,10 @@ class RepairConfig:
     workers: int | None = None
 
     @property
-    def budgets(self) -> repair.RepairBudgets:
-        return repair.RepairBudgets(
+    def budgets(self) -> Budgets:
+        """The test protocol's and the checkpoints' budgets (``merge_excess`` True, as the
+        protocol always merged)."""
+        return Budgets(
             num_points=self.num_points,
             max_parts=self.max_parts,
             points_per_part=self.points_per_part,
@@ -118,13 +123,8 @@ def model_spec(config: RepairConfig, kind: str) -> dict:
 
 def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
     """The stored training objects (built once, cached) as arrays for the DamageSampler."""
-    b = datasets.Budgets(
-        num_points=config.num_points,
-        max_parts=config.max_parts,
-        points_per_part=config.points_per_part,
-        adjacency="full",
-        merge_excess=True,
-    )
+    # Stored with the full graph whatever config.adjacency (the sampler recomputes the graph).
+    b = dataclasses.replace(config.budgets, adjacency="full")
     folder = datasets.build_dataset(
         config.split,
         config.train_objects,
@@ -154,6 +154,15 @@ def _test_seed(config: RepairConfig, ood: bool) -> int:
     return config.seed + 1000 + (500 if ood else 0)
 
 
+def _budgets_key(budgets: Budgets) -> dict:
+    """The budgets as they enter a test set's key. ``merge_excess`` is left out when True: test
+    sets were always built merging (before ``Budgets`` had the field), so their keys stay."""
+    key = dataclasses.asdict(budgets)
+    if key["merge_excess"]:
+        del key["merge_excess"]
+    return key
+
+
 def test_set_filename(config: RepairConfig, segmentation: str, count: int, *, ood: bool) -> str:
     """Cache file name of a test set: a hash of every parameter its contents depend on,
     including, for automatic segmentations, their settings and
@@ -166,14 +175,13 @@ def test_set_filename(config: RepairConfig, segmentation: str, count: int, *, oo
         seed=_test_seed(config, ood),
         ood=ood,
         segmentation=segmentation,
-        budgets=dataclasses.asdict(config.budgets),
+        budgets=_budgets_key(config.budgets),
         damage=dataclasses.asdict(config.damage),
     )
     if segmentation != "gt":
         params["segmentation_config"] = datasets.segmentation_configs(config.split)
         params["segmentation_version"] = segment_lib.ALGORITHM_VERSION
-    key = hashlib.sha256(json.dumps(params, sort_keys=True).encode()).hexdigest()[:16]
-    return f"repair-test-{config.split}-{segmentation}-{key}.npz"
+    return f"repair-test-{config.split}-{segmentation}-{cache_key(params)}.npz"
 
 
 def test_set(
@@ -199,29 +207,17 @@ def test_set(
         (config.split, i, seed, ood, segmentation, config.budgets, config.damage)
         for i in range(count)
     ]
-    workers = config.workers or os.cpu_count() or 1
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(
-            total=count,
-            desc=f"test set {segmentation}{' ood' if ood else ''}",
-            unit="obj",
-            leave=False,
-        )
+        desc = f"test set {segmentation}{' ood' if ood else ''}"
+        bar = tqdm(total=count, desc=desc, unit="obj", leave=False)
     examples = []
-    if workers > 1 and count > 1:
-        with multiprocessing.get_context("spawn").Pool(min(workers, count)) as pool:
-            for ex in pool.imap(_test_example, jobs):
-                examples.append(ex)
-                if bar is not None:
-                    bar.update(1)
-    else:
-        for job in jobs:
-            examples.append(_test_example(job))
-            if bar is not None:
-                bar.update(1)
+    for ex in process_map(_test_example, jobs, workers=config.workers or os.cpu_count() or 1):
+        examples.append(ex)
+        if bar is not None:
+            bar.update(1)
     if bar is not None:
         bar.close()
     batch = repair.stack(examples)
@@ -303,6 +299,105 @@ def train_model(
 # --------------------------------------------------------------------------------------------
 
 
+def _load_for_eval(config: RepairConfig, checkpoint):
+    """``(model, params, budgets, config)`` of ``checkpoint``, checked against the experiment."""
+    if config.models[0] == "identity":
+        raise ValueError("--checkpoint replaces the first model of --models; it is 'identity'")
+    loaded = load_checkpoint(checkpoint)
+    got, want = loaded[2], config.budgets
+    if (got.num_points, got.max_parts, got.points_per_part) != (
+        want.num_points,
+        want.max_parts,
+        want.points_per_part,
+    ):
+        raise ValueError(
+            f"checkpoint {checkpoint}: budgets {got} do not match the experiment's {want}"
+        )
+    return loaded
+
+
+def test_sets(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
+    """``{name: RepairBatch}``: ``gt``, ``coacd``, ``crease`` and ``ood_gt`` (those with objects;
+    ``gt`` always)."""
+    sets = {  # name: (segmentation, objects, out of distribution)
+        "gt": ("gt", config.test_objects, False),
+        "coacd": ("coacd", config.coacd_test_objects, False),
+        "crease": ("crease", config.crease_test_objects, False),
+        "ood_gt": ("gt", config.ood_test_objects, True),
+    }
+    return {
+        name: test_set(config, seg, count, ood=ood, cache_dir=cache_dir, progress=progress)
+        for name, (seg, count, ood) in sets.items()
+        if count or name == "gt"
+    }
+
+
+def _predict_fn(apply, params):
+    return lambda batch: apply(params, *repair.model_inputs(batch))
+
+
+def _model_predictors(config, kind, model, params) -> dict:
+    """``{name: predict_fn}`` of a trained model: ``kind`` and, for the main (first) model,
+    ``kind_one`` (only the largest predicted motion kept)."""
+    modes = ("all", "one") if kind == config.models[0] else ("all",)
+    return {
+        kind if mode == "all" else f"{kind}_one": _predict_fn(
+            jax.jit(predictor(model, mode)), params
+        )
+        for mode in modes
+    }
+
+
+def _obtain_model(config, kind, loaded, arrays, tests, out, progress):
+    """``(model, params, history or None, train seconds)``: loaded, or trained (resuming)."""
+    if loaded is not None and kind == config.models[0]:
+        return loaded[0], loaded[1], None, 0.0  # not trained here: see its config.json
+    t1 = time.perf_counter()
+    small_eval = repair.RepairBatch(*(f[: config.batch_size] for f in tests["gt"]))
+    model, params, history = train_model(
+        config, kind, arrays, out / f"train_{kind}", eval_batch=small_eval, progress=progress
+    )
+    # The training loop's time over every (resumed) invocation, from its log.
+    return model, params, history, max(train.training_seconds(history), time.perf_counter() - t1)
+
+
+def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
+    """Obtain every model of ``config.models``, evaluate it on every test set into
+    ``results["models"]``; returns ``(predictors, histories)``."""
+    predictors, histories = {}, {}
+    for kind in config.models:
+        if kind == "identity":
+            named = {kind: lambda b: identity_poses(jnp.asarray(b.part_mask))}
+            train_s = 0.0
+        else:
+            model, params, history, train_s = _obtain_model(
+                config, kind, loaded, arrays, tests, out, progress
+            )
+            if history is not None:
+                histories[kind] = history
+            if kind == config.models[0] and loaded is None:
+                results["export"] = {"spec": model_spec(config, kind)}
+                _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
+            named = _model_predictors(config, kind, model, params)
+        predictors.update(named)
+        for name, predict_fn in named.items():
+            entry = {"train_seconds": train_s}
+            for test_name, batch in tests.items():
+                entry[test_name] = repair.evaluate(predict_fn, batch, config.batch_size)
+            results["models"][name] = entry
+    return predictors, histories
+
+
+def _write_outputs(config, out: Path, results, predictors, histories, tests) -> None:
+    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
+    (out / "results.md").write_text(results_markdown(results))
+    if histories:
+        plot_curves(histories, out / "curves.png")
+    main_kind = next((k for k in config.models if k != "identity"), None)
+    if main_kind is not None:
+        render_repairs(predictors[main_kind], tests["gt"], out / "repairs.png")
+
+
 def run(
     config: RepairConfig,
     out,
@@ -322,92 +417,26 @@ def run(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    loaded = None
-    if checkpoint is not None:
-        if config.models[0] == "identity":
-            raise ValueError("--checkpoint replaces the first model of --models; it is 'identity'")
-        loaded = load_checkpoint(checkpoint)  # (model, params, budgets, config)
-        got, want = loaded[2], config.budgets
-        if (got.num_points, got.max_parts, got.points_per_part) != (
-            want.num_points,
-            want.max_parts,
-            want.points_per_part,
-        ):
-            raise ValueError(
-                f"checkpoint {checkpoint}: budgets {got} do not match the experiment's {want}"
-            )
+    loaded = None if checkpoint is None else _load_for_eval(config, checkpoint)
     trains = [
         k for k in config.models if k != "identity" and not (loaded and k == config.models[0])
     ]
     arrays = (
         training_arrays(config, Path(cache_dir) / "datasets", progress=progress) if trains else None
     )
-    sets = {  # name: (segmentation, objects, out of distribution)
-        "gt": ("gt", config.test_objects, False),
-        "coacd": ("coacd", config.coacd_test_objects, False),
-        "crease": ("crease", config.crease_test_objects, False),
-        "ood_gt": ("gt", config.ood_test_objects, True),
-    }
-    tests = {
-        name: test_set(config, seg, count, ood=ood, cache_dir=cache_dir, progress=progress)
-        for name, (seg, count, ood) in sets.items()
-        if count or name == "gt"
-    }
-    data_s = time.perf_counter() - t0
+    tests = test_sets(config, cache_dir, progress=progress)
     results = {
         "config": config.to_json(),
         "machine": machine,
         "command": command,
-        "data_seconds": data_s,
+        "data_seconds": time.perf_counter() - t0,
         "models": {},
     }
     if loaded is not None:
         results["checkpoint"] = str(checkpoint)
-    predictors, histories = {}, {}
-    for kind in config.models:
-        t1 = time.perf_counter()
-        if kind == "identity":
-            predictors[kind] = lambda b: identity_poses(jnp.asarray(b.part_mask))
-            train_s = 0.0
-        else:
-            if loaded is not None and kind == config.models[0]:
-                model, params = loaded[:2]
-                train_s = 0.0  # not trained here: see the checkpoint's config.json
-            else:
-                small_eval = repair.RepairBatch(*(f[: config.batch_size] for f in tests["gt"]))
-                model, params, history = train_model(
-                    config,
-                    kind,
-                    arrays,
-                    out / f"train_{kind}",
-                    eval_batch=small_eval,
-                    progress=progress,
-                )
-                histories[kind] = history
-                # The training loop's time over every (resumed) invocation, from its log.
-                train_s = max(train.training_seconds(history), time.perf_counter() - t1)
-            if kind == config.models[0] and loaded is None:
-                results["export"] = {"spec": model_spec(config, kind)}
-                _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
-            for mode in ("all", "one") if kind == config.models[0] else ("all",):
-                apply = jax.jit(predictor(model, mode))
-                name = kind if mode == "all" else f"{kind}_one"
-                predictors[name] = (lambda a, p: lambda b: a(p, *repair.model_inputs(b)))(
-                    apply, params
-                )
-        for name in [n for n in predictors if n == kind or n == f"{kind}_one"]:
-            entry = {"train_seconds": train_s}
-            for test_name, batch in tests.items():
-                entry[test_name] = repair.evaluate(predictors[name], batch, config.batch_size)
-            results["models"][name] = entry
+    predictors, histories = _evaluate_models(config, loaded, arrays, tests, out, results, progress)
     results["total_seconds"] = time.perf_counter() - t0
-    (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out / "results.md").write_text(results_markdown(results))
-    if histories:
-        plot_curves(histories, out / "curves.png")
-    main_kind = next((k for k in config.models if k != "identity"), None)
-    if main_kind is not None:
-        render_repairs(predictors[main_kind], tests["gt"], out / "repairs.png")
+    _write_outputs(config, out, results, predictors, histories, tests)
     return results
 
 
@@ -425,126 +454,3 @@ def _save_params(workdir: Path, spec: dict, params, config: RepairConfig) -> Non
         budgets=config.budgets,
         extra={"repair_config": config.to_json()},
     )
-
-
-_METRIC_COLUMNS = [
-    ("cd_before", "CD before", "{:.4f}"),
-    ("cd_after", "CD after", "{:.4f}"),
-    ("part_accuracy", "part acc.", "{:.1%}"),
-    ("shape_success", "shape succ.", "{:.1%}"),
-    ("moved_success", "moved part succ.", "{:.1%}"),
-    ("untouched_success", "untouched ok", "{:.1%}"),
-    ("untouched_displacement", "untouched disp.", "{:.4f}"),
-    ("rotation_error_deg", "rot. err (deg)", "{:.1f}"),
-    ("translation_error", "trans. err", "{:.4f}"),
-    ("detected", "moved part detected", "{:.1%}"),
-]
-
-
-def results_markdown(results: dict) -> str:
-    """The Markdown table of a run's results."""
-    cfg = results["config"]
-    lines = [
-        f"# Object repair: {cfg['split']}",
-        "",
-        f"Command: `{results.get('command') or 'python -m experiments.repair'}`  ",
-        f"Machine: {results['machine']}  ",
-        (
-            f"Evaluated checkpoint `{results['checkpoint']}` as `{cfg['models'][0]}` (not trained "
-            f"in this run: its config.json says how it was trained); budgets {cfg['max_parts']} "
-            f"parts x {cfg['points_per_part']} points. "
-            if results.get("checkpoint")
-            else f"Training: {cfg['steps']} steps x batch {cfg['batch_size']}, {cfg['loss']} "
-            f"loss, {cfg['train_objects']} stored objects ({cfg['train_segmentation']} "
-            f"segmentation) damaged afresh every step; budgets {cfg['max_parts']} parts x "
-            f"{cfg['points_per_part']} points. "
-        )
-        + f"Total {results['total_seconds'] / 60:.1f} min.",
-        "",
-        "CD: Chamfer distance of the whole object to the undamaged one (squared NN, mean each "
-        "way, summed). A part is placed when its own CD is below 0.01 (DGL part accuracy).",
-        "Rows `*_one`: the same model with only its largest predicted rigid motion applied "
-        '(`moved_parts="one"`, the prior that one part was damaged); every other segment '
-        "is left where it is.",
-        "",
-    ]
-    header = "| model | test set | objects | " + " | ".join(c[1] for c in _METRIC_COLUMNS) + " |"
-    lines += [header, "|" + " --- |" * (3 + len(_METRIC_COLUMNS))]
-    for kind, entry in results["models"].items():
-        for name, m in entry.items():
-            if not isinstance(m, dict):
-                continue
-            cells = [fmt.format(m[key]) for key, _, fmt in _METRIC_COLUMNS]
-            lines.append(f"| {kind} | {name} | {m['count']} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "Training time per model (s): "
-        + ", ".join(f"{k} {v['train_seconds']:.0f}" for k, v in results["models"].items()),
-        "",
-    ]
-    return "\n".join(lines)
-
-
-def plot_curves(histories: dict, path) -> None:
-    """Training loss and held-out metrics per model."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    for kind, hist in histories.items():
-        tr = [r for r in hist if r.get("kind") == "train"]
-        ev = [r for r in hist if r.get("kind") == "eval"]
-        axes[0].plot([r["step"] for r in tr], [r["loss"] for r in tr], label=kind)
-        if ev:
-            axes[1].plot([r["step"] for r in ev], [r["cd_after"] for r in ev], "o-", label=kind)
-            axes[2].plot(
-                [r["step"] for r in ev], [r["moved_success"] for r in ev], "o-", label=kind
-            )
-    for ax, title in zip(
-        axes, ("train loss", "held-out CD after repair", "held-out moved-part success"), strict=True
-    ):
-        ax.set_title(title)
-        ax.set_xlabel("step")
-        ax.legend()
-    axes[0].set_yscale("log")
-    axes[1].set_yscale("log")
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-
-
-def render_repairs(predict_fn, batch: repair.RepairBatch, path, count: int = 4) -> None:
-    """Before / after / undamaged scatter renders of the first test objects, coloured by part."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from repair_jax import geometry
-
-    count = min(count, batch.points.shape[0])
-    sub = repair.RepairBatch(*(f[:count] for f in batch))
-    t, q = predict_fn(sub)
-    repaired = np.asarray(geometry.apply_pose_about(sub.points, sub.centers, t, q))
-    fig = plt.figure(figsize=(9, 3 * count))
-    cmap = plt.get_cmap("tab20")
-    for i in range(count):
-        mask = sub.point_mask[i] & sub.part_mask[i][:, None]
-        colours = cmap(np.broadcast_to(np.arange(mask.shape[0])[:, None], mask.shape)[mask] % 20)
-        for j, (pts, title) in enumerate(
-            ((sub.points[i], "damaged"), (repaired[i], "repaired"), (sub.target[i], "undamaged"))
-        ):
-            ax = fig.add_subplot(count, 3, 3 * i + j + 1, projection="3d")
-            p = pts[mask]
-            ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=1, c=colours)
-            ax.set_title(title, fontsize=9)
-            ax.set_axis_off()
-            lim = np.abs(sub.target[i][mask]).max()
-            ax.set_xlim(-lim, lim)
-            ax.set_ylim(-lim, lim)
-            ax.set_zlim(0, 2 * lim)
-    fig.tight_layout()
-    fig.savefig(path, dpi=70)
-    plt.close(fig)

@@ -8,8 +8,9 @@ with the clock).
 
 - :func:`esf` -- Ensemble of Shape Functions (Wohlkinger & Vincze 2011).
 - :func:`vfh` -- Viewpoint Feature Histogram (Rusu et al. 2010).
-- :func:`sample_points_and_normals` -- points and face normals sampled off a trimesh mesh, the
-  input :func:`vfh` expects.
+
+Points with face normals, the input :func:`vfh` expects, come from
+:func:`repair_jax.data.sampling.sample_surface_points` (``with_normals=True``).
 """
 
 from __future__ import annotations
@@ -412,25 +413,3 @@ def vfh(
     fi = np.clip(np.floor(alpha * VFH_BINS_VP), 0, VFH_BINS_VP - 1).astype(np.int64)
     hist[4 * nf :] = np.bincount(fi, minlength=VFH_BINS_VP) * VFH_HIST_SUM / pts.shape[0]
     return hist.astype(np.float32)
-
-
-def sample_points_and_normals(mesh, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Area-uniform surface samples of a trimesh mesh with the normals of their faces.
-
-    Args:
-      mesh: a ``trimesh.Trimesh`` with at least one face of non-zero area.
-      n: number of samples.
-      seed: sampler seed (deterministic).
-
-    Returns:
-      ``(points [n, 3] float32, normals [n, 3] float32)``, normals of unit length.
-    """
-    import trimesh
-
-    if n < 1:
-        raise ValueError(f"sample_points_and_normals: n must be >= 1, got {n}")
-    if len(mesh.faces) == 0 or not mesh.area > 0:
-        raise ValueError("sample_points_and_normals: the mesh has no faces of non-zero area")
-    points, face_index = trimesh.sample.sample_surface(mesh, n, seed=seed)
-    normals = mesh.face_normals[face_index]
-    return np.asarray(points, np.float32), np.asarray(normals, np.float32)

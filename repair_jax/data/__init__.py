@@ -1,2 +1,4 @@
-"""Data: procedural objects (``shapes``), mesh files (``meshio``), surface sampling
-(``sampling``), damage (``damage``) and cached training sets (``datasets``)."""
+"""Data: procedural objects (``shapes``: ``generate`` and ``generate_many`` over the class
+modules ``chairs``, ``tables``, ``mugs``, built from ``primitives`` and ``legs``), mesh files
+(``meshio``), surface sampling (``sampling``), damage (``damage``) and cached training sets
+(``datasets``)."""

@@ -1,13 +1,14 @@
 """Cached datasets of procedural objects as sharded ``.npz`` files of padded parts.
 
 ``build_dataset(split, count, seed, segmentation, budgets)`` generates ``count`` objects
-(:mod:`repair_jax.shapes`), samples a cloud on each (:mod:`repair_jax.sampling`), segments it
-(:func:`repair_jax.segment.segment`), pads it (:func:`repair_jax.parts.pad_parts`) and writes the
-results in shards under ``cache_dir/<split>-<segmentation>-<key>/``, ``key`` a hash of every
-parameter and of :data:`FORMAT_VERSION`. Shards are built in parallel worker processes
-(``spawn`` context), each written to a temporary file and renamed when complete, so an interrupted
-build resumes from the shards it finished. Object ``i`` uses seeds derived from ``(seed, i)`` only,
-and the zip members are written in a fixed order with a fixed timestamp, so the same parameters
+(:mod:`repair_jax.data.shapes`), samples a cloud on each (:mod:`repair_jax.data.sampling`),
+segments it (:func:`repair_jax.segment.segment`), pads it (:func:`repair_jax.parts.pad_parts`)
+and writes the results in shards under ``cache_dir/<split>-<segmentation>-<key>/``, ``key`` a
+hash of every parameter and of :data:`FORMAT_VERSION`. Shards are built in parallel worker
+processes (:func:`repair_jax.parallel.process_map`), each written to a temporary file and renamed
+when complete, so an interrupted build resumes from the shards it finished. Object ``i`` uses
+seeds derived from ``(seed, i)`` only, and the zip members are written in a fixed order with a
+fixed timestamp, so the same parameters
 give byte-identical shards. ``manifest.json`` (written last) lists the shards and their sha256.
 
 What a shard holds (``S`` objects; ``M = budgets.num_points``, ``P``, ``N`` the part budgets), all
@@ -25,10 +26,8 @@ in the undamaged object, so that a damage applied later knows where every point 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import io
 import json
-import multiprocessing
 import os
 import zipfile
 from pathlib import Path
@@ -37,7 +36,9 @@ import numpy as np
 
 from repair_jax import parts as parts_lib
 from repair_jax import segment as segment_lib
+from repair_jax.cache import cache_key, file_sha256
 from repair_jax.data import sampling, shapes
+from repair_jax.parallel import process_map
 
 FORMAT_VERSION = "datasets-v1"
 SPLITS = {"chairs": ("chair",), "tables": ("table",), "mugs": ("mug",), "all": shapes.CLASSES}
@@ -46,26 +47,9 @@ _PART_FIELDS = parts_lib.PartBatch._fields
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 
-@dataclasses.dataclass(frozen=True)
-class Budgets:
-    """Sizes of the stored tensors and how parts are padded.
-
-    Attributes:
-      num_points: points sampled on each object (``M``).
-      max_parts: part budget ``P``.
-      points_per_part: point budget ``N`` of every part.
-      adjacency: ``"contact"`` or ``"full"`` part graph.
-      contact_tol: contact distance of the part graph (object units).
-      merge_excess: merge the smallest parts of an object with more than ``P`` parts (else the
-        build fails with the object's name).
-    """
-
-    num_points: int = 4096
-    max_parts: int = 16
-    points_per_part: int = 512
-    adjacency: str = "contact"
-    contact_tol: float = 0.03
-    merge_excess: bool = True
+#: The budgets type of a dataset: :class:`repair_jax.parts.Budgets` (one type for datasets and
+#: the repair task). Its ``dataclasses.asdict`` is part of the dataset key.
+Budgets = parts_lib.Budgets
 
 
 def _derived_seed(*values: int) -> int:
@@ -109,9 +93,9 @@ def _params(split, count, seed, segmentation, budgets, ood, shard_size) -> dict:
 
 
 def dataset_key(params: dict) -> str:
-    """Hash of the build parameters: the cache folder's name suffix."""
-    blob = json.dumps(params, sort_keys=True).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
+    """Hash of the build parameters: the cache folder's name suffix
+    (:func:`repair_jax.cache.cache_key`, 16 hex characters)."""
+    return cache_key(params)
 
 
 def build_object(split: str, index: int, seed: int, segmentation: str, budgets: Budgets, ood: bool):
@@ -175,15 +159,6 @@ def _build_shard(job: tuple) -> tuple[int, int]:
     return shard, stop - start
 
 
-def _worker_init() -> None:
-    # One process per core: keep CoACD's (OpenMP) threads from oversubscribing the cores.
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def build_dataset(
     split: str,
     count: int,
@@ -204,7 +179,7 @@ def build_dataset(
       count: number of objects.
       seed: base seed; object ``i`` depends on ``(seed, i)`` only.
       segmentation: ``"gt"`` or ``"coacd"`` (per-class settings of ``segment.config_for``).
-      budgets: :class:`Budgets`.
+      budgets: :class:`repair_jax.parts.Budgets` (its fields are part of the key).
       cache_dir: parent folder of the dataset folders.
       workers: worker processes (``None``: one per CPU core; 1: in this process).
       ood: the out-of-distribution variants (1 to 6 redundant legs or handles).
@@ -243,17 +218,9 @@ def build_dataset(
 
         bar = tqdm(total=count, initial=done, desc=folder.name, unit="obj")
     try:
-        if workers <= 1 or len(jobs) <= 1:
-            results = map(_build_shard, jobs)
-            for _, n in results:
-                if bar is not None:
-                    bar.update(n)
-        else:
-            ctx = multiprocessing.get_context("spawn")
-            with ctx.Pool(min(workers, len(jobs)), initializer=_worker_init) as pool:
-                for _, n in pool.imap_unordered(_build_shard, jobs):
-                    if bar is not None:
-                        bar.update(n)
+        for _, n in process_map(_build_shard, jobs, workers=workers, ordered=False):
+            if bar is not None:
+                bar.update(n)
     finally:
         if bar is not None:
             bar.close()
@@ -261,7 +228,7 @@ def build_dataset(
     manifest = {
         "params": params,
         "shards": [
-            {"file": _shard_name(i), "count": b - a, "sha256": _sha256(folder / _shard_name(i))}
+            {"file": _shard_name(i), "count": b - a, "sha256": file_sha256(folder / _shard_name(i))}
             for i, (a, b) in enumerate(bounds)
         ],
     }

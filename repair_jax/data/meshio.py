@@ -11,8 +11,8 @@
 
 ShapeNet and PartNet are y-up; their loaders turn them z-up (``(x, y, z) -> (x, -z, y)``) and, by
 default, normalise them like the generated objects (bounding box centred on x/y, min z = 0,
-largest extent 1; see ``repair_jax.shapes``). ``load_mesh_parts`` leaves a user's geometry as it
-is unless asked (``up_axis="y"``, ``normalize=True``).
+largest extent 1; see ``repair_jax.data.shapes``). ``load_mesh_parts`` leaves a user's geometry
+as it is unless asked (``up_axis="y"``, ``normalize=True``).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A small FoldingNet point-cloud autoencoder (Yang et al. 2018); its code is a learned descriptor.
 
-* :class:`FoldingNet`: a PointNet encoder (:class:`repair_jax.models.PointNet`, masked max pool)
-  to a ``code``-d vector, and a folding decoder: a fixed ``grid_size x grid_size`` 2D grid in
+* :class:`FoldingNet`: a PointNet encoder (:class:`repair_jax.nn.pointnet.PointNet`, masked max
+  pool) to a ``code``-d vector, and a folding decoder: a fixed ``grid_size x grid_size`` 2D grid in
   ``[-1, 1]^2`` is folded into 3D by an MLP on ``[code, grid point]`` and folded again by a
   second MLP on ``[code, first fold]``.
 * :func:`normalize_clouds`: every cloud centred on its (masked) centroid and scaled to unit
@@ -9,7 +9,8 @@
   VFH.
 * :func:`train_foldingnet`: Adam on the Chamfer distance
   (:func:`repair_jax.losses.chamfer_distance_batched`) between the folded grid and the masked
-  input, via :func:`repair_jax.train.make_train_step` / :func:`repair_jax.train.fit`.
+  input (a :class:`CloudBatch`), via :func:`repair_jax.train.make_train_step` /
+  :func:`repair_jax.train.fit`.
 * :func:`encode`: ``encode(params, points, mask) -> [..., code]``, the descriptor (jitted per
   shape; pad clouds to a fixed point budget so it compiles once).
 """
@@ -19,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from functools import partial
+from typing import NamedTuple
 
 import flax.linen as nn
 import jax
@@ -26,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from repair_jax import losses
+from repair_jax import parts as parts_lib
 from repair_jax.nn.pointnet import PointNet
 from repair_jax.train import create_train_state, fit, make_optimizer, make_train_step
 
@@ -143,12 +146,23 @@ class FoldingConfig:
         )
 
 
-def chamfer_loss(model: FoldingNet, params, batch, rng):
-    """Mean Chamfer distance of the reconstructions. ``batch = (points [B, N, 3], mask [B, N])``."""
+class CloudBatch(NamedTuple):
+    """A batch of clouds for :func:`chamfer_loss`.
+
+    Fields:
+      points: ``[B, N, 3] float32`` clouds (:func:`normalize_clouds`).
+      mask: ``[B, N] bool``, True for a real point.
+    """
+
+    points: jax.Array
+    mask: jax.Array
+
+
+def chamfer_loss(model: FoldingNet, params, batch: CloudBatch, rng):
+    """Mean Chamfer distance of the reconstructions of ``batch`` (a :class:`CloudBatch`)."""
     del rng
-    points, mask = batch
-    recon = model.apply(params, points, mask)
-    cd = losses.chamfer_distance_batched(recon, points, None, mask)
+    recon = model.apply(params, batch.points, batch.mask)
+    cd = losses.chamfer_distance_batched(recon, batch.points, None, batch.mask)
     return jnp.mean(cd), {"chamfer": jnp.mean(cd)}
 
 
@@ -194,9 +208,9 @@ def train_foldingnet(
     step = make_train_step(model, chamfer_loss, optimizer)
     b = config.batch_size
 
-    def batch_fn(k: int):
+    def batch_fn(k: int) -> CloudBatch:
         idx = np.random.default_rng((seed, k)).integers(0, pts.shape[0], b)
-        return jnp.asarray(pts[idx]), jnp.asarray(m[idx])
+        return CloudBatch(jnp.asarray(pts[idx]), jnp.asarray(m[idx]))
 
     state, history = fit(
         train_step=step,
@@ -246,13 +260,9 @@ def encode(
     rows = flat.shape[0]
     if rows == 0:
         return np.zeros((*lead, model.code), np.float32)
-    size = chunk  # always full chunks: one compiled shape per (chunk, N)
-    out = []
-    for start in range(0, rows, size):
-        x, xm = flat[start : start + size], fm[start : start + size]
-        k = x.shape[0]
-        if k < size:
-            x = np.concatenate([x, np.zeros((size - k, n, 3), np.float32)])
-            xm = np.concatenate([xm, np.zeros((size - k, n), bool)])
-        out.append(np.asarray(_encode(model, params, x, xm))[:k])
+    # always full chunks (the last padded with empty clouds): one compiled shape per (chunk, N)
+    out = [
+        np.asarray(_encode(model, params, x, xm))[:real]
+        for (x, xm), real in parts_lib.chunks([flat, fm], chunk)
+    ]
     return np.concatenate(out).reshape(*lead, model.code)

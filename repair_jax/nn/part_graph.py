@@ -19,18 +19,21 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from repair_jax.geometry import matrix_to_quat, quat_normalize, rotation_6d_to_matrix
+from repair_jax.geometry import (
+    IDENTITY_6D,
+    IDENTITY_QUAT,
+    matrix_to_quat,
+    quat_normalize,
+    rotation_6d_to_matrix,
+)
 from repair_jax.nn.pointnet import MLP, PointNet
-
-_IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
-_IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
 
 def _rotation_out(rotation: str) -> tuple[float, ...]:
     if rotation == "quat":
-        return _IDENTITY_QUAT
+        return IDENTITY_QUAT
     if rotation == "6d":
-        return _IDENTITY_6D
+        return IDENTITY_6D
     raise ValueError(f"rotation must be 'quat' or '6d', got {rotation!r}")
 
 
@@ -211,7 +214,7 @@ class PartGraphPose(nn.Module):
         t = MLP(self.hidden, (0.0, 0.0, 0.0), name="translation_head")(h)
         raw = MLP(self.hidden, _rotation_out(self.rotation), name="rotation_head")(h)
         q = _to_quaternion(raw, self.rotation)
-        identity = jnp.asarray(_IDENTITY_QUAT, q.dtype)
+        identity = jnp.asarray(IDENTITY_QUAT, q.dtype)
         return (
             jnp.where(part_mask[..., None], t, 0.0),
             jnp.where(part_mask[..., None], q, identity),
@@ -249,7 +252,7 @@ class GlobalPose(nn.Module):
         raw = MLP(self.hidden, rot_out * p, name="rotation_head")(x)
         t = t.reshape(*t.shape[:-1], p, 3)
         q = _to_quaternion(raw.reshape(*raw.shape[:-1], p, len(rot_out)), self.rotation)
-        identity = jnp.asarray(_IDENTITY_QUAT, q.dtype)
+        identity = jnp.asarray(IDENTITY_QUAT, q.dtype)
         return (
             jnp.where(part_mask[..., None], t, 0.0),
             jnp.where(part_mask[..., None], q, identity),
@@ -262,5 +265,5 @@ def identity_poses(part_mask: jax.Array) -> tuple[jax.Array, jax.Array]:
     ``part_mask: [..., P]`` -> ``(translation [..., P, 3], quaternion [..., P, 4])``.
     """
     t = jnp.zeros((*part_mask.shape, 3), jnp.float32)
-    q = jnp.broadcast_to(jnp.asarray(_IDENTITY_QUAT, jnp.float32), (*part_mask.shape, 4))
+    q = jnp.broadcast_to(jnp.asarray(IDENTITY_QUAT, jnp.float32), (*part_mask.shape, 4))
     return t, q

@@ -29,20 +29,20 @@ import jax
 import jax.numpy as jnp
 
 from repair_jax.geometry import (
+    IDENTITY_QUAT,
     matrix_to_quat,
     quat_normalize,
     quat_to_matrix,
     rotation_6d_to_matrix,
 )
 
-_IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)  # first two columns of the identity matrix
 _H = 0.5**0.5
 # Initial rotations of a multi-hypothesis head, quaternions (w, x, y, z): one representative of
 # each coset of the box's symmetry group (identity and the half-turns) in the 24 rotations of the
 # cube, i.e. the 6 ways to assign the box's axes to the world's: identity, 90 deg about z, x and
 # y, and 120 / 240 deg about (1, 1, 1). The first hypothesis is the identity.
 HYPOTHESIS_ROTATIONS = (
-    (1.0, 0.0, 0.0, 0.0),
+    IDENTITY_QUAT,
     (_H, 0.0, 0.0, _H),
     (_H, _H, 0.0, 0.0),
     (_H, 0.0, _H, 0.0),

@@ -1,19 +1,15 @@
 """Batched pose inference: load a repair checkpoint by name or path, predict, repair objects.
 
-A repair checkpoint is a folder::
-
-    config.json   format version, model class and settings, budgets, the metrics it reached on
-                  its fixed check set, the command that made it
-    params/       the parameters, saved with orbax (StandardCheckpointer)
-
-Checkpoints shipped with the package live in ``repair_jax/checkpoints/<name>/`` and load by name
-(:func:`available_checkpoints`). ``Repairer.predict_poses`` runs the model jitted in chunks of a
-fixed batch size (the last chunk padded with empty objects), so a fixed budget never recompiles.
+Checkpoints (:mod:`repair_jax.checkpoint`) load by shipped name or folder.
+``Repairer.predict_poses`` runs the model jitted in chunks of a fixed batch size (the last chunk
+padded with empty objects), so a fixed budget never recompiles. ``Repairer.repair`` prepares
+every object by the test protocol's own preparation
+(:func:`repair_jax.repair.prepare.prepare_parts`): the same segmentation backend, part budget
+and part graph as the evaluation.
 
 Example::
 
     import repair_jax
-    from repair_jax.data import shapes
 
     repairer = repair_jax.Repairer.from_pretrained("chairs")
     damaged = ...  # a PartedObject, a trimesh mesh, or a (points [M, 3], part_ids [M]) pair
@@ -23,133 +19,31 @@ Example::
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import os
-from pathlib import Path
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import orbax.checkpoint as ocp
 import trimesh
 
 from repair_jax import geometry, objects
 from repair_jax import parts as parts_lib
-from repair_jax import repair as repair_lib
-from repair_jax import segment as segment_lib
-from repair_jax.checkpoint import CheckpointError  # noqa: F401  (raised here)
+from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint API)
+    FORMAT,
+    SHIPPED_DIR,
+    CheckpointError,
+    available_checkpoints,
+    build_model,
+    example_inputs,
+    load_checkpoint,
+    resolve_checkpoint,
+    save_checkpoint,
+)
 from repair_jax.data import sampling
-from repair_jax.data import shapes as shapes_lib
-from repair_jax.nn.part_graph import GlobalPose, PartGraphPose
+from repair_jax.repair.evaluate import keep_one_motion
+from repair_jax.repair.prepare import SampledObject, check_segmentation, prepare_parts
 
-FORMAT = "repair-jax-checkpoint-v1"
-SHIPPED_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
-_MODELS = {"PartGraphPose": PartGraphPose, "GlobalPose": GlobalPose}
-
-
-def available_checkpoints() -> list[str]:
-    """Names of the checkpoints shipped with the package."""
-    if not SHIPPED_DIR.is_dir():
-        return []
-    return sorted(p.name for p in SHIPPED_DIR.iterdir() if (p / "config.json").is_file())
-
-
-def build_model(spec: dict):
-    """The Flax module of a checkpoint's ``model`` entry ``{"class": ..., "kwargs": {...}}``."""
-    cls = _MODELS.get(spec.get("class"))
-    if cls is None:
-        raise CheckpointError(
-            f"unknown model class {spec.get('class')!r}; known: {sorted(_MODELS)}"
-        )
-    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.get("kwargs", {}).items()}
-    return cls(**kwargs)
-
-
-def _example_inputs(budgets: repair_lib.RepairBudgets, batch: int = 1):
-    p, n = budgets.max_parts, budgets.points_per_part
-    return (
-        jnp.zeros((batch, p, n, 3)),
-        jnp.ones((batch, p, n), bool),
-        jnp.ones((batch, p), bool),
-        jnp.zeros((batch, p, 3)),
-        jnp.ones((batch, p, p), bool),
-    )
-
-
-def save_checkpoint(
-    path,
-    *,
-    model_spec: dict,
-    params,
-    budgets: repair_lib.RepairBudgets,
-    metrics: dict | None = None,
-    extra: dict | None = None,
-) -> Path:
-    """Write a repair checkpoint folder (refuses to overwrite an existing one)."""
-    path = Path(path).absolute()
-    if path.exists():
-        raise FileExistsError(f"{path} exists; remove it or choose another path")
-    path.mkdir(parents=True)
-    with ocp.StandardCheckpointer() as checkpointer:  # closed: no background threads left
-        checkpointer.save(path / "params", params)
-        checkpointer.wait_until_finished()
-    config = {
-        "format": FORMAT,
-        "model": model_spec,
-        "budgets": dataclasses.asdict(budgets),
-        "metrics": metrics or {},
-        **(extra or {}),
-    }
-    (path / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
-    return path
-
-
-def resolve_checkpoint(name_or_path: str | os.PathLike) -> Path:
-    """A shipped checkpoint's folder by name, or the given folder."""
-    p = Path(name_or_path)
-    if (p / "config.json").is_file():
-        return p.absolute()
-    shipped = SHIPPED_DIR / str(name_or_path)
-    if (shipped / "config.json").is_file():
-        return shipped
-    raise CheckpointError(
-        f"no repair checkpoint at {str(name_or_path)!r} (a folder with config.json) and no shipped "
-        f"checkpoint of that name; shipped: {available_checkpoints()}"
-    )
-
-
-def load_checkpoint(name_or_path) -> tuple[Any, Any, repair_lib.RepairBudgets, dict]:
-    """``(model, params, budgets, config)`` of a checkpoint; clear errors for bad ones."""
-    path = resolve_checkpoint(name_or_path)
-    try:
-        config = json.loads((path / "config.json").read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise CheckpointError(f"{path / 'config.json'}: unreadable ({e})") from None
-    if config.get("format") != FORMAT:
-        raise CheckpointError(
-            f"{path}: format {config.get('format')!r}, this code reads {FORMAT!r}"
-        )
-    try:
-        budgets = repair_lib.RepairBudgets(**config["budgets"])
-    except (KeyError, TypeError) as e:
-        raise CheckpointError(f"{path}: bad budgets in config.json ({e})") from None
-    model = build_model(config.get("model", {}))
-    abstract = jax.eval_shape(lambda: model.init(jax.random.key(0), *_example_inputs(budgets)))
-    try:
-        with ocp.StandardCheckpointer() as checkpointer:
-            params = checkpointer.restore(path / "params", abstract)
-    except Exception as e:  # orbax raises many kinds: give one message naming the folder
-        first = (str(e).strip().splitlines() or [""])[0][:300]
-        raise CheckpointError(
-            f"{path / 'params'}: cannot restore parameters for {config['model'].get('class')} "
-            f"({type(e).__name__}: {first}); the checkpoint is corrupt or does not match the model"
-        ) from None
-    leaves = jax.tree_util.tree_leaves(params)
-    if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
-        raise CheckpointError(f"{path / 'params'}: parameters contain NaN or inf")
-    return model, params, budgets, config
+_example_inputs = example_inputs  # the earlier private name
 
 
 def predictor(model, moved_parts: str = "all"):
@@ -163,7 +57,7 @@ def predictor(model, moved_parts: str = "all"):
 
     def one(params, points, point_mask, part_mask, centers, adjacency):
         t, q = model.apply(params, points, point_mask, part_mask, centers, adjacency)
-        return repair_lib.keep_one_motion(points, point_mask, part_mask, centers, t, q)
+        return keep_one_motion(points, point_mask, part_mask, centers, t, q)
 
     return one
 
@@ -210,7 +104,7 @@ class Repairer:
         self,
         model,
         params,
-        budgets: repair_lib.RepairBudgets,
+        budgets: parts_lib.Budgets,
         *,
         batch_size: int = 8,
         config: dict | None = None,
@@ -271,85 +165,105 @@ class Repairer:
             qs.append(np.asarray(q)[:real])
         return np.concatenate(ts), np.concatenate(qs)
 
-    def _prepare(self, obj, seed: int, segmentation: str):
-        """``(points [M, 3], segment ids [M], meshes or None)`` of one input object."""
-        b = self.budgets
-        if isinstance(obj, objects.PartedObject):
-            points, gt_ids = sampling.sample_surface_points(obj, b.num_points, seed)
-            if segmentation == "gt":
-                return points, gt_ids, obj
-            return points, segment_lib.segment(obj, points, method="coacd"), obj
-        if isinstance(obj, trimesh.Trimesh):
-            parted = objects.PartedObject("object", ("object",), (obj,), name="mesh")
-            points, _ = sampling.sample_surface_points(parted, b.num_points, seed)
-            return points, segment_lib.segment(obj, points, method="coacd"), parted
-        if isinstance(obj, tuple | list) and len(obj) == 2:
-            points, ids = (np.asarray(x) for x in obj)
-            if points.ndim != 2 or points.shape[-1] != 3 or ids.shape != points.shape[:1]:
-                raise ValueError(
-                    f"repair: a cloud must be (points [M, 3], part_ids [M]); got {points.shape} "
-                    f"and {ids.shape}"
-                )
-            if not np.all(np.isfinite(points)):
-                raise ValueError("repair: the point cloud contains NaN or inf")
-            return points.astype(np.float32), ids, None
-        raise TypeError(
-            f"repair: expected a PartedObject, a trimesh.Trimesh or (points, part_ids), got "
-            f"{type(obj).__name__}"
-        )
-
     def repair(self, objects, *, segmentation: str = "gt", seed: int = 0) -> list[RepairResult]:
         """Segment, pad, predict in jitted batches and apply the poses.
 
         Args:
-          objects: a list of ``PartedObject`` (parts known: ``segmentation="gt"`` uses them,
-            ``"coacd"`` segments their union), ``trimesh.Trimesh`` (always CoACD), or
-            ``(points [M, 3], part_ids [M])`` clouds already segmented.
-          segmentation: for parted objects, ``"gt"`` or ``"coacd"``.
-          seed: seed of the surface sampling and resampling.
+          objects: a list of ``PartedObject`` (sampled with ``budgets.num_points`` points),
+            ``trimesh.Trimesh`` (one mesh: needs an automatic ``segmentation``),
+            :class:`~repair_jax.repair.prepare.SampledObject` (an object with its cloud), or
+            ``(points [M, 3], part_ids [M])`` clouds already segmented (``"gt"`` only).
+          segmentation: ``"gt"`` (the parts that came with the object), ``"coacd"``,
+            ``"crease"`` or ``"auto"`` (:func:`repair_jax.segment.recommended_method` of the
+            object's class), run on the object's meshes as in the test protocol.
+          seed: object ``i`` is sampled and resampled with ``seed + i``.
 
         Returns:
           One :class:`RepairResult` per object, in order.
+
+        Raises:
+          ValueError: an unknown ``segmentation`` (before any work), a mesh with ``"gt"``, a
+            cloud with an automatic segmentation, an object with one segment, a bad cloud.
         """
-        b = self.budgets
-        prepared, batches = [], []
-        for i, obj in enumerate(objects):
-            points, ids, parted = self._prepare(obj, seed + i, segmentation)
-            if np.unique(ids).size < 2:
-                raise ValueError(f"repair: object {i} has one segment only; nothing to repair")
-            pb = parts_lib.pad_parts(
-                points,
-                ids,
-                max_parts=b.max_parts,
-                points_per_part=b.points_per_part,
-                seed=seed + i,
-                adjacency="full",
-                merge_excess=False,
+        check_segmentation(segmentation)
+        samples = [_sampled(obj, segmentation) for obj in objects]  # validate before any work
+        prepared, parted = [], []
+        for i, (sample, obj) in enumerate(zip(samples, objects, strict=True)):
+            sample, mesh_source = _draw(sample, obj, self.budgets.num_points, seed + i)
+            prep = prepare_parts(
+                sample, budgets=self.budgets, segmentation=segmentation, seed=seed + i
             )
-            adj = repair_lib._adjacency(pb.points, pb.point_mask, pb.part_mask, b)
-            batches.append(pb._replace(adjacency=adj))
-            _, contiguous = np.unique(ids, return_inverse=True)
-            prepared.append((points, contiguous.astype(np.int32), parted))
-        stacked = parts_lib.stack_batches(batches)
+            if int(prep.parts.num_parts) < 2:
+                raise ValueError(f"repair: object {i} has one segment only; nothing to repair")
+            prepared.append((sample.points, prep))
+            parted.append(mesh_source)
+        stacked = parts_lib.stack_batches([p.parts for _, p in prepared])
         t_all, q_all = self.predict_poses(stacked)
-        results = []
-        for i, (points, seg, parted) in enumerate(prepared):
-            k = int(stacked.num_parts[i])
-            t, q, c = t_all[i, :k], q_all[i, :k], np.asarray(stacked.centers[i, :k])
-            after = _apply_per_point(points, seg, c, t, q)
-            mesh = None
-            if parted is not None:
-                mesh = _repair_mesh(
-                    parted,
-                    points,
-                    seg,
-                    c,
-                    t,
-                    q,
-                    gt=segmentation == "gt" and len(parted.meshes) == k,
-                )
-            results.append(RepairResult(points, after.astype(np.float32), seg, t, q, c, mesh))
-        return results
+        return [
+            _result(points, prep, t_all[i], q_all[i], parted[i], gt=segmentation == "gt")
+            for i, (points, prep) in enumerate(prepared)
+        ]
+
+
+def _sampled(obj, segmentation: str):
+    """Check one input of :meth:`Repairer.repair` against ``segmentation`` (no sampling yet):
+    a ready :class:`SampledObject` for clouds, else None (sampled later by :func:`_draw`)."""
+    if isinstance(obj, SampledObject):
+        return obj
+    if isinstance(obj, objects.PartedObject):
+        return None
+    if isinstance(obj, trimesh.Trimesh):
+        if segmentation == "gt":
+            raise ValueError(
+                "repair: a trimesh.Trimesh has no ground-truth parts; pass segmentation='coacd', "
+                "'crease' or 'auto'"
+            )
+        return None
+    if isinstance(obj, tuple | list) and len(obj) == 2:
+        points, ids = (np.asarray(x) for x in obj)
+        if points.ndim != 2 or points.shape[-1] != 3 or ids.shape != points.shape[:1]:
+            raise ValueError(
+                f"repair: a cloud must be (points [M, 3], part_ids [M]); got {points.shape} "
+                f"and {ids.shape}"
+            )
+        if not np.all(np.isfinite(points)):
+            raise ValueError("repair: the point cloud contains NaN or inf")
+        if segmentation != "gt":
+            raise ValueError(
+                f"repair: a (points, part_ids) cloud is already segmented and has no meshes for "
+                f"segmentation={segmentation!r}; use 'gt'"
+            )
+        return SampledObject(None, points.astype(np.float32), ids)
+    raise TypeError(
+        f"repair: expected a PartedObject, a trimesh.Trimesh, a SampledObject or "
+        f"(points, part_ids), got {type(obj).__name__}"
+    )
+
+
+def _draw(sample, obj, num_points: int, seed: int):
+    """``(SampledObject, PartedObject or None)``: the cloud of one input (sampled on its surface
+    with ``seed`` unless it came with one) and the parted object its repaired mesh moves."""
+    if sample is not None:
+        source = sample.source
+        return sample, source if isinstance(source, objects.PartedObject) else None
+    if isinstance(obj, trimesh.Trimesh):
+        parted = objects.PartedObject("object", ("object",), (obj,), name="mesh")
+        points, ids = sampling.sample_surface_points(parted, num_points, seed)
+        return SampledObject(obj, points, ids), parted
+    points, ids = sampling.sample_surface_points(obj, num_points, seed)
+    return SampledObject(obj, points, ids), obj
+
+
+def _result(points, prep, t_all, q_all, parted, *, gt: bool) -> RepairResult:
+    """The :class:`RepairResult` of one prepared object from its padded poses ``[P, 3/4]``."""
+    k = int(prep.parts.num_parts)
+    seg = prep.segment_ids.astype(np.int32)
+    t, q, c = t_all[:k], q_all[:k], np.asarray(prep.parts.centers[:k])
+    after = _apply_per_point(points, seg, c, t, q)
+    mesh = None
+    if parted is not None:
+        mesh = _repair_mesh(parted, points, seg, c, t, q, gt=gt and len(parted.meshes) == k)
+    return RepairResult(points, after.astype(np.float32), seg, t, q, c, mesh)
 
 
 def _apply_per_point(points, seg, centers, t, q) -> np.ndarray:
@@ -386,53 +300,3 @@ def _repair_mesh(parted, points, seg, centers, t, q, *, gt: bool) -> trimesh.Tri
         sub = mesh.submesh([np.flatnonzero(face_seg == k)], append=True)
         pieces.append(sub.apply_transform(_pose_matrix(centers[k], t[k], q[k])))
     return trimesh.util.concatenate(pieces)
-
-
-# --------------------------------------------------------------------------------------------
-# Shipped checkpoints
-# --------------------------------------------------------------------------------------------
-
-#: The fixed check set of a shipped checkpoint: these objects (class, seed) damaged by the
-#: default protocol with ``gt`` segmentation. Its metrics are stored in ``config.json`` and
-#: re-measured by the tests, so a checkpoint cannot silently stop matching the code.
-CHECK_SEEDS = (9001, 9002, 9003, 9004)
-
-
-def check_set(label: str, budgets: repair_lib.RepairBudgets) -> repair_lib.RepairBatch:
-    """The fixed check objects of a class as a stacked :class:`~repair_jax.repair.RepairBatch`."""
-    examples = [
-        repair_lib.make_repair_example(shapes_lib.generate(label, s), s, budgets=budgets)
-        for s in CHECK_SEEDS
-    ]
-    return repair_lib.stack(examples)
-
-
-def check_metrics(repairer: Repairer, label: str) -> dict[str, float]:
-    """Mean repair metrics of ``repairer`` on the check set of ``label``."""
-    batch = check_set(label, repairer.budgets)
-    t, q = repairer.predict_poses(batch)
-    m = repair_lib._metrics(
-        batch.points, batch.target, batch.point_mask, batch.part_mask, batch.centers, t, q
-    )
-    return {k: repair_lib._nanmean(np.asarray(v)) for k, v in m.items()}
-
-
-def ship_checkpoint(source, name: str, label: str, *, note: str = "") -> Path:
-    """Copy a trained checkpoint into the package as ``name``, recording its check metrics."""
-    import shutil
-
-    dest = SHIPPED_DIR / name
-    if dest.exists():
-        raise FileExistsError(f"{dest} exists; remove it first to replace the shipped checkpoint")
-    shutil.copytree(resolve_checkpoint(source), dest)
-    repairer = Repairer.from_pretrained(dest)
-    config = json.loads((dest / "config.json").read_text())
-    config["check"] = {
-        "label": label,
-        "seeds": list(CHECK_SEEDS),
-        "metrics": check_metrics(repairer, label),
-    }
-    if note:
-        config["note"] = note
-    (dest / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
-    return dest

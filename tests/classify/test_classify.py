@@ -1,4 +1,5 @@
-"""Part graphs, precomputed-kernel SVMs with CV, the part-graph network, and bad input."""
+"""Part graphs (classify.graphs), precomputed-kernel SVMs with CV (classify.svm), the part-graph
+network (classify.graph_network, nn.classifier), and bad input."""
 
 import numpy as np
 import pytest
@@ -6,16 +7,18 @@ import trimesh
 
 from repair_jax import classify, parts
 from repair_jax.classify import kernels as graph_kernels
+from repair_jax.classify import wwl
 from repair_jax.classify.kernels import AttributedGraph
+from repair_jax.data.sampling import sample_surface_points
 
 
 def _two_boxes(gap: float, n: int = 800, seed: int = 0):
     a = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
     b = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
     b.apply_translation((1.0 + gap, 0.0, 0.0))
-    pa, _ = trimesh.sample.sample_surface(a, n, seed=seed)
-    pb, _ = trimesh.sample.sample_surface(b, n, seed=seed + 1)
-    points = np.concatenate([pa, pb]).astype(np.float32)
+    pa, _ = sample_surface_points(a, n, seed)
+    pb, _ = sample_surface_points(b, n, seed + 1)
+    points = np.concatenate([pa, pb])
     ids = np.repeat([0, 1], n)
     return points, ids
 
@@ -77,7 +80,7 @@ def test_blocked_kernel_matrix_equals_direct(kernel):
             graph_kernels.shortest_path_attr_kernel(graphs, gamma=0.5)
         )
     else:
-        direct = graph_kernels.wwl_distance_matrix(graphs)
+        direct = wwl.wwl_distance_matrix(graphs)
     np.testing.assert_allclose(blocked, direct, rtol=1e-9, atol=1e-12)
     if kernel != "wwl_distance":
         np.testing.assert_allclose(np.diag(blocked), 1.0)
@@ -260,3 +263,45 @@ def test_augment_graphs_drops_parts_and_adds_noise_to_real_parts_only():
         classify.augment_graphs(nodes, pm, rng, node_dropout=1.0)
     with pytest.raises(ValueError, match="descriptor nodes"):
         classify.augment_graphs(np.zeros((2, 3, 4, 3)), pm[:2, :3], rng, feature_noise=0.1)
+
+
+def test_rbf_kernel_is_the_gaussian_of_squared_distances():
+    rng = np.random.default_rng(4)
+    x, y = rng.normal(size=(7, 5)), rng.normal(size=(4, 5))
+    ref = np.exp(-0.3 * ((x[:, None, :] - y[None, :, :]) ** 2).sum(-1))
+    np.testing.assert_allclose(classify.rbf_kernel(x, y, 0.3), ref, rtol=1e-12)
+    d = ((x[:, None] - x[None]) ** 2).sum(-1)[np.triu_indices(7, 1)]
+    assert classify.median_sq_distance(x) == pytest.approx(np.median(d), rel=1e-12)
+
+
+def test_pad_cloud_is_zero_padding_with_a_mask():
+    from repair_jax.classify.graphs import _pad_cloud
+
+    pts = np.arange(15, dtype=np.float32).reshape(5, 3)
+    padded, mask = _pad_cloud(pts, 8)
+    assert padded.dtype == np.float32 and padded.shape == (8, 3)
+    np.testing.assert_array_equal(padded[:5], pts)
+    assert np.all(padded[5:] == 0) and mask.tolist() == [True] * 5 + [False] * 3
+    full, mask = _pad_cloud(pts, 5)
+    np.testing.assert_array_equal(full, pts)
+    assert mask.all()
+
+
+def test_predict_in_chunks_equals_one_chunk_and_steps_do_not_recompile():
+    from repair_jax.classify import graph_network
+
+    cfg = classify.GraphNetConfig(hidden=8, layers=1, num_steps=2, batch_size=4)
+    nodes, adjs, labels = _graph_problem(10, 3)
+    train = classify.pad_graphs(nodes, adjs, labels, max_parts=6)
+    model, params, _ = classify.train_graph_network(train, num_classes=2, config=cfg, seed=0)
+    step, _ = graph_network._classifier_step(model, cfg.learning_rate, cfg.weight_decay)
+    compiled = step._cache_size()
+    classify.train_graph_network(train, num_classes=2, config=cfg, seed=5)
+    assert step._cache_size() == compiled  # same shapes, another seed: no new compile
+    whole = classify.predict_graph_network(model, params, train, chunk=16)
+    for chunk in (3, 4, 10):  # remainders padded with empty graphs
+        np.testing.assert_array_equal(
+            classify.predict_graph_network(model, params, train, chunk=chunk), whole
+        )
+    batch = graph_network._minibatch_fn(train, (0,), cfg)(0)
+    assert isinstance(batch, classify.GraphBatch) and batch.nodes.shape == (4, 6, 4)

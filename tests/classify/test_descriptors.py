@@ -13,9 +13,16 @@ from repair_jax.classify.descriptors import (
     VFH_DIM,
     VFH_HIST_SUM,
     esf,
-    sample_points_and_normals,
     vfh,
 )
+from repair_jax.data.sampling import sample_surface_points
+
+
+def sample_points_and_normals(mesh, n, seed):
+    """Points and face normals of one mesh (the library's one sampler)."""
+    points, normals, _ = sample_surface_points(mesh, n, seed, with_normals=True)
+    return points, normals
+
 
 NUM_SAMPLES = 4000  # ESF triplets in these tests (PCL's 20000 is the default)
 
@@ -209,16 +216,3 @@ def test_vfh_bad_input(box):
         vfh(pts[:1], nrm[:1])
     with pytest.raises(ValueError, match="centroid"):
         vfh(pts, nrm, viewpoint=pts.mean(axis=0))
-
-
-def test_sample_points_and_normals_lie_on_their_faces():
-    extents = np.array([1.0, 0.5, 0.3])
-    pts, nrm = sample_points_and_normals(trimesh.creation.box(extents), 500, seed=5)
-    assert pts.shape == nrm.shape == (500, 3)
-    np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0, rtol=1e-6)
-    # each normal is a +-axis of the centred box and its point lies on that face
-    axis = np.argmax(np.abs(nrm), axis=1)
-    offset = np.sum(pts * nrm, axis=1)
-    np.testing.assert_allclose(offset, extents[axis] / 2, atol=1e-5)
-    again = sample_points_and_normals(trimesh.creation.box(extents), 500, seed=5)
-    np.testing.assert_array_equal(pts, again[0])

@@ -1,4 +1,5 @@
-"""Graph kernels: agreement with GraKeL, PSD, WWL properties, path counts, bad input."""
+"""Graph kernels (classify.kernels) and WWL (classify.wwl): agreement with GraKeL, PSD, WWL
+properties, path counts, bad input."""
 
 import warnings
 
@@ -7,13 +8,15 @@ import pytest
 
 from repair_jax.classify.kernels import (
     AttributedGraph,
-    continuous_wl_features,
     graphhopper_kernel,
     graphhopper_path_matrix,
     node_density_weights,
     shortest_path_attr_kernel,
     shortest_path_counts,
     validate_graph,
+)
+from repair_jax.classify.wwl import (
+    continuous_wl_features,
     wasserstein_uniform,
     wwl_distance_matrix,
     wwl_kernel,

@@ -8,7 +8,7 @@ import pytest
 from repair_jax import parts
 from repair_jax.data import datasets, shapes
 
-BUDGETS = datasets.Budgets(num_points=512, max_parts=16, points_per_part=32)
+BUDGETS = parts.Budgets(num_points=512, max_parts=16, points_per_part=32, adjacency="contact")
 
 
 @pytest.fixture(scope="module")
@@ -111,3 +111,12 @@ def test_coacd_dataset_one_table(tmp_path):
     assert b.part_mask[0].sum() == k
     # Every slot's ground-truth id is recorded even when a segment straddles true parts.
     assert np.all(extras["part_gt_ids"][0][b.part_mask[0]] >= 0)
+
+
+def test_dataset_key_is_unchanged_by_the_budgets_refactor():
+    """The key of these parameters before ``Budgets`` moved to ``repair_jax.parts`` (measured on
+    the old code): cached datasets stay valid."""
+    params = datasets._params("chairs", 5, 0, "gt", BUDGETS, False, 2)
+    assert datasets.dataset_key(params) == "7d83b35b9314a455"
+    params = datasets._params("tables", 1, 0, "coacd", BUDGETS, False, 32)
+    assert datasets.dataset_key(params) == "8325b0a1be2c2cc8"

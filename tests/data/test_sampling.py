@@ -1,4 +1,4 @@
-"""Area-weighted surface sampling with part ids."""
+"""Area-weighted surface sampling with part ids and face normals (the one sampler)."""
 
 import numpy as np
 import pytest
@@ -77,3 +77,29 @@ def test_bad_inputs():
     broken = objects.PartedObject("x", ("a", "b"), (bad, obj.meshes[1]), "broken")
     with pytest.raises(ValueError, match="broken/a.*not finite"):
         sample_surface_points(broken, 10, seed=0)
+
+
+def test_normals_lie_on_their_faces():
+    extents = np.array([1.0, 0.5, 0.3])
+    box = trimesh.creation.box(extents)
+    pts, nrm, ids = sample_surface_points(box, 500, seed=5, with_normals=True)
+    assert pts.shape == nrm.shape == (500, 3) and nrm.dtype == np.float32
+    assert np.all(ids == 0)
+    np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0, rtol=1e-6)
+    # each normal is a +-axis of the centred box and its point lies on that face
+    axis = np.argmax(np.abs(nrm), axis=1)
+    offset = np.sum(pts * nrm, axis=1)
+    np.testing.assert_allclose(offset, extents[axis] / 2, atol=1e-5)
+    # the same stream with and without normals
+    np.testing.assert_array_equal(sample_surface_points(box, 500, seed=5)[0], pts)
+
+
+@pytest.mark.parametrize("seed", [0, 5])
+def test_single_mesh_matches_trimesh_sampler(seed):
+    """The independent reference: trimesh.sample.sample_surface draws the same two
+    default_rng(seed).random streams (faces, then the folded square) on one mesh."""
+    for mesh in (trimesh.creation.box((1.0, 0.5, 0.3)), trimesh.creation.icosphere(2)):
+        ref, face = trimesh.sample.sample_surface(mesh, 700, seed=seed)
+        pts, nrm, _ = sample_surface_points(mesh, 700, seed, with_normals=True)
+        np.testing.assert_allclose(pts, ref, rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(nrm, mesh.face_normals[face].astype(np.float32))

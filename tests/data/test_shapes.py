@@ -187,46 +187,70 @@ def test_bad_generator_arguments():
         shapes.generate_many("chair", -1, seed=0)
 
 
-def test_validate_mesh_errors():
-    box = trimesh.creation.box()
-    assert objects.validate_mesh(box, where="box") is box
-    with pytest.raises(ValueError, match=r"thing.*empty mesh"):
-        objects.validate_mesh(trimesh.Trimesh(), where="thing")
-    nan = box.copy()
-    nan.vertices[0, 1] = np.nan
-    with pytest.raises(ValueError, match=r"nan-box.*not finite"):
-        objects.validate_mesh(nan, where="nan-box")
-    flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 1, 2]], process=False)
-    with pytest.raises(ValueError, match=r"flat.*zero surface area"):
-        objects.validate_mesh(flat, where="flat")
-    with pytest.raises(ValueError, match="not a triangle mesh"):
-        objects.validate_mesh(trimesh.PointCloud([[0, 0, 0]]), where="cloud")
-    with pytest.raises(ValueError, match="2 part names for 1 meshes"):
-        objects.PartedObject("x", ("a", "b"), (box,))
+# The generators' RNG streams, recorded before chairs/tables/mugs were split out of shapes.py.
+# A reordered draw changes the part structure or moves the parts by ~1e-2; the tolerance 1e-9 is
+# far above the ~1e-15 that libm / SIMD differences between CPUs can make in these coordinates.
+_RECORDED_PARTS = {
+    "chair": [
+        "seat:1 leg:5 back:1",
+        "seat:1 leg:4 back:1 arm:2",
+        "seat:1 leg:4 back:1 stretcher:4",
+        "seat:1 leg:4 back:1 arm:2 stretcher:4",
+        "seat:1 leg:4 back:1 stretcher:4",
+        "seat:1 leg:3 back:1 stretcher:2",
+        "seat:1 leg:4 back:1",
+        "seat:1 leg:5 back:1",
+    ],
+    "table": [
+        "top:1 pedestal:1 base:1",
+        "top:1 leg:4",
+        "top:1 pedestal:1 base:1",
+        "top:1 leg:4 apron:4 shelf:1",
+        "top:1 pedestal:1 base:1",
+        "top:1 pedestal:1 base:1",
+        "top:1 leg:3 apron:3 shelf:1",
+        "top:1 leg:3 apron:3 shelf:1",
+    ],
+}
+# Bounds of part 0 (seat / top / body) of seed 0, and of the last part of seed 0 with 2 extras.
+_RECORDED_BOUNDS = {
+    "chair": (
+        [
+            [-0.180328061507, -0.113998784324, 0.567658228123],
+            [0.180328061507, 0.164960197845, 0.638716928358],
+        ],
+        [[0.02267395462, -0.044240396422, 0.0], [0.086358413741, 0.019444062699, 0.603187578241]],
+    ),
+    "table": (
+        [[-0.5, -0.490215608932, 0.537681000938], [0.5, 0.490215608932, 0.557570794484]],
+        [[0.191627386203, 0.378340452063, 0.0], [0.223209651926, 0.409922717786, 0.547625897711]],
+    ),
+    "mug": (
+        [[-0.5, -0.338196859823, 0.0], [0.176393719645, 0.338196859823, 0.570356412443]],
+        [
+            [0.020277721671, 0.112753929975, 0.143296381556],
+            [0.288992686711, 0.358013722829, 0.478686956869],
+        ],
+    ),
+}
 
 
-def test_mesh_problems_flags_open_and_degenerate_meshes():
-    box = trimesh.creation.box()
-    assert objects.mesh_problems(box) == []
-    open_box = trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)
-    assert "not watertight" in objects.mesh_problems(open_box)
-    v = np.concatenate([box.vertices, [[0.5, 0.5, 0.5]]])
-    f = np.concatenate([box.faces, [[0, 0, 8]]])  # a zero-area face
-    assert any(
-        "degenerate" in p for p in objects.mesh_problems(trimesh.Trimesh(v, f, process=False))
-    )
+def _part_summary(names):
+    counts = {}
+    for name in names:
+        kind = re.sub(r"_\d+$", "", name)
+        counts[kind] = counts.get(kind, 0) + 1
+    return " ".join(f"{k}:{v}" for k, v in counts.items())
 
 
-def test_normalize():
-    box = trimesh.creation.box(extents=(2.0, 1.0, 4.0))
-    box.apply_translation((5, 5, 5))
-    obj = objects.normalize(objects.PartedObject("x", ("a",), (box,)))
-    np.testing.assert_allclose(obj.meshes[0].bounds, [[-0.25, -0.125, 0], [0.25, 0.125, 1]])
+@pytest.mark.parametrize("label", ["chair", "table"])
+def test_part_structure_matches_the_recorded_stream(label):
+    found = [_part_summary(_obj(label, s).part_names) for s in range(8)]
+    assert found == _RECORDED_PARTS[label]
 
 
-def test_solid_bodies_counts_separate_solids():
-    a = trimesh.creation.box()
-    b = trimesh.creation.box()
-    b.apply_translation((3, 0, 0))
-    assert objects.solid_bodies(a) == 1
-    assert objects.solid_bodies(trimesh.util.concatenate([a, b])) == 2
+@pytest.mark.parametrize("label", shapes.CLASSES)
+def test_coordinates_match_the_recorded_stream(label):
+    anchor, extra = _RECORDED_BOUNDS[label]
+    np.testing.assert_allclose(_obj(label, 0).meshes[0].bounds, anchor, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(_obj(label, 0, 2).meshes[-1].bounds, extra, rtol=0, atol=1e-9)

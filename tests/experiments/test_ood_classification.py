@@ -1,11 +1,15 @@
-"""The OOD experiment's smoke preset end to end (writes results.json/.md and the PNG)."""
+"""The OOD experiment's smoke preset end to end (writes results.json/.md and the PNG), its
+ablation, presets, preparation cache and node standardisation."""
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from experiments.ood_classification import cli as ood_classification
+from experiments.ood_classification import presets
 from experiments.ood_classification import run as ood_experiment
 from repair_jax import classify
 
@@ -25,19 +29,32 @@ def smoke_run(tmp_path_factory, smoke_cache):
     return out, report
 
 
+def _table_row(md: str, title: str, desc: str) -> list[str]:
+    """The cells of row ``desc`` in the table under heading ``title`` of a results.md."""
+    section = md.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
+    row = next(line for line in section.splitlines() if line.startswith(f"| {desc} |"))
+    return [c.strip() for c in row.strip("|").split("|")][1:]
+
+
+@pytest.mark.slow
 def test_smoke_writes_files(smoke_run):
     out, report = smoke_run
-    for name in ("results.json", "results.md", "confusion_difference.png"):
-        assert (out / name).stat().st_size > 0
     data = json.loads((out / "results.json").read_text())
     assert data["preset"]["name"] == "smoke" and data["seeds"] == [0]
+    assert data["accuracy"] == report["accuracy"]
+    # the tables render the report's numbers: mean and std over seeds, in %
     md = (out / "results.md").read_text()
-    assert "| esf |" in md and "graphhopper" in md and "84%" in md
-    assert "graphhopper_all_paths" in md and "What was wrong with GraphHopper" in md
-    assert "gap between the global SVM" in md
+    acc = report["accuracy"]
+    for desc in classify.DESCRIPTORS:
+        cells = _table_row(md, "Segmentation `gt`, OOD (6 objects, the seed's set)", desc)
+        for method, cell in zip(presets.METHODS, cells, strict=True):
+            src = acc["global"] if method == "global_svm" else acc["gt"]
+            v = 100 * np.asarray(src[desc][method]["ood"])
+            assert cell == f"{v.mean():.1f} ± {v.std():.1f}"
     assert (out / "confusion_difference.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_smoke_report_is_complete(smoke_run):
     _, report = smoke_run
     acc = report["accuracy"]
@@ -45,11 +62,13 @@ def test_smoke_report_is_complete(smoke_run):
     for desc in classify.DESCRIPTORS:
         for set_name in ("id", "ood"):
             assert len(acc["global"][desc]["global_svm"][set_name]) == 1
-            for m in ood_experiment.METHODS[1:]:
+            for m in presets.METHODS[1:]:
                 (a,) = acc["gt"][desc][m][set_name]
-                assert 0.0 <= a <= 1.0
-                # accuracies are fractions of the test set size
-                assert abs(a * n_test[set_name] - round(a * n_test[set_name])) < 1e-9
+                # accuracy = correct / test set size, the correct ones being the confusion
+                # matrix's diagonal (unclassified objects are wrong and outside the matrix)
+                cm = np.asarray(report["confusion"][f"gt|{desc}|{m}|{set_name}"])
+                assert a == np.trace(cm) / n_test[set_name]
+                assert cm.sum() <= n_test[set_name]
     conf = report["confusion"]["gt|esf|graphhopper|ood"]
     assert sum(map(sum, conf)) == n_test["ood"]
     assert len(acc["gt"]["pointnet"]["graph_network"]["ood"]) == 1
@@ -68,7 +87,37 @@ def test_smoke_report_is_complete(smoke_run):
 
 def test_unknown_preset():
     with pytest.raises(ValueError, match="unknown preset"):
-        ood_experiment.make_preset("huge")
+        presets.make_preset("huge")
+    assert presets.make_preset("smoke") == presets.smoke()
+
+
+def test_prepared_sets_are_cached_by_their_settings(tmp_path):
+    from repair_jax.data import shapes
+
+    preset = presets.smoke()
+    objects = [shapes.generate("chair", 1), shapes.generate("mug", 2)]
+    settings = classify.PrepareSettings(
+        num_points=256, part_points=16, esf_samples=100, segmentations=("gt",)
+    )
+    lines = []
+
+    def prepare(settings):
+        return ood_experiment.prepare_set(
+            preset, objects, "id", settings, 1, cache_dir=str(tmp_path), log=lines.append
+        )
+
+    first = prepare(settings)
+    (path,) = tmp_path.iterdir()
+    again = prepare(settings)
+    assert lines[-1] == f"  id: loaded from {path}"
+    np.testing.assert_array_equal(
+        again[1].segmentations["gt"].vfh, first[1].segmentations["gt"].vfh
+    )
+    direct = classify.prepare_objects(objects, settings, seed=1)
+    np.testing.assert_array_equal(direct[0].points, first[0].points)
+    # other settings: another key, another file
+    prepare(dataclasses.replace(settings, esf_samples=101))
+    assert len(list(tmp_path.iterdir())) == 2
 
 
 def test_part_placement_tells_a_seat_from_a_table_top():
@@ -95,6 +144,7 @@ def test_part_placement_tells_a_seat_from_a_table_top():
     assert classify.median_sq_distance(nodes[:, d[0].shape[1] :]) == pytest.approx(1.0, rel=1e-4)
 
 
+@pytest.mark.slow
 def test_gnn_ablation_baseline_is_the_experiments_graph_network(smoke_run, smoke_cache, tmp_path):
     from experiments.ood_gnn_ablation import cli as ood_gnn_ablation
 
@@ -104,7 +154,7 @@ def test_gnn_ablation_baseline_is_the_experiments_graph_network(smoke_run, smoke
     args += ["--descriptors", "vfh", "foldingnet"]
     abl = ood_gnn_ablation.main([*args, "--variants", "baseline", "global scale"])
     # the smoke preset's network is the reference with a global scale
-    assert ood_experiment.make_preset("smoke").gnn.standardize == "global"
+    assert presets.make_preset("smoke").gnn.standardize == "global"
     for desc in ("vfh", "foldingnet"):
         for set_name in ("id", "ood"):
             # same objects, split, seed and config: the same predictions as the experiment's
@@ -114,7 +164,10 @@ def test_gnn_ablation_baseline_is_the_experiments_graph_network(smoke_run, smoke
             )
             assert len(abl["accuracy"]["baseline"][desc][set_name]) == 1
     md = (out / "results.md").read_text()
-    assert "| global scale |" in md and "## ood" in md and "'standardize': 'global'" in md
+    for variant in ("baseline", "global scale"):
+        cells = _table_row(md, "ood", variant)
+        means = [100 * np.mean(abl["accuracy"][variant][d]["ood"]) for d in ("vfh", "foldingnet")]
+        assert cells[-1] == f"{np.mean(means):.1f}"  # the mean column: over descriptors
     assert abl["command"].startswith("python -m experiments.ood_gnn_ablation")
     again = tmp_path / "again"
     ood_gnn_ablation.main(["--rewrite", str(out / "results.json"), "--out", str(again)])
@@ -145,6 +198,7 @@ def test_standardize_nodes_dim_and_global():
         ood_experiment.standardize_nodes(train, mode="minmax")
 
 
+@pytest.mark.slow
 def test_node_distances_smoke(smoke_run, smoke_cache, tmp_path):
     from experiments.ood_gnn_ablation import cli as ood_gnn_ablation
 
@@ -152,11 +206,25 @@ def test_node_distances_smoke(smoke_run, smoke_cache, tmp_path):
     rep = ood_gnn_ablation.main(
         ["--preset", "smoke", "--out", str(out), "--cache", smoke_cache, "--node-distances"]
     )
-    assert set(rep["distances"]) == set(ood_experiment.make_preset("smoke").descriptors)
-    d = rep["distances"]["vfh"]
-    assert set(d) == {"dim", "global"}
-    for mode in d.values():
-        for stats in mode.values():
-            assert 0.0 < stats["median"] <= stats["p95"]
+    preset = presets.make_preset("smoke")
+    assert set(rep["distances"]) == set(preset.descriptors)
+    # reference: nearest training node by a k-d tree over the same standardised VFH nodes
+    data = ood_experiment.make_datasets(preset)
+    recs = ood_experiment.prepare_records(preset, data, cache_dir=smoke_cache, log=lambda s: None)
+    ids, ood = recs["id"], recs["ood"]
+    tr, te = ood_experiment.split_indices([r.label for r in ids], preset.train_per_class, 0)
+    vfh = [r.segmentations["gt"].vfh for r in ids + ood]
+    for mode in ("dim", "global"):
+        train, test_id, test_ood = ood_experiment.standardize_nodes(
+            [vfh[i] for i in tr], [vfh[i] for i in te], vfh[len(ids) :], mode=mode
+        )
+        tree = cKDTree(np.concatenate(train))
+        for name, nodes in (("id", test_id), ("ood", test_ood)):
+            d = tree.query(np.concatenate(nodes))[0]
+            got = rep["distances"]["vfh"][mode][name]
+            assert got["median"] == pytest.approx(np.median(d), rel=1e-6)
+            assert got["p95"] == pytest.approx(np.percentile(d, 95), rel=1e-6)
     md = (out / "node_distances.md").read_text()
-    assert "| vfh | dim |" in md and "| vfh | global |" in md
+    row = next(line for line in md.splitlines() if line.startswith("| vfh | global |"))
+    g = rep["distances"]["vfh"]["global"]
+    assert row.endswith(f"| {g['ood']['p95'] / g['id']['p95']:.2f} |")

@@ -6,12 +6,22 @@ import json
 import numpy as np
 import pytest
 
-from experiments.repair.cli import PRESETS
+from experiments.repair import run as repair_run
+from experiments.repair.presets import PRESETS
 from experiments.repair.run import run
-from repair_jax import train
+from repair_jax import metrics, train
 from repair_jax.repair import inference
 
 
+def _md_row(md: str, model: str, test: str) -> list[str]:
+    for line in md.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if cells[:2] == [model, test]:
+            return cells
+    raise AssertionError(f"no row {model} / {test}")
+
+
+@pytest.mark.slow
 def test_smoke_run_writes_results_and_resumes(tmp_path):
     config = dataclasses.replace(
         PRESETS["smoke"],
@@ -28,10 +38,28 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
         assert (out / name).stat().st_size > 0, name
     graph = first["models"]["graph"]
     assert set(graph) >= {"gt", "coacd", "crease", "ood_gt"}
-    assert graph["gt"]["count"] == 2 and 0.0 <= graph["gt"]["part_accuracy"] <= 1.0
+    assert graph["gt"]["count"] == 2
+    # Independent reference: the metrics of every test object, unjitted and one at a time, with
+    # the exported checkpoint's poses, averaged by hand.
+    tests = repair_run.test_set(
+        config, "gt", 2, ood=False, cache_dir=tmp_path / "cache", progress=False
+    )
+    rep0 = inference.Repairer.from_pretrained(out / "checkpoint_graph")
+    t, q = rep0.predict_poses(tests)
+    per_object = [
+        metrics.repair_metrics(
+            *(f[i] for f in tests[:3]), tests.part_mask[i], tests.centers[i], t[i], q[i]
+        )
+        for i in range(2)
+    ]
+    for key in ("cd_after", "part_accuracy", "moved_success"):
+        ref = np.mean([float(m[key]) for m in per_object])
+        np.testing.assert_allclose(graph["gt"][key], ref, rtol=1e-5, atol=1e-7)
     ident = first["models"]["identity"]["gt"]
     np.testing.assert_allclose(ident["cd_after"], ident["cd_before"], rtol=1e-6)
-    assert "| graph | gt | 2 |" in (out / "results.md").read_text()
+    row = _md_row((out / "results.md").read_text(), "graph", "gt")
+    assert int(row[2]) == 2
+    assert float(row[4]) == pytest.approx(graph["gt"]["cd_after"], abs=5e-5)  # printed {:.4f}
     # The one-motion row of the main model: never more displacement on intact parts.
     one = first["models"]["graph_one"]["gt"]
     assert one["untouched_displacement"] <= graph["gt"]["untouched_displacement"] + 1e-7
@@ -65,7 +93,7 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
     assert ev["models"]["graph"]["gt"] == graph["gt"]
     assert ev["models"]["graph_one"]["gt"] == one
     assert not (out2 / "train_graph").exists()
-    assert "Evaluated checkpoint" in (out2 / "results.md").read_text()
+    assert ev["checkpoint"] == str(out / "checkpoint_graph")
     other = dataclasses.replace(config, points_per_part=config.points_per_part * 2)
     with pytest.raises(ValueError, match="budgets"):
         run(
@@ -92,8 +120,31 @@ def test_test_set_cache_key_tracks_segmentation(monkeypatch):
     assert after["gt"] == before["gt"]
     assert after["coacd"] != before["coacd"] and after["crease"] != before["crease"]
     monkeypatch.undo()
-    tweaked = dict(segment.CLASS_CONFIGS)
-    tweaked["chair"] = dataclasses.replace(tweaked["chair"], threshold=0.07)
-    monkeypatch.setattr(segment, "CLASS_CONFIGS", tweaked)
+    # Other CoACD settings for chairs (patched where the key reads them: segment.config_for).
+    original = segment.config_for
+
+    def tweaked(label):
+        config = original(label)
+        return dataclasses.replace(config, threshold=0.07) if label == "chair" else config
+
+    monkeypatch.setattr(segment, "config_for", tweaked)
     assert name(cfg, "coacd", 4, ood=False) != before["coacd"]
     assert name(cfg, "gt", 4, ood=False) == before["gt"]
+
+
+def test_test_set_names_are_unchanged_by_the_budgets_refactor():
+    """Names measured with the code before ``Budgets`` had ``merge_excess``: caches stay valid."""
+    cfg = PRESETS["smoke"]
+    assert (
+        repair_run.test_set_filename(cfg, "gt", 4, ood=False)
+        == "repair-test-chairs-gt-14b88a18bdcb9267.npz"
+    )
+    assert (
+        repair_run.test_set_filename(cfg, "gt", 4, ood=True)
+        == "repair-test-chairs-gt-01543352d0d5d4c2.npz"
+    )
+    mugs = dataclasses.replace(PRESETS["default"], split="mugs")
+    assert (
+        repair_run.test_set_filename(mugs, "coacd", 4, ood=False)
+        == "repair-test-mugs-coacd-381c38ff880098da.npz"
+    )

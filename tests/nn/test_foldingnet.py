@@ -39,7 +39,7 @@ def test_loss_falls(clouds, params):
     opt = make_optimizer(3e-3)
     state = create_train_state(params, opt)
     step = make_train_step(model, fn.chamfer_loss, opt, donate=False)
-    batch = (jnp.asarray(clouds), jnp.ones(clouds.shape[:2], bool))
+    batch = fn.CloudBatch(jnp.asarray(clouds), jnp.ones(clouds.shape[:2], bool))
     first = float(fn.chamfer_loss(model, params, batch, None)[0])
     for _ in range(25):
         state, metrics = step(state, batch, jax.random.PRNGKey(0))

@@ -1,5 +1,6 @@
 """Batched inference: checkpoints round-trip, bad checkpoints fail clearly, no recompilation."""
 
+import dataclasses
 import json
 import shutil
 
@@ -7,12 +8,13 @@ import jax
 import numpy as np
 import pytest
 
-from repair_jax import repair
+from repair_jax import checkpoint as ckpt
+from repair_jax import parts, repair
 from repair_jax.data import shapes
-from repair_jax.parts import pad_parts, stack_batches
+from repair_jax.parts import Budgets, pad_parts, stack_batches
 from repair_jax.repair import inference
 
-BUDGETS = repair.RepairBudgets(num_points=512, max_parts=16, points_per_part=32)
+BUDGETS = Budgets(num_points=512, max_parts=16, points_per_part=32)
 SPEC = {
     "class": "PartGraphPose",
     "kwargs": {"feature_dim": 16, "backbone": [16], "node_dim": 16, "hidden": [16]},
@@ -29,10 +31,10 @@ def _perturbed(params):
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
-    model = inference.build_model(SPEC)
-    params = _perturbed(model.init(jax.random.key(0), *inference._example_inputs(BUDGETS)))
+    model = ckpt.build_model(SPEC)
+    params = _perturbed(model.init(jax.random.key(0), *ckpt.example_inputs(BUDGETS)))
     path = tmp_path_factory.mktemp("ckpt") / "tiny"
-    inference.save_checkpoint(path, model_spec=SPEC, params=params, budgets=BUDGETS)
+    ckpt.save_checkpoint(path, model_spec=SPEC, params=params, budgets=BUDGETS)
     return path, model, params
 
 
@@ -80,8 +82,23 @@ def test_bad_inputs_are_clear_errors(checkpoint, chairs):
         rep.repair([(bad, np.repeat([0, 1], 50))])
     with pytest.raises(ValueError, match="one segment"):
         rep.repair([(pts, np.zeros(100, int))])
-    with pytest.raises(ValueError, match="16"):
-        rep.repair([(np.tile(pts, (2, 1)), np.repeat(np.arange(20), 10))])
+    # 20 segments, budget 16: merged as in the test protocol (merge_excess), every point keeps
+    # a segment of the padded object; without merge_excess it is an error naming the budget.
+    many = (
+        np.tile(pts, (2, 1)) + np.repeat(np.arange(20), 10)[:, None] * 0.01,
+        np.repeat(np.arange(20), 10),
+    )
+    merged = rep.repair([many])[0]
+    assert merged.translations.shape == (16, 3) and merged.part_ids.max() == 15
+    np.testing.assert_array_equal(
+        merged.part_ids,
+        parts.fit_part_budget(many[0], many[1], max_parts=16, merge_excess=True),
+    )
+    strict = inference.Repairer(
+        rep.model, rep.params, dataclasses.replace(rep.budgets, merge_excess=False)
+    )
+    with pytest.raises(ValueError, match="max_parts=16"):
+        strict.repair([many])
     with pytest.raises(TypeError, match="PartedObject"):
         rep.repair(["chair.obj"])
     pb = stack_batches(
@@ -93,32 +110,32 @@ def test_bad_inputs_are_clear_errors(checkpoint, chairs):
 
 def test_corrupt_and_mismatched_checkpoints(checkpoint, tmp_path):
     path = checkpoint[0]
-    with pytest.raises(inference.CheckpointError, match="no repair checkpoint"):
-        inference.load_checkpoint(tmp_path / "nothing")
+    with pytest.raises(ckpt.CheckpointError, match="no repair checkpoint"):
+        ckpt.load_checkpoint(tmp_path / "nothing")
     # Truncated parameter files.
     broken = tmp_path / "broken"
     shutil.copytree(path, broken)
     for f in (broken / "params").rglob("*"):
         if f.is_file() and f.stat().st_size > 64:
             f.write_bytes(f.read_bytes()[:32])
-    with pytest.raises(inference.CheckpointError, match="params"):
-        inference.load_checkpoint(broken)
+    with pytest.raises(ckpt.CheckpointError, match="params"):
+        ckpt.load_checkpoint(broken)
     # A config that does not match the stored parameters.
     wrong = tmp_path / "wrong"
     shutil.copytree(path, wrong)
     cfg = json.loads((wrong / "config.json").read_text())
     cfg["model"]["kwargs"]["node_dim"] = 24
     (wrong / "config.json").write_text(json.dumps(cfg))
-    with pytest.raises(inference.CheckpointError, match="does not match"):
-        inference.load_checkpoint(wrong)
+    with pytest.raises(ckpt.CheckpointError, match="does not match"):
+        ckpt.load_checkpoint(wrong)
     # Another format version.
     cfg["format"] = "something-else"
     (wrong / "config.json").write_text(json.dumps(cfg))
-    with pytest.raises(inference.CheckpointError, match="format"):
-        inference.load_checkpoint(wrong)
+    with pytest.raises(ckpt.CheckpointError, match="format"):
+        ckpt.load_checkpoint(wrong)
     # Nothing is overwritten.
     with pytest.raises(FileExistsError):
-        inference.save_checkpoint(path, model_spec=SPEC, params=checkpoint[2], budgets=BUDGETS)
+        ckpt.save_checkpoint(path, model_spec=SPEC, params=checkpoint[2], budgets=BUDGETS)
 
 
 def test_moved_parts_one_applies_only_the_largest_motion(checkpoint, chairs):

@@ -10,9 +10,10 @@ from repair_jax import geometry, objects, repair
 from repair_jax.data import datasets, shapes
 from repair_jax.data.damage import DamageConfig
 from repair_jax.nn.part_graph import PartGraphPose
+from repair_jax.parts import Budgets
 from repair_jax.train import create_train_state, make_train_step
 
-BUDGETS = repair.RepairBudgets(num_points=1024, max_parts=16, points_per_part=64)
+BUDGETS = Budgets(num_points=1024, max_parts=16, points_per_part=64)
 SMALL = dict(feature_dim=32, backbone=(32,), node_dim=32, hidden=(32,))
 
 
@@ -24,7 +25,7 @@ def chair():
 @pytest.fixture(scope="module")
 def stored():
     """Four stored (undamaged, gt-segmented) chairs as a dataset would hold them."""
-    b = datasets.Budgets(num_points=1024, max_parts=16, points_per_part=64)
+    b = Budgets(num_points=1024, max_parts=16, points_per_part=64, adjacency="contact")
     objs = [datasets.build_object("chairs", i, 0, "gt", b, False) for i in range(4)]
     return {k: np.stack([o[k] for o in objs]) for k in objs[0]}
 
@@ -112,6 +113,7 @@ def test_loss_is_zero_at_the_true_poses_and_not_at_identity(stored):
     assert set(metrics) == {"part_loss", "object_loss"}
 
 
+@pytest.mark.slow
 def test_short_training_lowers_the_loss(stored):
     sampler = repair.DamageSampler(stored, 4, 0, DamageConfig(mode="translate"))
     model = PartGraphPose(**SMALL)

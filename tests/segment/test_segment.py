@@ -73,8 +73,10 @@ def test_coacd_two_stacked_boxes(two_boxes):
 
 
 def test_coacd_baseline_settings_also_run(two_boxes):
+    from experiments.segmentation.run import BASELINE_CONFIG
+
     obj, pts, gt, _ = two_boxes
-    ids = segment.segment(obj, pts, method="coacd", config=segment.BASELINE_CONFIG)
+    ids = segment.segment(obj, pts, method="coacd", config=BASELINE_CONFIG)
     assert segment.adjusted_rand_index(gt, ids) > 0.85
 
 
@@ -103,6 +105,16 @@ def test_merge_smooth_neighbours_respects_creases():
     np.testing.assert_array_equal(out, [0, 0, 0, 0, 1, 1])
 
 
+@pytest.mark.parametrize("method", ["bogus", "acd", "GT", ""])
+def test_unknown_method_lists_the_valid_ones(method):
+    obj, pts, _ = _stacked_boxes()
+    with pytest.raises(ValueError, match="unknown method") as err:
+        segment.segment(obj, pts, method=method)
+    for name in segment.METHODS:
+        assert repr(name) in str(err.value)
+    assert segment.METHODS == ("gt", "coacd", "crease", "auto")
+
+
 def test_bad_meshes():
     box = trimesh.creation.box()
     bad = trimesh.Trimesh(box.vertices * np.nan, box.faces, process=False)
@@ -120,19 +132,6 @@ def test_config_for_classes():
     assert segment.crease_config_for("chair").sheet_ratio is not None
     assert segment.crease_config_for("mug") == segment.CreaseConfig()
     assert segment.recommended_method("chair") == "crease"
-
-
-def test_evaluate_segmentation_one_table():
-    res = segment.evaluate_segmentation(["table"], 1, 0, num_points=512)
-    assert set(res) == {"coacd-tuned", "recommended"}
-    for name in res:
-        r = res[name]["table"]
-        assert -1.0 <= r["ari_min"] <= r["ari_mean"] <= 1.0
-        assert r["parts_gt"] >= 2 and r["parts_pred"] >= 1 and r["seconds_per_object"] > 0
-    table = segment.segmentation_table(res)
-    assert table.count("\n") == 4 and "| recommended | table |" in table
-    with pytest.raises(ValueError, match="a config must be"):
-        segment.evaluate_segmentation(["table"], 1, 0, configs={"x": "acd"})
 
 
 def test_split_concave_components():
@@ -170,6 +169,20 @@ def test_crease_two_glued_boxes_exact():
         segment.segment(obj, pts, method="crease", config=segment.CoacdConfig())
 
 
+def _candidate_miss_probability(mesh, points, own_faces, *, samples, candidates):
+    """Probability that none of the ``candidates`` nearest of ``samples`` dense surface samples
+    of ``points: [N, 3]`` lies on ``own_faces: [F] bool`` (see the test below). ``[N]``."""
+    from scipy.spatial import cKDTree
+
+    reference_factor = 20
+    ref, ref_face = trimesh.sample.sample_surface(mesh, samples * reference_factor, seed=12345)
+    per_ball = candidates * reference_factor
+    _, nearest = cKDTree(ref).query(points, k=per_ball)
+    p = own_faces[ref_face[nearest]].mean(axis=1)
+    p_low = np.maximum(p - 5 * np.sqrt(p * (1 - p) / per_ball), 0.0)
+    return (1 - p_low) ** candidates
+
+
 def test_crease_hidden_points_follow_their_plane():
     # The post reaches into the slab: its side faces inside the slab are hidden and must go to
     # the post (they continue the post's visible sides), not to the slab they are inside.
@@ -182,9 +195,33 @@ def test_crease_hidden_points_follow_their_plane():
     pts, gt = np.concatenate([p, q]), np.repeat([1, 0], [3000, 1000])
     ids = segment.segment(obj, pts, method="crease")
     side = np.isclose(np.max(np.abs(pts[:, :2]), axis=1), 0.1) & (pts[:, 2] < 0.045) & (gt == 1)
-    assert side.sum() > 20
+    # Which hidden side points are checked (this test failed on other machines, issue 11).
+    # nearest_faces gives a hidden point the candidate face whose plane passes closest, among the
+    # faces under its 128 nearest of 20000 dense surface samples. Once a post face is a
+    # candidate the decision is far from a tie: the post's plane is ~1e-17 (rounding) plus
+    # 1e-3 * distance (< 1e-4) away, the slab's planes at least 0.05 - z > 0.005; float64 over
+    # 3-term dot products of coordinates <= 1 errs by ~3 * 2.2e-16 * 1, 13 orders below that.
+    # Not robust is whether a post face is a candidate at all: a point deep in the slab is 0.07
+    # from the post's visible side but 0.03 from the slab's underside, and its first post sample
+    # ranks about 105..135 among its neighbours, around the cut at 128. Which of these points
+    # miss depends on the dense samples, so on the union's triangulation and face order: the
+    # same geometry with its faces permuted misses 0 to 5 of them (2 with manifold3d 4.0 here).
+    # So the check set is the side points whose miss has probability below 1e-9. The dense
+    # samples are i.i.d. uniform over the surface area: when a fraction p of the surface in the
+    # ball holding a point's 128 nearest samples belongs to the post, P(miss) = (1 - p)^128.
+    # p is measured on a 20x denser sample and lowered by 5 standard errors first.
+    mesh, config = segment.union_mesh(obj), segment.crease_config_for("table")
+    comp = segment.crease_face_segments(mesh, config)
+    post_faces = comp == comp[np.argmax(mesh.triangles_center[:, 2])]
+    miss = _candidate_miss_probability(
+        mesh, pts[side], post_faces, samples=config.samples, candidates=config.hidden_candidates
+    )
+    checked = np.flatnonzero(side)[miss < 1e-9]
+    assert checked.size > 100  # of 266; the ones left out are below z = 0.012
     post_id = np.bincount(ids[(gt == 1) & (pts[:, 2] > 0.1)]).argmax()
-    assert np.all(ids[side] == post_id)
+    assert np.all(ids[checked] == post_id)
+    # Hidden slab points (its top inside the post) are as near to the slab's visible top as to
+    # the post's side: p ~ 1/2, P(miss) ~ 2^-128, so every slab point is checked.
     assert np.all(ids[gt == 0] != post_id)
 
 

@@ -1,0 +1,118 @@
+"""Evaluation of the repair task: the one-motion prior and mean metrics over a test set."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from repair_jax import geometry
+from repair_jax import metrics as metrics_lib
+from repair_jax import parts as parts_lib
+from repair_jax.repair.prepare import RepairBatch
+
+
+def keep_one_motion(
+    points: jax.Array,
+    point_mask: jax.Array,
+    part_mask: jax.Array,
+    centers: jax.Array,
+    translation: jax.Array,
+    quaternion: jax.Array,
+    *,
+    tolerance: float = 0.1,
+) -> tuple[jax.Array, jax.Array]:
+    """Keep only the largest predicted rigid motion; every other segment gets the identity.
+
+    The repair task's prior is that *one* part was moved or turned. The segment the model moves
+    most (mean point displacement) defines that motion; a segment keeps its own pose only when it
+    is that segment or when the top segment's world-frame motion, applied to it, lands within
+    ``tolerance`` x (the top displacement) of where its own pose puts it (an automatic
+    segmentation can split the damaged part into several segments that move together). All other
+    predicted motions, the small jitter on intact parts and the "repairs" of unfamiliar but intact
+    parts, are dropped.
+
+    Args:
+      points: ``[..., P, N, 3]`` damaged segment points; point_mask: ``[..., P, N]`` bool;
+        part_mask: ``[..., P]`` bool; centers: ``[..., P, 3]`` (each pose acts about its centre).
+      translation: ``[..., P, 3]``; quaternion: ``[..., P, 4]``, the model's poses.
+      tolerance: relative motion mismatch under which a segment joins the top one's motion.
+
+    Returns:
+      ``(translation [..., P, 3], quaternion [..., P, 4])``.
+    """
+    point_mask = point_mask & part_mask[..., None]
+    w = point_mask.astype(points.dtype)
+    count = jnp.maximum(jnp.sum(w, -1), 1.0)
+    own = geometry.apply_pose_about(points, centers, translation, quaternion)  # [..., P, N, 3]
+    disp = jnp.sum(jnp.linalg.norm(own - points, axis=-1) * w, -1) / count  # [..., P]
+    disp = jnp.where(part_mask, disp, -1.0)
+    top = jnp.argmax(disp, axis=-1)  # [...]
+    pick = lambda a: jnp.take_along_axis(a, top[..., None, None], axis=-2)  # noqa: E731
+    # The top segment's motion as a world-frame map x -> R (x - c_top) + c_top + t_top.
+    t_top, q_top, c_top = pick(translation), pick(quaternion), pick(centers)  # [..., 1, *]
+    theirs = geometry.apply_pose_about(
+        points,
+        jnp.broadcast_to(c_top, centers.shape),
+        jnp.broadcast_to(t_top, translation.shape),
+        jnp.broadcast_to(q_top, quaternion.shape),
+    )
+    mismatch = jnp.sum(jnp.linalg.norm(theirs - own, axis=-1) * w, -1) / count
+    d_top = jnp.take_along_axis(disp, top[..., None], axis=-1)  # [..., 1]
+    keep = part_mask & (
+        (jnp.arange(disp.shape[-1]) == top[..., None]) | (mismatch <= tolerance * d_top)
+    )
+    identity = jnp.asarray((1.0, 0.0, 0.0, 0.0), quaternion.dtype)
+    return (
+        jnp.where(keep[..., None], translation, 0.0),
+        jnp.where(keep[..., None], quaternion, identity),
+    )
+
+
+def batch_metrics(batch: RepairBatch, translation, quaternion) -> dict[str, np.ndarray]:
+    """Per-object repair metrics (:func:`repair_jax.metrics.repair_metrics`, jitted) of a
+    stacked batch and its predicted poses ``translation [B, P, 3]``, ``quaternion [B, P, 4]``:
+    ``{metric: [B]}``."""
+    m = _metrics(
+        batch.points,
+        batch.target,
+        batch.point_mask,
+        batch.part_mask,
+        batch.centers,
+        translation,
+        quaternion,
+    )
+    return {k: np.asarray(v) for k, v in jax.device_get(m).items()}
+
+
+def evaluate(predict_fn, batch: RepairBatch, size: int) -> dict[str, float]:
+    """Mean repair metrics (:func:`repair_jax.metrics.repair_metrics`) over the objects of a
+    stacked batch, predicted in chunks of ``size``.
+
+    Args:
+      predict_fn: ``predict_fn(chunk) -> (t [size, P, 3], q [size, P, 4])`` (jitted by the caller).
+      batch: a :class:`RepairBatch` with a leading ``[B]``.
+      size: objects per call.
+
+    Returns:
+      ``{metric: mean over the B objects}`` plus ``count`` (B); a rate that an object lacks
+      (NaN, e.g. untouched-part success without untouched segments) is averaged over the
+      objects that have it.
+    """
+    rows = []
+    for chunk, real in parts_lib.chunks(batch, size):
+        t, q = predict_fn(chunk)
+        rows.append({k: v[:real] for k, v in batch_metrics(chunk, t, q).items()})
+    out = {k: _nanmean(np.concatenate([r[k] for r in rows])) for k in rows[0]}
+    out["count"] = int(batch.points.shape[0])
+    return out
+
+
+def _nanmean(values: np.ndarray) -> float:
+    """Mean over the objects that have the metric (NaN only if none has)."""
+    values = np.asarray(values, np.float64)
+    ok = np.isfinite(values)
+    return float(np.mean(values[ok])) if ok.any() else float("nan")
+
+
+_metrics = jax.jit(metrics_lib.repair_metrics_batched)
