@@ -3,8 +3,17 @@
 A repair checkpoint is a folder::
 
     config.json   format version, model class and settings, budgets, the metrics it reached on
-                  its fixed check set, the command that made it
+                  its fixed check set, the command that made it, and ``params_sha256``: the
+                  sha256 of every file under ``params/`` (by path relative to it)
     params/       the parameters, saved with orbax (StandardCheckpointer)
+
+Loading verifies every recorded checksum first: a missing or changed parameter file is a
+:class:`CheckpointError` naming the file (a flipped bit in a parameter file would otherwise load
+silently as a wrong weight). Files under ``params/`` that are not recorded are not checked. A
+checkpoint written before checksums existed (no ``params_sha256``) still loads, with an
+:class:`UnverifiedCheckpointWarning`; re-save it (or add the checksums with
+:func:`params_checksums`) to have it verified. An unknown model setting in ``config.json`` is a
+:class:`CheckpointError` naming the key.
 
 Checkpoints shipped with the package live in ``repair_jax/checkpoints/<name>/`` and load by name
 (:func:`available_checkpoints`). The resumable training state of :mod:`repair_jax.train` raises
@@ -15,8 +24,10 @@ Checkpoints shipped with the package live in ``repair_jax/checkpoints/<name>/`` 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +47,54 @@ class CheckpointError(ValueError):
     """A checkpoint folder is missing, incomplete, corrupt or does not fit the requested model."""
 
 
+class UnverifiedCheckpointWarning(UserWarning):
+    """A checkpoint loaded without checksum verification (it records none)."""
+
+
+def params_checksums(params_dir) -> dict[str, str]:
+    """``{path relative to params_dir (posix): sha256 hex}`` of every file under ``params_dir``."""
+    root = Path(params_dir)
+    files = sorted(f for f in root.rglob("*") if f.is_file())
+    return {f.relative_to(root).as_posix(): _sha256(f) for f in files}
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def verify_params(path: Path, config: dict) -> None:
+    """Check the files under ``path/params`` against ``config["params_sha256"]``.
+
+    Raises :class:`CheckpointError` naming the first missing or changed file; warns
+    (:class:`UnverifiedCheckpointWarning`) when the config records no checksums.
+    """
+    recorded = config.get("params_sha256")
+    if recorded is None:
+        warnings.warn(
+            f"{path}: config.json records no parameter checksums (written before they "
+            "existed); loading it unverified. Re-save it to have its parameters verified.",
+            UnverifiedCheckpointWarning,
+            stacklevel=3,
+        )
+        return
+    if not isinstance(recorded, dict) or not recorded:
+        raise CheckpointError(f"{path / 'config.json'}: params_sha256 must be a non-empty dict")
+    params = path / "params"
+    for name, expected in sorted(recorded.items()):
+        file = params / name
+        if not file.is_file():
+            raise CheckpointError(f"{file}: parameter file missing (recorded in config.json)")
+        if _sha256(file) != expected:
+            raise CheckpointError(
+                f"{file}: sha256 differs from the one recorded in config.json; the parameter "
+                "file is corrupt or was changed"
+            )
+
+
 def available_checkpoints() -> list[str]:
     """Names of the checkpoints shipped with the package."""
     if not SHIPPED_DIR.is_dir():
@@ -51,6 +110,13 @@ def build_model(spec: dict):
             f"unknown model class {spec.get('class')!r}; known: {sorted(_MODELS)}"
         )
     kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.get("kwargs", {}).items()}
+    known = {f.name for f in dataclasses.fields(cls) if f.init} - {"parent", "name"}
+    unknown = sorted(set(kwargs) - known)
+    if unknown:
+        raise CheckpointError(
+            f"unknown model setting(s) {', '.join(map(repr, unknown))} for {spec['class']}; "
+            f"known: {sorted(known)}"
+        )
     return cls(**kwargs)
 
 
@@ -91,6 +157,7 @@ def save_checkpoint(
         "metrics": metrics or {},
         **(extra or {}),
     }
+    config["params_sha256"] = params_checksums(path / "params")
     (path / "config.json").write_text(json.dumps(config, indent=1, sort_keys=True) + "\n")
     return path
 
@@ -128,11 +195,24 @@ def _read_config(path: Path) -> tuple[dict, Budgets]:
 
 
 def load_checkpoint(name_or_path) -> tuple[Any, Any, Budgets, dict]:
-    """``(model, params, budgets, config)`` of a checkpoint; clear errors for bad ones."""
+    """``(model, params, budgets, config)`` of a checkpoint; clear errors for bad ones.
+
+    Raises :class:`CheckpointError` (naming the file, or the key of ``config.json``) for a
+    missing, corrupt or changed checkpoint and for model settings that do not build the model.
+    """
     path = resolve_checkpoint(name_or_path)
     config, budgets = _read_config(path)
-    model = build_model(config.get("model", {}))
-    abstract = jax.eval_shape(lambda: model.init(jax.random.key(0), *example_inputs(budgets)))
+    verify_params(path, config)
+    try:
+        model = build_model(config.get("model", {}))
+        abstract = jax.eval_shape(lambda: model.init(jax.random.key(0), *example_inputs(budgets)))
+    except CheckpointError as e:
+        raise CheckpointError(f"{path / 'config.json'}: {e}") from None
+    except Exception as e:  # a setting of the wrong type fails inside flax: name the config
+        raise CheckpointError(
+            f"{path / 'config.json'}: the model settings do not build a "
+            f"{config.get('model', {}).get('class')} ({type(e).__name__}: {e})"
+        ) from None
     try:
         with ocp.StandardCheckpointer() as checkpointer:
             params = checkpointer.restore(path / "params", abstract)

@@ -13,8 +13,9 @@ Conventions
 * ``exact_emd``: scipy's optimal assignment, the reference (host only, not jittable).
 
 Masks are ``[N]`` / ``[M]`` bool, ``True`` for a real point. A fully masked side gives 0 (and a
-zero gradient). Non-finite points: eager calls raise ``ValueError``; under ``jit`` a point with
-a NaN/inf coordinate is treated as padding (documented finite result).
+zero gradient). Padded points may hold anything (NaN included): they never reach a value or a
+gradient. A real point with a NaN/inf coordinate: eager calls raise ``ValueError``; under
+``jit`` that example's value is NaN (and so is its gradient), never a finite number.
 
 Batching: ``*_batched`` take ``x: [..., N, 3]``, ``y: [..., M, 3]`` with any leading dims (e.g.
 ``[B, P, N, 3]`` part tensors with ``[B, P, N]`` masks) and return ``[...]``. They run the
@@ -70,18 +71,14 @@ def _prepare(x, y, x_mask, y_mask, batched: bool):
     _check_cloud("y", y, bnd)
     if x.shape[:-2] != y.shape[:-2]:
         raise ValueError(f"x and y leading dims differ: {x.shape[:-2]} vs {y.shape[:-2]}")
-    if not jnp.issubdtype(x.dtype, jnp.floating):
-        x = x.astype(jnp.float32)
-    if not jnp.issubdtype(y.dtype, jnp.floating):
-        y = y.astype(jnp.float32)
+    x, y = (p if jnp.issubdtype(p.dtype, jnp.floating) else p.astype(jnp.float32) for p in (x, y))
 
     def mask_of(name, p, m):
         if m is None:
             m = np.ones(p.shape[:-1], bool)
         if tuple(np.shape(m)) != p.shape[:-1]:
             raise ValueError(f"{name} must have shape {p.shape[:-1]}, got {tuple(np.shape(m))}")
-        # Eager calls: a real (unmasked) point with a NaN/inf coordinate is an error. Under jit
-        # it cannot be raised; such a point is then treated as padding (finite result).
+        # Eager: a real (unmasked) NaN/inf point raises. Under jit: a NaN loss (_clean).
         if not isinstance(p, jax.core.Tracer) and not isinstance(m, jax.core.Tracer):
             finite = np.all(np.isfinite(np.asarray(p)), axis=-1)
             if not np.all(finite | ~np.asarray(m, bool)):
@@ -92,10 +89,14 @@ def _prepare(x, y, x_mask, y_mask, batched: bool):
 
 
 def _clean(x, y, xm, ym):
-    """Mask out non-finite points and zero every padded point (no NaN through grad)."""
-    xm = xm & jnp.all(jnp.isfinite(x), axis=-1)
-    ym = ym & jnp.all(jnp.isfinite(y), axis=-1)
-    return jnp.where(xm[..., None], x, 0.0), jnp.where(ym[..., None], y, 0.0), xm, ym
+    """Zero padded points (no NaN through grad); a real non-finite point is set aside. Returns
+    the cleaned ``(x, y, xm, ym)`` and ``poison [...]``: 1, or NaN for an example with a real
+    non-finite point (callers multiply the value by it: exact for 1, else NaN value and grad)."""
+    fx, fy = jnp.all(jnp.isfinite(x), axis=-1), jnp.all(jnp.isfinite(y), axis=-1)
+    bad = jnp.any(xm & ~fx, axis=-1) | jnp.any(ym & ~fy, axis=-1)
+    xm, ym = xm & fx, ym & fy
+    cleaned = (jnp.where(xm[..., None], x, 0.0), jnp.where(ym[..., None], y, 0.0), xm, ym)
+    return cleaned, jnp.where(bad, jnp.nan, 1.0).astype(x.dtype)
 
 
 def _joint_centre(x, y, xm, ym):
@@ -219,18 +220,18 @@ def chamfer_distance_batched(x, y, x_mask=None, y_mask=None) -> jax.Array:
 
 @jax.jit
 def _chamfer_jit(x, y, xm, ym):
-    x, y, xm, ym = _clean(x, y, xm, ym)
-    return _chamfer_from_indices(x, y, xm, ym, *_nn_indices(x, y, xm, ym))
+    (x, y, xm, ym), poison = _clean(x, y, xm, ym)
+    return _chamfer_from_indices(x, y, xm, ym, *_nn_indices(x, y, xm, ym)) * poison
 
 
 @jax.jit
 def _chamfer_batched_jit(x, y, xm, ym):
-    lead, xf, yf, xmf, ymf = _flatten_batch(*_clean(x, y, xm, ym))
+    cleaned, poison = _clean(x, y, xm, ym)
+    lead, xf, yf, xmf, ymf = _flatten_batch(*cleaned)
     # Neighbour search one example at a time (lax.map keeps each example's blocks in cache;
     # vmap would batch the [R, M] blocks into [B, R, M]), the cheap gathered loss vectorised.
     ix, iy = jax.lax.map(lambda a: _nn_indices(*a), (xf, yf, xmf, ymf))
-    out = jax.vmap(_chamfer_from_indices)(xf, yf, xmf, ymf, ix, iy)
-    return out.reshape(lead)
+    return jax.vmap(_chamfer_from_indices)(xf, yf, xmf, ymf, ix, iy).reshape(lead) * poison
 
 
 # --- Sinkhorn EMD ---------------------------------------------------------------------------
@@ -402,8 +403,7 @@ def sinkhorn_emd_with_info(
       final plan (0 = feasible), ``info["cost_scale"]`` the cost normaliser and
       ``info["plan_mass"]`` the plan's total mass (1 = all of it).
     """
-    x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=False)
-    return _sinkhorn_jit(x, y, xm, ym, settings=settings)
+    return _sinkhorn_jit(*_prepare(x, y, x_mask, y_mask, batched=False), settings=settings)
 
 
 def sinkhorn_emd(
@@ -443,20 +443,22 @@ def sinkhorn_emd_batched(
     ``[..., M]`` bool -> ``[...]`` (any leading dims, e.g. ``[B, P]`` parts). ``settings``: as
     in :func:`sinkhorn_emd`. Examples run one after another (``lax.map``): a vmap would hold
     ``B`` kernels of ``N x M`` at once and runs slower on CPU."""
-    x, y, xm, ym = _prepare(x, y, x_mask, y_mask, batched=True)
-    return _sinkhorn_batched_jit(x, y, xm, ym, settings=settings)
+    return _sinkhorn_batched_jit(*_prepare(x, y, x_mask, y_mask, batched=True), settings=settings)
 
 
 @functools.partial(jax.jit, static_argnames=("settings",))
 def _sinkhorn_jit(x, y, xm, ym, *, settings: SinkhornSettings):
-    return _sinkhorn_core(*_clean(x, y, xm, ym), settings)
+    cleaned, poison = _clean(x, y, xm, ym)
+    value, info = _sinkhorn_core(*cleaned, settings)
+    return value * poison, info
 
 
 @functools.partial(jax.jit, static_argnames=("settings",))
 def _sinkhorn_batched_jit(x, y, xm, ym, *, settings: SinkhornSettings):
-    lead, xf, yf, xmf, ymf = _flatten_batch(*_clean(x, y, xm, ym))
+    cleaned, poison = _clean(x, y, xm, ym)
+    lead, xf, yf, xmf, ymf = _flatten_batch(*cleaned)
     out = jax.lax.map(lambda a: _sinkhorn_core(*a, settings)[0], (xf, yf, xmf, ymf))
-    return out.reshape(lead)
+    return out.reshape(lead) * poison
 
 
 # --- Exact reference ------------------------------------------------------------------------
@@ -470,8 +472,7 @@ def exact_emd(x, y) -> float:
     """
     from scipy.optimize import linear_sum_assignment
 
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if x.ndim != 2 or y.ndim != 2 or x.shape != y.shape:
         raise ValueError(f"exact_emd needs x, y of equal shape [N, D], got {x.shape}, {y.shape}")
     if x.shape[0] == 0:

@@ -7,9 +7,10 @@
 * :func:`make_optimizer`: Adam, constant or warmup+cosine, optional gradient clipping.
 * :func:`fit` is the plain Python loop: a tqdm bar, orbax checkpoints every ``checkpoint_every``
   steps in ``workdir/checkpoints`` (last ``keep`` kept), automatic resume from the latest one,
-  and metrics appended to ``workdir/metrics.jsonl`` (so curves survive resumes). The batch of
-  step ``k`` must come from ``batch_fn(k)`` depending only on ``(seed, k)``; then a killed run
-  that is started again ends with exactly the result of an uninterrupted run.
+  and metrics appended to ``workdir/metrics.jsonl`` (so curves survive resumes; a torn last
+  line left by a kill is dropped with a warning). The batch of step ``k`` must come from
+  ``batch_fn(k)`` depending only on ``(seed, k)``; then a killed run that is started again ends
+  with exactly the result of an uninterrupted run.
 
 Only the generic loop lives here; losses and batches belong to their experiments (the box
 experiment's pose loss is ``experiments.box_ablation.pose``, the repair loss
@@ -22,6 +23,7 @@ import json
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -75,16 +77,22 @@ def make_optimizer(
       learning_rate: peak learning rate.
       schedule: ``"constant"`` or ``"warmup_cosine"`` (linear warmup over ``warmup_steps``
         from 0, cosine decay to ``final_fraction * learning_rate`` at ``total_steps``).
-      total_steps: required for ``"warmup_cosine"``.
+      total_steps: required for ``"warmup_cosine"``; any count of 1 or more. A run too short
+        for its warmup (``total_steps <= warmup_steps``) warms up over ``total_steps // 2``
+        steps instead (0 for a 1-step run: that one step uses the peak rate), so it still
+        decays; longer runs use ``warmup_steps`` unchanged.
+      warmup_steps: 0 or more.
       clip_norm: clip the global gradient norm to this value (None: no clipping).
     """
     if schedule == "constant":
         lr = learning_rate
     elif schedule == "warmup_cosine":
-        if not total_steps or total_steps <= warmup_steps:
-            raise ValueError(
-                f"warmup_cosine needs total_steps > warmup_steps, got {total_steps}, {warmup_steps}"
-            )
+        if total_steps is None or total_steps < 1:
+            raise ValueError(f"warmup_cosine needs total_steps >= 1, got {total_steps}")
+        if warmup_steps < 0:
+            raise ValueError(f"warmup_steps must be >= 0, got {warmup_steps}")
+        if total_steps <= warmup_steps:
+            warmup_steps = total_steps // 2
         lr = optax.warmup_cosine_decay_schedule(
             init_value=0.0,
             peak_value=learning_rate,
@@ -137,22 +145,58 @@ CONFIG_FILE = "config.json"
 CHECKPOINT_DIR = "checkpoints"
 
 
+def _parse_row(line: str) -> dict | None:
+    """A logged row, or None if ``line`` is not one (torn or not a JSON object with a step)."""
+    try:
+        row = json.loads(line)
+        int(row["step"])
+    except (ValueError, TypeError, KeyError):
+        return None
+    return row if isinstance(row, dict) else None
+
+
 def read_metrics(workdir: str) -> list[dict]:
     """The metrics history of a work directory, one dict per logged step, sorted by step.
 
-    Entries re-logged after a resume replace the earlier ones of the same step and kind.
+    Entries re-logged after a resume replace the earlier ones of the same step and kind. A torn
+    last line (a run killed while appending it) is dropped with a warning naming the file; a bad
+    line before the last is a ``ValueError`` naming the file and the line.
     """
     path = os.path.join(workdir, METRICS_FILE)
     if not os.path.exists(path):
         return []
+    with open(path, encoding="utf-8", errors="replace") as f:
+        lines = [(n, line.strip()) for n, line in enumerate(f, 1) if line.strip()]
     rows: dict[tuple[int, str], dict] = {}
-    with open(path) as f:
-        for line in f:
-            line = line.strip()
-            if line:
-                row = json.loads(line)
-                rows[(int(row["step"]), row.get("kind", "train"))] = row
+    for i, (number, line) in enumerate(lines):
+        row = _parse_row(line)
+        if row is None and i == len(lines) - 1:
+            warnings.warn(f"{path}: dropped its torn last line (line {number})", RuntimeWarning, 2)
+        elif row is None:
+            raise ValueError(f"{path}: line {number} is not a metrics row: {line[:80]!r}")
+        else:
+            rows[(int(row["step"]), row.get("kind", "train"))] = row
     return [rows[k] for k in sorted(rows)]
+
+
+def _drop_torn_tail(path: str) -> None:
+    """Before appending to ``path`` (``metrics.jsonl``): cut a torn last line off (with a
+    warning), and end a whole last row that lacks its newline with one, so that the next row
+    starts on a line of its own."""
+    if not os.path.exists(path):
+        return
+    with open(path, "rb") as f:
+        data = f.read()
+    body = data.rstrip(b"\r\n\t ")
+    start = body.rfind(b"\n") + 1
+    last = body[start:].decode("utf-8", errors="replace").strip()
+    if last and _parse_row(last) is None:
+        warnings.warn(f"{path}: dropped its torn last line", RuntimeWarning, 3)
+        with open(path, "r+b") as f:
+            f.truncate(start)
+    elif not data.endswith(b"\n") and data:
+        with open(path, "ab") as f:
+            f.write(b"\n")
 
 
 def _manager(workdir: str, keep: int) -> ocp.CheckpointManager:
@@ -253,6 +297,7 @@ def _open_workdir(
         return None, state
     os.makedirs(workdir, exist_ok=True)
     _check_config(workdir, config)
+    _drop_torn_tail(os.path.join(workdir, METRICS_FILE))
     manager = _manager(workdir, keep)
     latest = manager.latest_step()
     if latest is not None:

@@ -369,10 +369,14 @@ def test_bad_input_raises(rng):
         losses.sinkhorn_emd(bad, x)
     with pytest.raises(ValueError, match="NaN"):
         losses.exact_emd(bad, x)
-    # Under jit a NaN point cannot raise: it is treated as padding (documented), never NaN.
-    v = jax.jit(losses.chamfer_distance)(bad, x)
+    # Under jit a real NaN point cannot raise: the value is NaN (documented), never a finite
+    # number that reads as a match; the same point masked as padding leaks nothing.
+    assert np.isnan(float(jax.jit(losses.chamfer_distance)(bad, x)))
+    assert np.isnan(float(jax.jit(losses.sinkhorn_emd)(bad, x)))
     mask = np.arange(8) != 2
-    np.testing.assert_allclose(float(v), float(losses.chamfer_distance(x, x, mask)), rtol=1e-6)
+    v = jax.jit(losses.chamfer_distance)(bad, x, mask)
+    ref = losses.chamfer_distance(np.where(mask[:, None], x, 0), x, mask)
+    np.testing.assert_allclose(float(v), float(ref), rtol=1e-6)
 
 
 def test_exact_emd_permutation(rng):

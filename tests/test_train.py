@@ -217,3 +217,46 @@ def test_fit_logs_evaluates_and_checkpoints_on_schedule(setup, tmp_path):
     np.testing.assert_allclose(
         [h["loss"] for h in mem], [h["loss"] for h in hist if h["kind"] == "train"], rtol=1e-6
     )
+
+
+def _updates(optimizer, steps: int) -> list[np.ndarray]:
+    """The first ``steps`` Adam updates of a 2-parameter tree under a fixed gradient."""
+    params = {"w": jnp.ones(2)}
+    state, out = optimizer.init(params), []
+    for _ in range(steps):
+        updates, state = optimizer.update({"w": jnp.array([0.5, -2.0])}, state, params)
+        out.append(np.asarray(updates["w"]))
+    return out
+
+
+def test_warmup_cosine_is_unchanged_when_the_run_outlasts_its_warmup():
+    # total_steps > warmup_steps: exactly optax's schedule with the given warmup, bit for bit.
+    import optax
+
+    for total, warmup in ((6, 1), (300, 15), (3, 2)):
+        ours = make_optimizer(
+            2e-3, schedule="warmup_cosine", total_steps=total, warmup_steps=warmup
+        )
+        lr = optax.warmup_cosine_decay_schedule(0.0, 2e-3, warmup, total, 2e-3 * 0.01)
+        for a, b in zip(_updates(ours, 4), _updates(optax.adam(lr), 4), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_warmup_cosine_takes_any_step_count_of_one_or_more():
+    # total_steps <= warmup_steps: the warmup shrinks to total_steps // 2 (documented rule).
+    import optax
+
+    for total, warmup in ((1, 1), (1, 100), (2, 2), (5, 40)):
+        ours = make_optimizer(
+            1e-3, schedule="warmup_cosine", total_steps=total, warmup_steps=warmup
+        )
+        lr = optax.warmup_cosine_decay_schedule(0.0, 1e-3, total // 2, total, 1e-3 * 0.01)
+        got, want = _updates(ours, total), _updates(optax.adam(lr), total)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert np.all(np.isfinite(got)) and np.any(np.asarray(got) != 0)  # it does train
+    for total in (0, -5, None):
+        with pytest.raises(ValueError, match="total_steps >= 1"):
+            make_optimizer(1e-3, schedule="warmup_cosine", total_steps=total, warmup_steps=1)
+    with pytest.raises(ValueError, match="warmup_steps must be >= 0"):
+        make_optimizer(1e-3, schedule="warmup_cosine", total_steps=5, warmup_steps=-1)

@@ -18,29 +18,35 @@ import json
 import os
 import time
 
+from experiments.args import check_output_folder, check_unique, non_negative_int, positive_int
 from experiments.box_ablation import report as box_report
 from experiments.box_ablation import run as box
 from experiments.box_ablation.presets import DEFAULT, PAPER, PRESETS, SMOKE, Preset  # noqa: F401
 
 
 def parse_args(argv=None) -> argparse.Namespace:
+    """The flags, checked (exit code 2 on a bad one) before any work."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--preset", choices=sorted(PRESETS), default="default")
     p.add_argument("--loss", choices=("chamfer", "emd", "both"), default=None)
     p.add_argument("--configs", nargs="+", choices=box.CONFIGS, default=list(box.CONFIGS))
     p.add_argument("--variants", nargs="+", choices=sorted(box.VARIANTS), default=None)
-    p.add_argument("--iterations", type=int, default=None)
-    p.add_argument("--batch-size", type=int, default=None)
+    p.add_argument("--iterations", type=positive_int, default=None)
+    p.add_argument("--batch-size", type=positive_int, default=None)
     p.add_argument(
         "--rotation",
         choices=("quat", "6d"),
         default=None,
         help="override the rotation head of every row",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=non_negative_int, default=0)
     p.add_argument("--out", default="results/box_ablation")
     p.add_argument("--no-progress", action="store_true")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    check_unique(p, args.configs, "--configs")
+    check_unique(p, args.variants, "--variants")
+    check_output_folder(p, args.out)
+    return args
 
 
 def _use_compilation_cache(out: str) -> None:

@@ -16,6 +16,13 @@ import dataclasses
 import json
 import sys
 
+from experiments.args import (
+    check_input_file,
+    check_output_folder,
+    check_unique,
+    non_negative_int,
+    positive_int,
+)
 from experiments.ood_classification import presets
 from experiments.ood_classification import report as ood_report
 from experiments.ood_classification import run as ood_experiment
@@ -25,9 +32,33 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """The arguments every OOD command shares: --preset, --out, --seeds, --workers, --cache."""
     parser.add_argument("--preset", default="smoke", choices=tuple(presets.PRESETS))
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--seeds", type=int, nargs="+", default=None, help="override the seeds")
-    parser.add_argument("--workers", type=int, default=None, help="processes for preparation")
+    parser.add_argument(
+        "--seeds", type=non_negative_int, nargs="+", default=None, help="override the seeds"
+    )
+    parser.add_argument(
+        "--workers", type=positive_int, default=None, help="processes for preparation"
+    )
     parser.add_argument("--cache", default=None, help="folder caching prepared objects (pickle)")
+
+
+def check_run_arguments(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Post-parse checks of :func:`add_run_arguments`' flags and of ``--rewrite`` (exit code 2
+    through ``parser.error``), to be called before any work."""
+    check_unique(parser, args.seeds, "--seeds")
+    check_output_folder(parser, args.out)
+    if args.cache is not None:
+        check_output_folder(parser, args.cache, "--cache")
+    if getattr(args, "rewrite", None):
+        check_input_file(parser, args.rewrite, "--rewrite")
+
+
+def read_rewrite(parser: argparse.ArgumentParser, path: str) -> dict:
+    """The ``results.json`` named by ``--rewrite``; ``parser.error`` if it is not JSON."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        parser.error(f"--rewrite {path}: not a readable results.json ({e})")
 
 
 def preset_from_args(args) -> presets.OODPreset:
@@ -47,9 +78,9 @@ def main(argv=None) -> dict:
         help="only re-render results.md and the PNG from this results.json (no new run)",
     )
     args = parser.parse_args(argv)
+    check_run_arguments(parser, args)
     if args.rewrite:
-        with open(args.rewrite) as f:
-            report = json.load(f)
+        report = read_rewrite(parser, args.rewrite)
         paths = ood_report.write_report(report, args.out)
         print("wrote", ", ".join(paths.values()))
         return report

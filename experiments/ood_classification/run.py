@@ -33,7 +33,7 @@ from experiments.ood_classification.presets import (
     SVM_METHODS,
     OODPreset,
 )
-from repair_jax.cache import cache_key
+from repair_jax.cache import cache_key, cached_entry
 from repair_jax.classify import (
     PLACE_SUFFIX,
     UNCLASSIFIED,
@@ -136,29 +136,42 @@ def prepare_set(
 ) -> list[ObjectRecord]:
     """:func:`repair_jax.classify.prepare_objects` of the set ``key``, loaded from or written
     to ``cache_dir`` (None: no cache) under :func:`repair_jax.cache.cache_key` of the set, the
-    settings, the seed, the object names and :data:`repair_jax.segment.ALGORITHM_VERSION`."""
-    path = None
-    if cache_dir is not None:
-        os.makedirs(cache_dir, exist_ok=True)
-        digest = cache_key(
-            {
-                "set": key,
-                "settings": dataclasses.asdict(settings),
-                "seed": seed,
-                "names": [o.name for o in objects],
-                "segment_version": ALGORITHM_VERSION,
-            }
+    settings, the seed, the object names and :data:`repair_jax.segment.ALGORITHM_VERSION`.
+    The pickle is a :func:`repair_jax.cache.cached_entry`: written atomically (a kill mid-write
+    leaves no partial file), checksummed in ``<name>.sha256``, locked while built; a corrupt
+    file is reported with its path and rebuilt."""
+    if cache_dir is None:
+        return prepare_objects(
+            objects, settings, seed=seed, workers=preset.workers, log=log, desc=key
         )
-        path = os.path.join(cache_dir, f"{preset.name}-{key}-{digest}.pkl")
-        if os.path.exists(path):
-            log(f"  {key}: loaded from {path}")
-            with open(path, "rb") as f:
-                return pickle.load(f)
-    out = prepare_objects(objects, settings, seed=seed, workers=preset.workers, log=log, desc=key)
-    if path is not None:
-        with open(path, "wb") as f:
-            pickle.dump(out, f)
+    os.makedirs(cache_dir, exist_ok=True)
+    digest = cache_key(
+        {
+            "set": key,
+            "settings": dataclasses.asdict(settings),
+            "seed": seed,
+            "names": [o.name for o in objects],
+            "segment_version": ALGORITHM_VERSION,
+        }
+    )
+    path = os.path.join(cache_dir, f"{preset.name}-{key}-{digest}.pkl")
+    loaded = [True]
+
+    def build() -> list[ObjectRecord]:
+        loaded[0] = False
+        return prepare_objects(
+            objects, settings, seed=seed, workers=preset.workers, log=log, desc=key
+        )
+
+    out = cached_entry(path, build, write=pickle.dump, read=_read_pickle)
+    if loaded[0]:
+        log(f"  {key}: loaded from {path}")
     return out
+
+
+def _read_pickle(path) -> list[ObjectRecord]:
+    with open(path, "rb") as f:
+        return pickle.load(f)
 
 
 def prepare_records(

@@ -16,13 +16,32 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 
-from experiments.ood_classification.cli import add_run_arguments
+from experiments.args import check_choices, check_unique
+from experiments.ood_classification.cli import add_run_arguments, check_run_arguments, read_rewrite
 from experiments.ood_gnn_ablation import presets
 from experiments.ood_gnn_ablation import report as ablation_report
 from experiments.ood_gnn_ablation import run as ood_ablation
+from repair_jax.classify.graphs import DESCRIPTORS, PLACE_SUFFIX
+
+
+def _checked_preset(parser: argparse.ArgumentParser, args: argparse.Namespace):
+    """The preset with ``--workers`` applied, after checking ``--variants``, ``--segmentation``
+    and ``--descriptors`` against it (``parser.error``, exit code 2)."""
+    if args.variants:
+        unknown = sorted(set(args.variants) - set(presets.VARIANTS))
+        if unknown:
+            parser.error(f"unknown variants {unknown}; choose from {list(presets.VARIANTS)}")
+    check_unique(parser, args.variants, "--variants")
+    preset = presets.make_preset(args.preset)
+    if args.workers is not None:
+        preset = dataclasses.replace(preset, workers=args.workers)
+    check_choices(parser, [args.segmentation], preset.segmentations, "--segmentation")
+    rows = [*DESCRIPTORS, *(d + PLACE_SUFFIX for d in DESCRIPTORS)]
+    check_choices(parser, args.descriptors, rows, "--descriptors")
+    check_unique(parser, args.descriptors, "--descriptors")
+    return preset
 
 
 def main(argv=None) -> dict:
@@ -42,23 +61,16 @@ def main(argv=None) -> dict:
     )
     parser.add_argument("--descriptors", nargs="+", default=None, help="override the rows")
     args = parser.parse_args(argv)
+    check_run_arguments(parser, args)
+    preset = _checked_preset(parser, args)
     if args.rewrite:
-        with open(args.rewrite) as f:
-            report = json.load(f)
+        report = read_rewrite(parser, args.rewrite)
         paths = ablation_report.write_ablation(report, args.out)
         print("wrote", ", ".join(paths.values()))
         return report
     from repair_jax.machine import machine_description
 
-    variants = None
-    if args.variants:
-        unknown = sorted(set(args.variants) - set(presets.VARIANTS))
-        if unknown:
-            parser.error(f"unknown variants {unknown}; choose from {list(presets.VARIANTS)}")
-        variants = {v: presets.VARIANTS[v] for v in args.variants}
-    preset = presets.make_preset(args.preset)
-    if args.workers is not None:
-        preset = dataclasses.replace(preset, workers=args.workers)
+    variants = {v: presets.VARIANTS[v] for v in args.variants} if args.variants else None
 
     def log(line: str) -> None:
         print(line, flush=True)

@@ -20,23 +20,26 @@ import argparse
 import dataclasses
 import sys
 
+from experiments.args import check_output_folder, check_unique, non_negative_int, positive_int
 from experiments.repair.presets import PRESETS
 from experiments.repair.run import run
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--split", choices=("chairs", "tables", "mugs", "all"), default="chairs")
     p.add_argument("--preset", choices=sorted(PRESETS), default="default")
     p.add_argument("--loss", choices=("chamfer", "emd"), default=None)
-    p.add_argument("--steps", type=int, default=None)
-    p.add_argument("--batch-size", type=int, default=None)
-    p.add_argument("--graph-layers", type=int, default=None, help="0 turns the graph off")
+    p.add_argument("--steps", type=positive_int, default=None)
+    p.add_argument("--batch-size", type=positive_int, default=None)
+    p.add_argument(
+        "--graph-layers", type=non_negative_int, default=None, help="0 turns the graph off"
+    )
     p.add_argument(
         "--models", nargs="+", choices=("graph", "nograph", "global", "identity"), default=None
     )
     p.add_argument("--train-segmentation", choices=("gt", "coacd"), default=None)
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--seed", type=non_negative_int, default=None)
     p.add_argument("--out", default=None, help="output folder (default results/repair/<split>)")
     p.add_argument("--cache", default="cache", help="cache folder for datasets and test sets")
     p.add_argument(
@@ -46,7 +49,34 @@ def parse_args(argv=None) -> argparse.Namespace:
         "as the first of --models instead of training it",
     )
     p.add_argument("--no-progress", action="store_true")
-    return p.parse_args(argv)
+    return p
+
+
+def _check_checkpoint(parser: argparse.ArgumentParser, args: argparse.Namespace, models) -> None:
+    """``--checkpoint`` must name a shipped checkpoint or a checkpoint folder, and replace a
+    trained model (not ``identity``)."""
+    from repair_jax.checkpoint import CheckpointError, resolve_checkpoint
+
+    try:
+        resolve_checkpoint(args.checkpoint)
+    except CheckpointError as e:
+        parser.error(f"--checkpoint {args.checkpoint}: {e}")
+    if models[0] == "identity":
+        parser.error("--checkpoint replaces the first model of --models; it is 'identity'")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The flags, checked (exit code 2 on a bad one) before any work; ``args.out`` is the
+    output folder with its default filled in."""
+    p = _parser()
+    args = p.parse_args(argv)
+    check_unique(p, args.models, "--models")
+    args.out = args.out or f"results/repair/{args.split}"
+    check_output_folder(p, args.out)
+    check_output_folder(p, args.cache, "--cache")
+    if args.checkpoint is not None:
+        _check_checkpoint(p, args, args.models or PRESETS[args.preset].models)
+    return args
 
 
 def main(argv=None) -> dict:
@@ -68,7 +98,7 @@ def main(argv=None) -> dict:
         if v is not None
     }
     config = dataclasses.replace(PRESETS[args.preset], **overrides)
-    out = args.out or f"results/repair/{args.split}"
+    out = args.out
     command = "python -m experiments.repair " + " ".join(sys.argv[1:] if argv is None else argv)
     results = run(
         config,

@@ -28,7 +28,7 @@ import numpy as np
 from experiments.repair.report import plot_curves, render_repairs, results_markdown
 from repair_jax import repair, train
 from repair_jax import segment as segment_lib
-from repair_jax.cache import cache_key
+from repair_jax.cache import cache_key, cached_entry
 from repair_jax.checkpoint import build_model, load_checkpoint, save_checkpoint
 from repair_jax.data import datasets, shapes
 from repair_jax.data.damage import DamageConfig
@@ -197,33 +197,43 @@ def test_set(
 
     Objects come from seed ``config.seed + 1000`` (disjoint from training); object ``i``'s
     damage is fixed by its own seed, so every model is scored on the same damaged objects.
+    The file is a :func:`repair_jax.cache.cached_entry` (atomic, checksummed in
+    ``<name>.sha256``, locked while built; a corrupt file is reported and rebuilt).
     """
     seed = _test_seed(config, ood)
     path = Path(cache_dir) / test_set_filename(config, segmentation, count, ood=ood)
-    if path.exists():
-        with np.load(path) as data:
-            return repair.RepairBatch(*(data[f] for f in repair.RepairBatch._fields))
-    jobs = [
-        (config.split, i, seed, ood, segmentation, config.budgets, config.damage)
-        for i in range(count)
-    ]
-    bar = None
-    if progress:
-        from tqdm import tqdm
 
-        desc = f"test set {segmentation}{' ood' if ood else ''}"
-        bar = tqdm(total=count, desc=desc, unit="obj", leave=False)
-    examples = []
-    for ex in process_map(_test_example, jobs, workers=config.workers or os.cpu_count() or 1):
-        examples.append(ex)
+    def build() -> repair.RepairBatch:
+        jobs = [
+            (config.split, i, seed, ood, segmentation, config.budgets, config.damage)
+            for i in range(count)
+        ]
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            desc = f"test set {segmentation}{' ood' if ood else ''}"
+            bar = tqdm(total=count, desc=desc, unit="obj", leave=False)
+        examples = []
+        for ex in process_map(_test_example, jobs, workers=config.workers or os.cpu_count() or 1):
+            examples.append(ex)
+            if bar is not None:
+                bar.update(1)
         if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
-    batch = repair.stack(examples)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    datasets.write_npz_deterministic(path, batch._asdict())
-    return batch
+            bar.close()
+        return repair.stack(examples)
+
+    return cached_entry(path, build, write=_write_test_set, read=_read_test_set)
+
+
+def _write_test_set(batch: repair.RepairBatch, f) -> None:
+    datasets.write_npz_to(f, batch._asdict())
+
+
+def _read_test_set(path: Path) -> repair.RepairBatch:
+    """A cached test set; every field is read whole (its zip CRC checked), so damage raises."""
+    with np.load(path) as data:
+        return repair.RepairBatch(*(data[f] for f in repair.RepairBatch._fields))
 
 
 # --------------------------------------------------------------------------------------------

@@ -25,6 +25,7 @@ import json
 import sys
 from pathlib import Path
 
+from experiments.args import check_output_folder
 from experiments.segmentation import presets, report, run
 
 
@@ -33,6 +34,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--preset", choices=sorted(presets.PRESETS), default="default")
     parser.add_argument("--out", default="results/segmentation")
     args = parser.parse_args(argv)
+    check_output_folder(parser, args.out)  # before the minutes of segmentation, not after
     command = "python -m experiments.segmentation " + " ".join(
         sys.argv[1:] if argv is None else argv
     )

@@ -5,11 +5,21 @@
 segments it (:func:`repair_jax.segment.segment`), pads it (:func:`repair_jax.parts.pad_parts`)
 and writes the results in shards under ``cache_dir/<split>-<segmentation>-<key>/``, ``key`` a
 hash of every parameter and of :data:`FORMAT_VERSION`. Shards are built in parallel worker
-processes (:func:`repair_jax.parallel.process_map`), each written to a temporary file and renamed
-when complete, so an interrupted build resumes from the shards it finished. Object ``i`` uses
-seeds derived from ``(seed, i)`` only, and the zip members are written in a fixed order with a
-fixed timestamp, so the same parameters
-give byte-identical shards. ``manifest.json`` (written last) lists the shards and their sha256.
+processes (:func:`repair_jax.parallel.process_map`), each written atomically
+(:func:`repair_jax.cache.atomic_write`: a unique temporary file, fsync, rename), so an
+interrupted build resumes from the shards it finished. Object ``i`` uses seeds derived from
+``(seed, i)`` only, and the zip members are written in a fixed order with a fixed timestamp, so
+the same parameters give byte-identical shards. ``manifest.json`` (written last) lists the
+shards and their sha256.
+
+Reliability: a build holds :func:`repair_jax.cache.entry_lock` on the folder
+(``<folder>.lock`` beside it), so concurrent builders of one dataset wait for each other and
+the later ones reuse the result. A build that finds the folder verifies it first: a
+``manifest.json`` that does not parse, a listed shard that is missing or whose sha256 differs
+from the manifest, or an unlisted shard (of an interrupted build) that does not read back is
+reported with its path (:class:`repair_jax.cache.CacheWarning`) and rebuilt. Loading
+(:func:`load_dataset`) checks every shard's sha256 against the manifest and raises a
+``ValueError`` naming the shard when it differs (``build_dataset`` repairs it).
 
 What a shard holds (``S`` objects; ``M = budgets.num_points``, ``P``, ``N`` the part budgets), all
 in the undamaged object, so that a damage applied later knows where every point belongs:
@@ -26,6 +36,7 @@ in the undamaged object, so that a damage applied later knows where every point 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import json
 import os
@@ -36,7 +47,14 @@ import numpy as np
 
 from repair_jax import parts as parts_lib
 from repair_jax import segment as segment_lib
-from repair_jax.cache import cache_key, file_sha256
+from repair_jax.cache import (
+    atomic_write,
+    cache_key,
+    entry_lock,
+    file_sha256,
+    warn_corrupt,
+    write_bytes_atomic,
+)
 from repair_jax.data import sampling, shapes
 from repair_jax.parallel import process_map
 
@@ -134,17 +152,21 @@ def build_object(split: str, index: int, seed: int, segmentation: str, budgets: 
     return out
 
 
-def write_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """Write ``arrays`` as an ``.npz`` (readable by ``np.load``) with sorted members and a fixed
-    timestamp, so equal arrays give equal bytes; atomically (temporary file, then rename)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_STORED) as zf:
+def write_npz_to(f, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` as ``.npz`` bytes (readable by ``np.load``) to the seekable binary file
+    ``f``, with sorted members and a fixed timestamp, so equal arrays give equal bytes."""
+    with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_STORED) as zf:
         for key in sorted(arrays):
             buf = io.BytesIO()
             np.lib.format.write_array(buf, np.ascontiguousarray(arrays[key]), allow_pickle=False)
             zf.writestr(zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_DATE), buf.getvalue())
-    os.replace(tmp, path)
+
+
+def write_npz_deterministic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write ``arrays`` to ``path`` by :func:`write_npz_to`, atomically
+    (:func:`repair_jax.cache.atomic_write`: a unique temporary file beside it, fsync, rename),
+    so concurrent writers never collide and a reader never sees a partial file."""
+    atomic_write(path, lambda f: write_npz_to(f, arrays))
 
 
 def _shard_name(i: int) -> str:
@@ -198,25 +220,42 @@ def build_dataset(
         raise ValueError(f"build_dataset: shard_size must be positive, got {shard_size}")
     params = _params(split, count, seed, segmentation, budgets, ood, shard_size)
     folder = Path(cache_dir) / f"{split}-{segmentation}-{dataset_key(params)}"
-    manifest_path = folder / "manifest.json"
-    if manifest_path.exists():
-        return folder
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "params.json").write_text(json.dumps(params, indent=1, sort_keys=True) + "\n")
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with entry_lock(folder):
+        if _verified_manifest(folder, params):
+            return folder
+        folder.mkdir(exist_ok=True)
+        for stale in folder.glob(".*.tmp"):  # of killed builds: this build holds the lock
+            stale.unlink()
+        params_text = json.dumps(params, indent=1, sort_keys=True) + "\n"
+        write_bytes_atomic(folder / "params.json", params_text.encode())
+        bounds = [(s, min(s + shard_size, count)) for s in range(0, count, shard_size)]
+        todo = [i for i in range(len(bounds)) if not _unlisted_shard_ok(folder / _shard_name(i))]
+        jobs = [
+            (str(folder), i, *bounds[i], split, int(seed), segmentation, budgets, bool(ood))
+            for i in todo
+        ]
+        done = count - sum(bounds[i][1] - bounds[i][0] for i in todo)
+        workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        _run_shard_jobs(jobs, workers, count, done, folder.name if progress else None)
+        shards = [
+            {"file": _shard_name(i), "count": b - a, "sha256": file_sha256(folder / _shard_name(i))}
+            for i, (a, b) in enumerate(bounds)
+        ]
+        manifest = {"params": params, "shards": shards}
+        manifest_text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
+        write_bytes_atomic(folder / "manifest.json", manifest_text.encode())
+    return folder
 
-    bounds = [(s, min(s + shard_size, count)) for s in range(0, count, shard_size)]
-    todo = [i for i in range(len(bounds)) if not (folder / _shard_name(i)).exists()]
-    jobs = [
-        (str(folder), i, *bounds[i], split, int(seed), segmentation, budgets, bool(ood))
-        for i in todo
-    ]
-    done = count - sum(bounds[i][1] - bounds[i][0] for i in todo)
-    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+
+def _run_shard_jobs(jobs: list, workers: int, count: int, done: int, desc: str | None) -> None:
+    """Build the shards of ``jobs`` in ``workers`` processes, with a tqdm bar over the
+    ``count`` objects (``done`` already built) unless ``desc`` is None."""
     bar = None
-    if progress:
+    if desc is not None:
         from tqdm import tqdm
 
-        bar = tqdm(total=count, initial=done, desc=folder.name, unit="obj")
+        bar = tqdm(total=count, initial=done, desc=desc, unit="obj")
     try:
         for _, n in process_map(_build_shard, jobs, workers=workers, ordered=False):
             if bar is not None:
@@ -225,29 +264,88 @@ def build_dataset(
         if bar is not None:
             bar.close()
 
-    manifest = {
-        "params": params,
-        "shards": [
-            {"file": _shard_name(i), "count": b - a, "sha256": file_sha256(folder / _shard_name(i))}
-            for i, (a, b) in enumerate(bounds)
-        ],
-    }
-    tmp = folder / "manifest.json.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, manifest_path)
-    return folder
+
+def _read_manifest(folder: Path) -> dict:
+    """The parsed ``manifest.json`` of ``folder``; ValueError naming it when it is missing or
+    does not parse as a manifest."""
+    path = folder / "manifest.json"
+    if not path.exists():
+        raise ValueError(f"{folder}: no manifest.json (not a dataset, or its build did not finish)")
+    try:
+        manifest = json.loads(path.read_text())
+        for entry in manifest["shards"]:
+            if not (isinstance(entry["file"], str) and len(entry["sha256"]) == 64):
+                raise ValueError("bad shard entry")
+    except (ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{path}: not a valid manifest ({type(err).__name__}: {err})") from err
+    return manifest
+
+
+def _verified_manifest(folder: Path, params: dict) -> bool:
+    """Whether ``folder`` holds a complete dataset of ``params`` whose shards match the sha256
+    of its manifest. Damage is reported (CacheWarning, with the path) and removed: a bad
+    manifest, a shard that differs from it; the build then redoes what is missing."""
+    path = folder / "manifest.json"
+    if not path.exists():
+        return False
+    try:
+        manifest = _read_manifest(folder)
+        if manifest["params"] != json.loads(json.dumps(params)):
+            raise ValueError("its parameters are not those of the folder's key")
+    except ValueError as err:
+        warn_corrupt(path, str(err).removeprefix(f"{path}: "))
+        path.unlink()
+        return False
+    ok = True
+    for entry in manifest["shards"]:
+        shard = folder / entry["file"]
+        if not shard.exists():
+            warn_corrupt(shard, "missing, but listed in manifest.json")
+            ok = False
+        elif file_sha256(shard) != entry["sha256"]:
+            warn_corrupt(shard, "its sha256 differs from manifest.json")
+            shard.unlink()
+            ok = False
+    if not ok:
+        path.unlink()
+    return ok
+
+
+def _unlisted_shard_ok(shard: Path) -> bool:
+    """Whether a shard left by an unfinished build reads back (every member's CRC); one that
+    does not is reported (CacheWarning) and removed."""
+    if not shard.exists():
+        return False
+    try:
+        with zipfile.ZipFile(shard) as zf:
+            bad = zf.testzip()
+        if bad is not None:
+            raise ValueError(f"bad CRC-32 of member {bad}")
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as err:
+        warn_corrupt(shard, err)
+        shard.unlink()
+        return False
+    return True
 
 
 def _load_arrays(path: str | os.PathLike) -> dict[str, np.ndarray]:
     folder = Path(path)
-    manifest_path = folder / "manifest.json"
-    if not manifest_path.exists():
-        raise ValueError(f"{folder}: no manifest.json (not a dataset, or its build did not finish)")
-    manifest = json.loads(manifest_path.read_text())
+    manifest = _read_manifest(folder)
     shards = []
     for entry in manifest["shards"]:
-        with np.load(folder / entry["file"], allow_pickle=False) as data:
-            shards.append({key: data[key] for key in data.files})
+        shard = folder / entry["file"]
+        if not shard.exists():
+            raise ValueError(
+                f"{shard}: missing, but listed in manifest.json (build_dataset rebuilds it)"
+            )
+        data = shard.read_bytes()
+        if hashlib.sha256(data).hexdigest() != entry["sha256"]:
+            raise ValueError(
+                f"{shard}: its sha256 differs from manifest.json (corrupt; build_dataset "
+                "rebuilds it)"
+            )
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            shards.append({key: npz[key] for key in npz.files})
     return {key: np.concatenate([s[key] for s in shards]) for key in shards[0]}
 
 

@@ -7,6 +7,13 @@ every object by the test protocol's own preparation
 (:func:`repair_jax.repair.prepare.prepare_parts`): the same segmentation backend, part budget
 and part graph as the evaluation.
 
+Small segments: a segment with fewer than :data:`MIN_SEGMENT_POINTS` points (3: fewer cannot fix
+a rigid pose; a model shown one point moves it arbitrarily) is left where it is by ``repair``:
+it still enters the model as a part, exactly as in the test protocol, so every other segment's
+prediction is unchanged, but its own pose is the identity (held before ``moved_parts="one"``
+picks the largest motion), ``RepairResult.held`` marks it and a warning names the object and
+segment. ``predict_poses`` returns the model's raw poses (the protocol's evaluation scores those).
+
 Example::
 
     import repair_jax
@@ -19,6 +26,7 @@ Example::
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -45,21 +53,38 @@ from repair_jax.repair.prepare import SampledObject, check_segmentation, prepare
 
 _example_inputs = example_inputs  # the earlier private name
 
+#: ``repair`` leaves a segment with fewer points than this where it is (see the module docstring).
+MIN_SEGMENT_POINTS = 3
 
-def predictor(model, moved_parts: str = "all"):
+
+def held_segments(point_mask, part_mask, min_points: int = MIN_SEGMENT_POINTS):
+    """``[..., P] bool``: real segments with fewer than ``min_points`` real points (at most the
+    point budget ``N``). ``point_mask: [..., P, N]``, ``part_mask: [..., P]`` (numpy or jax)."""
+    n = point_mask.shape[-1]
+    return part_mask & (point_mask.sum(-1) < min(int(min_points), n))
+
+
+def predictor(model, moved_parts: str = "all", *, min_points: int = 0):
     """``f(params, points, point_mask, part_mask, centers, adjacency) -> (t, q)``: the model's
-    poses, with ``moved_parts="one"`` reduced to the largest rigid motion
+    poses, the segments of :func:`held_segments` (``min_points > 0``) given the identity, then
+    with ``moved_parts="one"`` reduced to the largest rigid motion
     (:func:`repair_jax.repair.keep_one_motion`). Pure; jit it."""
-    if moved_parts == "all":
-        return model.apply
-    if moved_parts != "one":
+    if moved_parts not in ("all", "one"):
         raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
+    if moved_parts == "all" and min_points <= 0:
+        return model.apply
 
-    def one(params, points, point_mask, part_mask, centers, adjacency):
+    def apply(params, points, point_mask, part_mask, centers, adjacency):
         t, q = model.apply(params, points, point_mask, part_mask, centers, adjacency)
-        return keep_one_motion(points, point_mask, part_mask, centers, t, q)
+        if min_points > 0:
+            held = held_segments(point_mask, part_mask, min_points)[..., None]
+            t = jnp.where(held, 0.0, t)
+            q = jnp.where(held, jnp.asarray([1.0, 0.0, 0.0, 0.0], q.dtype), q)
+        if moved_parts == "one":
+            return keep_one_motion(points, point_mask, part_mask, centers, t, q)
+        return t, q
 
-    return one
+    return apply
 
 
 class RepairResult(NamedTuple):
@@ -73,6 +98,8 @@ class RepairResult(NamedTuple):
       quaternions: ``[K, 4] float32`` per segment, ``(w, x, y, z)``.
       centers: ``[K, 3] float32`` the centre each pose acts about.
       mesh: the repaired mesh (parts moved) when a mesh or parted object came in, else None.
+      held: ``[K] bool`` segments left where they are (fewer than :data:`MIN_SEGMENT_POINTS`
+        points: identity pose).
     """
 
     points_before: np.ndarray
@@ -82,6 +109,7 @@ class RepairResult(NamedTuple):
     quaternions: np.ndarray
     centers: np.ndarray
     mesh: trimesh.Trimesh | None
+    held: np.ndarray | None = None
 
 
 class Repairer:
@@ -91,7 +119,8 @@ class Repairer:
       model: a Flax module with the :class:`~repair_jax.part_graph.PartGraphPose` call signature.
       params: its parameters.
       budgets: the fixed tensor sizes it was trained with.
-      batch_size: objects per jitted call (inputs are chunked and the last chunk padded).
+      batch_size: objects per jitted call (inputs are chunked and the last chunk padded); an
+        integer >= 1, else ``ValueError`` here.
       config: the checkpoint's config (for reference).
       moved_parts: ``"all"`` applies every segment's predicted pose; ``"one"`` keeps only the
         largest predicted rigid motion (:func:`repair_jax.repair.keep_one_motion`): the
@@ -113,16 +142,18 @@ class Repairer:
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
         self.model, self.params, self.budgets = model, params, budgets
-        self.batch_size = int(batch_size)
+        self.batch_size = _checked_batch_size(batch_size)
         self.config = config or {}
         self.moved_parts = moved_parts
         self._apply = jax.jit(predictor(model, moved_parts))
+        self._apply_holding = jax.jit(predictor(model, moved_parts, min_points=MIN_SEGMENT_POINTS))
 
     @classmethod
     def from_pretrained(
         cls, name_or_path, *, batch_size: int = 8, moved_parts: str = "all"
     ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
+        _checked_batch_size(batch_size)  # before loading
         model, params, budgets, config = load_checkpoint(name_or_path)
         return cls(
             model, params, budgets, batch_size=batch_size, config=config, moved_parts=moved_parts
@@ -140,6 +171,10 @@ class Repairer:
         Returns:
           ``translations [B, P, 3]``, ``quaternions [B, P, 4]`` (numpy); identity for padding.
         """
+        return self._predict(batch, self._apply)
+
+    def _predict(self, batch, apply) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict_poses` with the jitted ``apply``."""
         p, n = self.budgets.max_parts, self.budgets.points_per_part
         points = np.asarray(batch.points, np.float32)
         if points.ndim != 4 or points.shape[1:] != (p, n, 3):
@@ -160,7 +195,7 @@ class Repairer:
         ]
         ts, qs = [], []
         for chunk, real in parts_lib.chunks(fields, self.batch_size):
-            t, q = self._apply(self.params, *chunk)
+            t, q = apply(self.params, *chunk)
             ts.append(np.asarray(t)[:real])
             qs.append(np.asarray(q)[:real])
         return np.concatenate(ts), np.concatenate(qs)
@@ -169,10 +204,11 @@ class Repairer:
         """Segment, pad, predict in jitted batches and apply the poses.
 
         Args:
-          objects: a list of ``PartedObject`` (sampled with ``budgets.num_points`` points),
-            ``trimesh.Trimesh`` (one mesh: needs an automatic ``segmentation``),
+          objects: a non-empty list of ``PartedObject`` (sampled with ``budgets.num_points``
+            points), ``trimesh.Trimesh`` (one mesh: needs an automatic ``segmentation``),
             :class:`~repair_jax.repair.prepare.SampledObject` (an object with its cloud), or
-            ``(points [M, 3], part_ids [M])`` clouds already segmented (``"gt"`` only).
+            ``(points [M, 3], part_ids [M])`` clouds already segmented (``"gt"`` only). One
+            cloud goes in a list too: ``[(points, part_ids)]`` (a bare pair is refused).
           segmentation: ``"gt"`` (the parts that came with the object), ``"coacd"``,
             ``"crease"`` or ``"auto"`` (:func:`repair_jax.segment.recommended_method` of the
             object's class), run on the object's meshes as in the test protocol.
@@ -182,35 +218,120 @@ class Repairer:
           One :class:`RepairResult` per object, in order.
 
         Raises:
-          ValueError: an unknown ``segmentation`` (before any work), a mesh with ``"gt"``, a
-            cloud with an automatic segmentation, an object with one segment, a bad cloud.
+          ValueError: before any work: an unknown ``segmentation``, no objects or a bare
+            ``(points, part_ids)`` pair, a mesh with ``"gt"``, a cloud with an automatic
+            segmentation, an empty cloud or mesh, NaN/inf coordinates. Then, naming the object:
+            a segment with fewer than :data:`~repair_jax.repair.prepare.MIN_SEGMENT_POINTS`
+            points (refused, not repaired), parts that are not volumes (automatic
+            segmentations), an object with one segment.
         """
         check_segmentation(segmentation)
-        samples = [_sampled(obj, segmentation) for obj in objects]  # validate before any work
+        objects = _checked_objects(objects)
+        samples = [_sampled(obj, segmentation, i) for i, obj in enumerate(objects)]  # no work yet
         prepared, parted = [], []
         for i, (sample, obj) in enumerate(zip(samples, objects, strict=True)):
-            sample, mesh_source = _draw(sample, obj, self.budgets.num_points, seed + i)
-            prep = prepare_parts(
-                sample, budgets=self.budgets, segmentation=segmentation, seed=seed + i
-            )
+            try:
+                sample, mesh_source = _draw(sample, obj, self.budgets.num_points, seed + i)
+                prep = prepare_parts(
+                    sample, budgets=self.budgets, segmentation=segmentation, seed=seed + i
+                )
+            except ValueError as e:
+                raise ValueError(f"repair: {_describe(i, obj)}: {e}") from None
             if int(prep.parts.num_parts) < 2:
                 raise ValueError(f"repair: object {i} has one segment only; nothing to repair")
             prepared.append((sample.points, prep))
             parted.append(mesh_source)
         stacked = parts_lib.stack_batches([p.parts for _, p in prepared])
-        t_all, q_all = self.predict_poses(stacked)
+        _warn_held(held_segments(stacked.point_mask, stacked.part_mask))
+        t_all, q_all = self._predict(stacked, self._apply_holding)
         return [
             _result(points, prep, t_all[i], q_all[i], parted[i], gt=segmentation == "gt")
             for i, (points, prep) in enumerate(prepared)
         ]
 
 
-def _sampled(obj, segmentation: str):
-    """Check one input of :meth:`Repairer.repair` against ``segmentation`` (no sampling yet):
-    a ready :class:`SampledObject` for clouds, else None (sampled later by :func:`_draw`)."""
+def _checked_batch_size(batch_size) -> int:
+    """``batch_size`` as an int if it is an integer >= 1, else ``ValueError``."""
+    ok = isinstance(batch_size, int | np.integer) and not isinstance(batch_size, bool)
+    if not ok or batch_size < 1:
+        raise ValueError(f"Repairer: batch_size must be an integer >= 1, got {batch_size!r}")
+    return int(batch_size)
+
+
+def _is_array(x) -> bool:
+    return isinstance(x, np.ndarray | jax.Array)
+
+
+def _checked_objects(items) -> list:
+    """The inputs of :meth:`Repairer.repair` as a list; ``ValueError`` for none or a bare
+    ``(points, part_ids)`` pair (or one array) that is not in a list."""
+    if _is_array(items) or (
+        isinstance(items, tuple | list) and len(items) == 2 and all(map(_is_array, items))
+    ):
+        raise ValueError(
+            "repair: objects must be a list of objects; got a bare (points, part_ids) cloud. "
+            "Pass a list of clouds: repair([(points, part_ids)])"
+        )
+    items = list(items)
+    if not items:
+        raise ValueError("repair: no objects (an empty list); pass a list of objects to repair")
+    return items
+
+
+def _describe(i: int, obj) -> str:
+    """``object i`` with its name, if it has one."""
+    name = getattr(obj, "name", None) or getattr(getattr(obj, "source", None), "name", None)
+    return f"object {i} ({name!r})" if isinstance(name, str) and name else f"object {i}"
+
+
+def _check_cloud(points: np.ndarray, ids: np.ndarray, what: str) -> None:
+    """``ValueError`` naming ``what`` for a cloud that is not ``[M, 3]`` + ``[M]``, empty or
+    not finite."""
+    if points.ndim != 2 or points.shape[-1] != 3 or ids.shape != points.shape[:1]:
+        raise ValueError(
+            f"repair: {what}: a cloud must be (points [M, 3], part_ids [M]); got "
+            f"{points.shape} and {ids.shape}"
+        )
+    if len(points) == 0:
+        raise ValueError(f"repair: {what}: the point cloud is empty (0 points)")
+    bad = int(np.sum(~np.all(np.isfinite(points), axis=-1)))
+    if bad:
+        raise ValueError(
+            f"repair: {what}: the point cloud contains NaN or inf ({bad} of {len(points)} points)"
+        )
+
+
+def _check_meshes(meshes, what: str) -> None:
+    """``ValueError`` naming ``what`` and the part for an empty or non-finite mesh."""
+    if not meshes:
+        raise ValueError(f"repair: {what} is empty (no meshes)")
+    for k, m in enumerate(meshes):
+        if len(m.faces) == 0:
+            raise ValueError(f"repair: {what}: mesh {k} is empty (no faces)")
+        if not np.all(np.isfinite(m.vertices)):
+            raise ValueError(f"repair: {what}: mesh {k} has NaN or inf vertices")
+
+
+def _warn_held(held: np.ndarray) -> None:
+    """Warn naming every object (``held: [B, P] bool``) with segments left where they are."""
+    for i in np.flatnonzero(held.any(-1)):
+        warnings.warn(
+            f"repair: object {i}: segment(s) {np.flatnonzero(held[i]).tolist()} (as in its "
+            f"part_ids) have fewer than {MIN_SEGMENT_POINTS} points; left where they are "
+            "(identity pose)",
+            stacklevel=3,
+        )
+
+
+def _sampled(obj, segmentation: str, index: int = 0):
+    """Check input ``index`` of :meth:`Repairer.repair` against ``segmentation`` (no sampling
+    yet): a ready :class:`SampledObject` for clouds, else None (sampled later by :func:`_draw`)."""
+    what = _describe(index, obj)
     if isinstance(obj, SampledObject):
+        _check_cloud(np.asarray(obj.points), np.asarray(obj.part_ids), what)
         return obj
     if isinstance(obj, objects.PartedObject):
+        _check_meshes(obj.meshes, what)
         return None
     if isinstance(obj, trimesh.Trimesh):
         if segmentation == "gt":
@@ -218,16 +339,11 @@ def _sampled(obj, segmentation: str):
                 "repair: a trimesh.Trimesh has no ground-truth parts; pass segmentation='coacd', "
                 "'crease' or 'auto'"
             )
+        _check_meshes([obj], what)
         return None
     if isinstance(obj, tuple | list) and len(obj) == 2:
         points, ids = (np.asarray(x) for x in obj)
-        if points.ndim != 2 or points.shape[-1] != 3 or ids.shape != points.shape[:1]:
-            raise ValueError(
-                f"repair: a cloud must be (points [M, 3], part_ids [M]); got {points.shape} "
-                f"and {ids.shape}"
-            )
-        if not np.all(np.isfinite(points)):
-            raise ValueError("repair: the point cloud contains NaN or inf")
+        _check_cloud(points, ids, what)
         if segmentation != "gt":
             raise ValueError(
                 f"repair: a (points, part_ids) cloud is already segmented and has no meshes for "
@@ -259,11 +375,13 @@ def _result(points, prep, t_all, q_all, parted, *, gt: bool) -> RepairResult:
     k = int(prep.parts.num_parts)
     seg = prep.segment_ids.astype(np.int32)
     t, q, c = t_all[:k], q_all[:k], np.asarray(prep.parts.centers[:k])
-    after = _apply_per_point(points, seg, c, t, q)
+    held = held_segments(prep.parts.point_mask, prep.parts.part_mask)[:k]
+    # Held segments keep their points bit for bit (an identity pose about a centre rounds).
+    after = np.where(held[seg][:, None], points, _apply_per_point(points, seg, c, t, q))
     mesh = None
     if parted is not None:
         mesh = _repair_mesh(parted, points, seg, c, t, q, gt=gt and len(parted.meshes) == k)
-    return RepairResult(points, after.astype(np.float32), seg, t, q, c, mesh)
+    return RepairResult(points, after.astype(np.float32), seg, t, q, c, mesh, held)
 
 
 def _apply_per_point(points, seg, centers, t, q) -> np.ndarray:

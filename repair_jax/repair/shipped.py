@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from repair_jax import parts as parts_lib
-from repair_jax.checkpoint import SHIPPED_DIR, resolve_checkpoint
+from repair_jax.checkpoint import SHIPPED_DIR, params_checksums, resolve_checkpoint
 from repair_jax.data import sampling, shapes
 from repair_jax.data.datasets import write_npz_deterministic
 from repair_jax.repair.evaluate import _nanmean, batch_metrics
@@ -95,7 +95,8 @@ def check_metrics(repairer: Repairer, label: str) -> dict[str, float]:
 
 
 def ship_checkpoint(source, name: str, label: str, *, note: str = "") -> Path:
-    """Copy a trained checkpoint into the package as ``name``, recording its check metrics."""
+    """Copy a trained checkpoint into the package as ``name``, recording its check metrics (and
+    the checksums of its parameter files if the source records none)."""
     dest = SHIPPED_DIR / name
     if dest.exists():
         raise FileExistsError(f"{dest} exists; remove it first to replace the shipped checkpoint")
@@ -103,6 +104,7 @@ def ship_checkpoint(source, name: str, label: str, *, note: str = "") -> Path:
     repairer = Repairer.from_pretrained(dest)
     freeze_check_set(label, repairer.budgets.num_points)
     config = json.loads((dest / "config.json").read_text())
+    config.setdefault("params_sha256", params_checksums(dest / "params"))
     config["check"] = {
         "label": label,
         "seeds": list(CHECK_SEEDS),

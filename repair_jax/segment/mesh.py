@@ -30,8 +30,9 @@ def _as_meshes(obj_or_mesh: Any) -> list[trimesh.Trimesh]:
 def union_mesh(obj_or_mesh: Any) -> trimesh.Trimesh:
     """One watertight mesh of all parts: the boolean union with the manifold engine.
 
-    Raises ValueError for an empty mesh or non-finite vertices. A single watertight mesh is
-    returned as is.
+    Raises ValueError for an empty mesh, non-finite vertices, or parts that are not volumes
+    (open, inconsistently wound or of no volume: the boolean union needs closed solids), naming
+    the parts. A single watertight mesh is returned as is.
     """
     meshes = _as_meshes(obj_or_mesh)
     if not meshes:
@@ -43,6 +44,15 @@ def union_mesh(obj_or_mesh: Any) -> trimesh.Trimesh:
             raise ValueError(f"segment: part mesh {i} has non-finite vertices")
     if len(meshes) == 1 and meshes[0].is_watertight:
         return meshes[0]
+    open_parts = [i for i, m in enumerate(meshes) if not m.is_volume]
+    if open_parts:  # trimesh's own check, with the parts named
+        names = getattr(obj_or_mesh, "part_names", None) or ()
+        which = ", ".join(f"{i} ({names[i]!r})" if i < len(names) else str(i) for i in open_parts)
+        raise ValueError(
+            f"segment: part mesh(es) {which} of {len(meshes)} not a volume (not watertight, "
+            "inconsistently wound or of no volume); the automatic segmentations need closed "
+            "meshes for the boolean union of the parts (use 'gt' parts, or repair the mesh)"
+        )
     merged = trimesh.boolean.union(meshes, engine="manifold")
     if len(merged.faces) == 0:
         raise ValueError("segment: the boolean union of the parts is empty")

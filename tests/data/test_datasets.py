@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from repair_jax import parts
+from repair_jax.cache import CacheWarning
 from repair_jax.data import datasets, shapes
 
 BUDGETS = parts.Budgets(num_points=512, max_parts=16, points_per_part=32, adjacency="contact")
@@ -120,3 +121,32 @@ def test_dataset_key_is_unchanged_by_the_budgets_refactor():
     assert datasets.dataset_key(params) == "7d83b35b9314a455"
     params = datasets._params("tables", 1, 0, "coacd", BUDGETS, False, 32)
     assert datasets.dataset_key(params) == "8325b0a1be2c2cc8"
+
+
+def test_interrupted_build_with_a_damaged_shard_and_temporaries_is_finished(built, tmp_path):
+    """A build killed before its manifest left a truncated shard (a disk fault) and a
+    temporary file: the next build reports the shard by path, rebuilds it, removes the
+    temporary file and gives the bytes of an uninterrupted build."""
+    _, path = built
+    other = datasets.build_dataset(
+        "chairs", 5, 0, "gt", BUDGETS, cache_dir=tmp_path, workers=1, progress=False, shard_size=2
+    )
+    (other / "manifest.json").unlink()
+    shard = other / "shard-00002.npz"
+    shard.write_bytes(shard.read_bytes()[:100])
+    (other / ".shard-00001.npz.x1y2.tmp").write_bytes(b"half")
+    with pytest.warns(CacheWarning, match=str(shard)):
+        datasets.build_dataset(
+            "chairs",
+            5,
+            0,
+            "gt",
+            BUDGETS,
+            cache_dir=tmp_path,
+            workers=1,
+            progress=False,
+            shard_size=2,
+        )
+    assert _shard_bytes(other) == _shard_bytes(path)
+    assert not list(other.glob(".*"))
+    assert (other / "manifest.json").read_bytes() == (path / "manifest.json").read_bytes()

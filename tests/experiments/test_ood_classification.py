@@ -107,7 +107,7 @@ def test_prepared_sets_are_cached_by_their_settings(tmp_path):
         )
 
     first = prepare(settings)
-    (path,) = tmp_path.iterdir()
+    (path,) = tmp_path.glob("*.pkl")  # beside it: its .sha256 and .lock
     again = prepare(settings)
     assert lines[-1] == f"  id: loaded from {path}"
     np.testing.assert_array_equal(
@@ -117,7 +117,7 @@ def test_prepared_sets_are_cached_by_their_settings(tmp_path):
     np.testing.assert_array_equal(direct[0].points, first[0].points)
     # other settings: another key, another file
     prepare(dataclasses.replace(settings, esf_samples=101))
-    assert len(list(tmp_path.iterdir())) == 2
+    assert len(list(tmp_path.glob("*.pkl"))) == 2
 
 
 def test_part_placement_tells_a_seat_from_a_table_top():
