@@ -37,6 +37,7 @@ from repair_jax.cache import cache_key, cached_entry
 from repair_jax.classify import (
     PLACE_SUFFIX,
     UNCLASSIFIED,
+    GraphNetConfig,
     ObjectRecord,
     PrepareSettings,
     build_part_graph,
@@ -579,6 +580,35 @@ def fit_predict_graph_network(
     return out
 
 
+def seed_network_predictions(
+    pool: SegmentationPool,
+    feats: list,
+    split: tuple[np.ndarray, np.ndarray],
+    config: GraphNetConfig,
+    *,
+    seed: int,
+    num_classes: int,
+) -> tuple[dict, dict, dict]:
+    """One seed's descriptor graph network on the pool: trained on the training objects with a
+    usable graph, predicting the evaluation objects with one. Returns ``(evals, evals_ok,
+    preds)``: ``{set: indices}``, the usable ones of each set, and ``{set: [len(evals_ok[set])]
+    int}`` predicted classes."""
+    tr, evals = seed_split(pool, split)
+    evals_ok = {k: idx[pool.ok[idx]] for k, idx in evals.items()}
+    preds = fit_predict_graph_network(
+        feats,
+        [s.adjacency for s in pool.segmentations()],
+        pool.y,
+        tr[pool.ok[tr]],
+        evals_ok,
+        max_parts=pool.max_parts,
+        config=config,
+        seed=seed,
+        num_classes=num_classes,
+    )
+    return evals, evals_ok, preds
+
+
 def run_descriptor_network(
     pool: SegmentationPool,
     feats: list,
@@ -590,18 +620,8 @@ def run_descriptor_network(
 ) -> None:
     """The descriptor graph network of one seed (:func:`fit_predict_graph_network` on the
     objects with a usable graph; the others count as UNCLASSIFIED), recorded."""
-    tr, evals = seed_split(pool, split)
-    evals_ok = {k: idx[pool.ok[idx]] for k, idx in evals.items()}
-    preds = fit_predict_graph_network(
-        feats,
-        [s.adjacency for s in pool.segmentations()],
-        pool.y,
-        tr[pool.ok[tr]],
-        evals_ok,
-        max_parts=pool.max_parts,
-        config=preset.gnn,
-        seed=seed,
-        num_classes=len(tally.classes),
+    evals, evals_ok, preds = seed_network_predictions(
+        pool, feats, split, preset.gnn, seed=seed, num_classes=len(tally.classes)
     )
     for set_name, idx in evals.items():
         pred = np.full(len(idx), UNCLASSIFIED, dtype=object)

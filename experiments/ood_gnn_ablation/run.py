@@ -22,11 +22,10 @@ import numpy as np
 from experiments.ood_classification.presets import CLASSES, OODPreset
 from experiments.ood_classification.run import (
     SegmentationPool,
-    fit_predict_graph_network,
     make_pool,
     node_features,
     prepare_run,
-    seed_split,
+    seed_network_predictions,
     split_indices,
     standardize_nodes,
 )
@@ -41,18 +40,8 @@ def variant_accuracy(
     whose part graph is unusable count wrong)."""
     out: dict = {}
     for seed, split in splits.items():
-        tr, evals = seed_split(pool, split)
-        evals_ok = {k: idx[pool.ok[idx]] for k, idx in evals.items()}
-        preds = fit_predict_graph_network(
-            feats,
-            [s.adjacency for s in pool.segmentations()],
-            pool.y,
-            tr[pool.ok[tr]],
-            evals_ok,
-            max_parts=pool.max_parts,
-            config=config,
-            seed=seed,
-            num_classes=len(CLASSES),
+        evals, _, preds = seed_network_predictions(
+            pool, feats, split, config, seed=seed, num_classes=len(CLASSES)
         )
         for set_name, idx in evals.items():
             pred = np.full(len(idx), -1)
