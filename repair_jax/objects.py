@@ -116,3 +116,31 @@ def normalize(obj: PartedObject) -> PartedObject:
     transform = _normalisation(obj.meshes)
     meshes = tuple(m.copy().apply_transform(transform) for m in obj.meshes)
     return PartedObject(obj.label, obj.part_names, meshes, obj.name)
+
+
+#: The up axes a mesh or cloud may come with (``up_axis=`` wherever one comes in).
+UP_AXES: tuple[str, ...] = ("x", "y", "z")
+
+
+def up_axis_matrix(up_axis: str) -> np.ndarray:
+    """``[3, 3] float64`` rotation taking a frame whose up axis is ``up_axis`` to z-up:
+    ``p_z_up = R @ p``. ``"z"``: identity; ``"y"``: ``(x, y, z) -> (x, -z, y)`` (a quarter turn
+    about x, the y-up convention of ShapeNet, Blender's and Maya's OBJ exports); ``"x"``:
+    ``(x, y, z) -> (-z, y, x)`` (a quarter turn about y). Proper rotations (det +1), so a part's
+    handedness and winding are kept."""
+    if up_axis not in UP_AXES:
+        raise ValueError(f"up_axis must be one of {', '.join(map(repr, UP_AXES))}, got {up_axis!r}")
+    rows = {
+        "z": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+        "y": [[1, 0, 0], [0, 0, -1], [0, 1, 0]],
+        "x": [[0, 0, -1], [0, 1, 0], [1, 0, 0]],
+    }[up_axis]
+    return np.asarray(rows, np.float64)
+
+
+def rotated(obj: PartedObject, rotation: np.ndarray) -> PartedObject:
+    """``obj`` with every part turned by ``rotation: [3, 3]`` about the origin."""
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    meshes = tuple(m.copy().apply_transform(transform) for m in obj.meshes)
+    return PartedObject(obj.label, obj.part_names, meshes, obj.name)

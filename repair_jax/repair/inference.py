@@ -35,6 +35,7 @@ import numpy as np
 import trimesh
 
 from repair_jax import geometry, objects
+from repair_jax import objects as objects_lib  # ``repair``'s argument is called ``objects``
 from repair_jax import parts as parts_lib
 from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint API)
     FORMAT,
@@ -200,7 +201,9 @@ class Repairer:
             qs.append(np.asarray(q)[:real])
         return np.concatenate(ts), np.concatenate(qs)
 
-    def repair(self, objects, *, segmentation: str = "gt", seed: int = 0) -> list[RepairResult]:
+    def repair(
+        self, objects, *, segmentation: str = "gt", seed: int = 0, up_axis: str = "z"
+    ) -> list[RepairResult]:
         """Segment, pad, predict in jitted batches and apply the poses.
 
         Args:
@@ -213,12 +216,16 @@ class Repairer:
             ``"crease"`` or ``"auto"`` (:func:`repair_jax.segment.recommended_method` of the
             object's class), run on the object's meshes as in the test protocol.
           seed: object ``i`` is sampled and resampled with ``seed + i``.
+          up_axis: the inputs' up axis, ``"x" | "y" | "z"``
+            (:func:`repair_jax.objects.up_axis_matrix`). Inputs are turned z-up for the model and
+            every result (clouds, centres, poses, mesh) comes back in the inputs' frame.
 
         Returns:
           One :class:`RepairResult` per object, in order.
 
         Raises:
-          ValueError: before any work: an unknown ``segmentation``, no objects or a bare
+          ValueError: before any work: an unknown ``segmentation`` or ``up_axis``, no objects
+            or a bare
             ``(points, part_ids)`` pair, a mesh with ``"gt"``, a cloud with an automatic
             segmentation, an empty cloud or mesh, NaN/inf coordinates. Then, naming the object:
             a segment with fewer than :data:`~repair_jax.repair.prepare.MIN_SEGMENT_POINTS`
@@ -226,8 +233,12 @@ class Repairer:
             segmentations), an object with one segment.
         """
         check_segmentation(segmentation)
+        rotation = objects_lib.up_axis_matrix(up_axis)
         objects = _checked_objects(objects)
         samples = [_sampled(obj, segmentation, i) for i, obj in enumerate(objects)]  # no work yet
+        if up_axis != "z":  # checked above; now turned z-up (and turned back at the end)
+            objects = [_turned(obj, rotation) for obj in objects]
+            samples = [_sampled(obj, segmentation, i) for i, obj in enumerate(objects)]
         prepared, parted = [], []
         for i, (sample, obj) in enumerate(zip(samples, objects, strict=True)):
             try:
@@ -244,10 +255,11 @@ class Repairer:
         stacked = parts_lib.stack_batches([p.parts for _, p in prepared])
         _warn_held(held_segments(stacked.point_mask, stacked.part_mask))
         t_all, q_all = self._predict(stacked, self._apply_holding)
-        return [
+        results = [
             _result(points, prep, t_all[i], q_all[i], parted[i], gt=segmentation == "gt")
             for i, (points, prep) in enumerate(prepared)
         ]
+        return results if up_axis == "z" else [_turned_back(r, rotation) for r in results]
 
 
 def _checked_batch_size(batch_size) -> int:
@@ -382,6 +394,50 @@ def _result(points, prep, t_all, q_all, parted, *, gt: bool) -> RepairResult:
     if parted is not None:
         mesh = _repair_mesh(parted, points, seg, c, t, q, gt=gt and len(parted.meshes) == k)
     return RepairResult(points, after.astype(np.float32), seg, t, q, c, mesh, held)
+
+
+def _turned(obj, rotation: np.ndarray):
+    """One input of :meth:`Repairer.repair` turned by ``rotation: [3, 3]`` (to z-up)."""
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    if isinstance(obj, objects.PartedObject):
+        return objects.rotated(obj, rotation)
+    if isinstance(obj, trimesh.Trimesh):
+        return obj.copy().apply_transform(transform)
+    if isinstance(obj, SampledObject):
+        source = obj.source
+        if source is not None:
+            source = _turned(source, rotation)
+        return SampledObject(source, np.asarray(obj.points) @ rotation.T, obj.part_ids)
+    points, ids = obj
+    return (np.asarray(points, np.float64) @ rotation.T).astype(np.float32), ids
+
+
+def _turned_back(result: RepairResult, rotation: np.ndarray) -> RepairResult:
+    """``result`` (computed z-up) in the inputs' frame: everything turned by ``rotation.T``.
+    A pose ``(t, q)`` about ``c`` becomes ``(R^T t, q_R^* q q_R)`` about ``R^T c``."""
+    r = rotation.astype(np.float64)
+    q_r = geometry.matrix_to_quat(jnp.asarray(r, jnp.float32))
+    q = geometry.quat_multiply(
+        geometry.quat_conjugate(q_r), geometry.quat_multiply(jnp.asarray(result.quaternions), q_r)
+    )
+
+    def back(x):
+        return (np.asarray(x, np.float64) @ r).astype(np.float32)
+
+    mesh = result.mesh
+    if mesh is not None:
+        transform = np.eye(4)
+        transform[:3, :3] = r.T
+        mesh = mesh.copy().apply_transform(transform)
+    return result._replace(
+        points_before=back(result.points_before),
+        points_after=back(result.points_after),
+        translations=back(result.translations),
+        quaternions=np.asarray(q, np.float32),
+        centers=back(result.centers),
+        mesh=mesh,
+    )
 
 
 def _apply_per_point(points, seg, centers, t, q) -> np.ndarray:
