@@ -99,8 +99,16 @@ def test_up_axis_and_normalize(tmp_path):
     obj = meshio.load_mesh_parts(path, up_axis="y", normalize=True)
     expected = [[-0.125, -0.25, 0], [0.125, 0.25, 1]]  # x 1/4, old z 2/4 -> -y, old y 4/4 -> z
     np.testing.assert_allclose(obj.meshes[0].bounds, expected, atol=1e-7)
-    with pytest.raises(ValueError, match="up_axis"):
-        meshio.load_mesh_parts(path, up_axis="x")
+    tall_in_x = trimesh.creation.box(extents=(4.0, 1.0, 2.0))
+    tall_in_x.export(path)
+    obj = meshio.load_mesh_parts(path, up_axis="x", normalize=True)
+    expected = [[-0.25, -0.125, 0], [0.25, 0.125, 1]]  # (x, y, z) -> (-z, y, x): old z 2/4 -> x
+    np.testing.assert_allclose(obj.meshes[0].bounds, expected, atol=1e-7)
+    with pytest.raises(ValueError, match="up_axis") as info:
+        meshio.load_mesh_parts(path, up_axis="w")
+    assert "tall.stl" in str(info.value)
+    with pytest.raises(ValueError, match="parts"):
+        meshio.load_mesh_parts(path, parts="pieces")
 
 
 def test_shapenet_folder_v1_and_v2(tmp_path):
