@@ -19,12 +19,23 @@
   every procedural class and about 50x faster (``docs/segmentation``).
 * ``"auto"``: the backend :func:`recommended_method` names for the object's class.
 
+No backend needs a volume. When the parts are not all closed, outward volumes (open planes
+and tubes, boxes without caps, inside-out or non-manifold parts, vertices split along UV seams)
+or their union fails, the surface segmented is the parts' cleaned connected pieces side by side
+(:func:`segmentation_surface`): welded by position, consistently wound, facing outward. Separate
+pieces are separate segments; ``"crease"`` cuts each at its creases, ``"coacd"`` decomposes each
+closed piece and cuts the open ones at their creases. For mugs the crease backend also splits a
+body of revolution from the handles sticking out of its radial profile
+(:func:`split_revolved_handles`): one-mesh mugs whose handles join without a crease. Errors that
+remain (non-finite vertices, no faces at all) name the object and the part.
+
 Also :func:`adjusted_rand_index`, the agreement measure used to score a segmentation against
 the ground truth (numpy, no scikit-learn).
 
 Layout: this module is the dispatch (:func:`segment`, :data:`METHODS`,
 :func:`recommended_method`, :data:`ALGORITHM_VERSION`) and re-exports the public names of
 ``labels`` (relabelling, ARI), ``mesh`` (union, hulls, nearest faces, neighbour pairs),
+``surface`` (the surface segmented, the fallback), ``revolution`` (handles of one-mesh mugs),
 ``coacd`` (the CoACD backend) with ``walls`` (crease walls) and ``merges`` (segment merges), and
 ``crease`` (the crease backend). Scoring against the ground truth over procedural objects is
 experiment code: ``experiments.segmentation``.
@@ -44,6 +55,7 @@ from repair_jax.segment.coacd import (
     config_for,
     hull_planes,
     segment_coacd,
+    segment_coacd_mesh,
     signed_distances,
 )
 from repair_jax.segment.crease import (
@@ -73,19 +85,36 @@ from repair_jax.segment.mesh import (
     surface_distance_and_normals,
     union_mesh,
 )
+from repair_jax.segment.revolution import (
+    radial_profile,
+    revolved_protrusions,
+    split_revolved_handles,
+)
+from repair_jax.segment.surface import (
+    SegmentationSurface,
+    checked_parts,
+    clean_pieces,
+    face_pieces,
+    merge_glued,
+    outward_score,
+    segmentation_surface,
+)
 from repair_jax.segment.walls import CreasePlanes, crease_planes, split_by_planes
 
 __all__ = [
     "ALGORITHM_VERSION",
     "CLASS_CONFIGS",
     "CREASE_CLASS_CONFIGS",
-    "METHODS",
-    "RECOMMENDED_METHODS",
     "CoacdConfig",
     "CreaseConfig",
     "CreasePlanes",
+    "METHODS",
+    "RECOMMENDED_METHODS",
+    "SegmentationSurface",
     "adjusted_rand_index",
     "assign_points",
+    "checked_parts",
+    "clean_pieces",
     "coacd_hulls",
     "concave_pairs",
     "config_for",
@@ -94,9 +123,11 @@ __all__ = [
     "crease_config_for",
     "crease_face_segments",
     "crease_planes",
+    "face_pieces",
     "hull_planes",
     "hull_volume",
     "merge_convex_neighbours",
+    "merge_glued",
     "merge_pocket_floors",
     "merge_sheet_components",
     "merge_small_components",
@@ -104,14 +135,20 @@ __all__ = [
     "merge_smooth_neighbours",
     "nearest_faces",
     "neighbour_pairs",
+    "outward_score",
+    "radial_profile",
     "recommended_method",
     "relabel_contiguous",
+    "revolved_protrusions",
     "segment",
     "segment_coacd",
+    "segment_coacd_mesh",
     "segment_crease",
+    "segmentation_surface",
     "signed_distances",
     "split_by_planes",
     "split_concave_components",
+    "split_revolved_handles",
     "surface_distance_and_normals",
     "union_mesh",
 ]
@@ -119,7 +156,7 @@ __all__ = [
 #: Version of the automatic segmentations (CoACD post-processing, crease rules). Cached datasets
 #: and test sets carry it in their keys: bump it whenever the same settings would give other
 #: segments, so a stale cache is rebuilt instead of silently reused.
-ALGORITHM_VERSION = 2
+ALGORITHM_VERSION = 3
 
 #: The valid ``method`` names of :func:`segment`.
 METHODS: tuple[str, ...] = ("gt", "coacd", "crease", "auto")

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from repair_jax.segment.crease import CreaseConfig, crease_face_segments
 from repair_jax.segment.labels import relabel_contiguous
 from repair_jax.segment.merges import (
     concave_pairs,
@@ -19,10 +20,11 @@ from repair_jax.segment.merges import (
 )
 from repair_jax.segment.mesh import (
     convex_hull,
+    nearest_faces,
     neighbour_pairs,
     surface_distance_and_normals,
-    union_mesh,
 )
+from repair_jax.segment.surface import face_pieces, merge_glued, segmentation_surface
 from repair_jax.segment.walls import crease_planes, split_by_planes
 
 
@@ -192,21 +194,73 @@ def segment_coacd(
 ) -> np.ndarray:
     """CoACD segmentation of ``points: [N, 3]`` sampled on ``obj_or_mesh``. ``[N] int32``.
 
-    Steps: union of the parts; CoACD hulls; each point to the hull whose boundary is nearest;
+    The surface is :func:`segmentation_surface`: the union of the parts when they are volumes,
+    segmented as a whole (:func:`segment_coacd_mesh`); otherwise the cleaned pieces of the
+    parts, every point going to the piece it lies on and every piece segmented on its own
+    (:func:`_segment_pieces`), so that open, inside-out and non-manifold parts segment too.
+    """
+    config = config_for(getattr(obj_or_mesh, "label", None)) if config is None else config
+    pts = np.asarray(points, np.float64)
+    surface = segmentation_surface(obj_or_mesh)
+    if surface.union:
+        return segment_coacd_mesh(surface.mesh, pts, config)
+    return _segment_pieces(surface.mesh, pts, config, surface.glued)
+
+
+def _segment_pieces(
+    mesh: trimesh.Trimesh, pts: np.ndarray, config: CoacdConfig, glued: np.ndarray | None = None
+) -> np.ndarray:
+    """Every point to the connected piece of ``mesh`` it lies on; each closed piece holding
+    enough points segmented by :func:`segment_coacd_mesh`, an open piece closed first by
+    CoACD's own manifold preprocessing (voxels), a piece it cannot close kept whole. Pieces of
+    one glue group (``glued: [F]``, :func:`~repair_jax.segment.surface.merge_glued`) end as one
+    segment."""
+    pieces = face_pieces(mesh)
+    _, face = nearest_faces(mesh, pts)  # points are on their faces (plane rule for ties)
+    point_piece = pieces[face]
+    min_points = max(1, int(np.ceil(config.min_part_fraction * len(pts))))
+    ids = np.zeros(len(pts), np.int64)
+    next_id = 0
+    for piece in np.unique(point_piece):
+        members = np.flatnonzero(point_piece == piece)
+        sub = mesh.submesh([np.flatnonzero(pieces == piece)], append=True)
+        local = np.zeros(len(members), np.int64)
+        if len(members) >= 2 * min_points and sub.is_volume:
+            local = segment_coacd_mesh(sub, pts[members], config, min_points=min_points)
+        elif len(members) >= 2 * min_points:
+            # An open piece: CoACD needs a closed one. Its crease regions instead.
+            comp = crease_face_segments(sub, CreaseConfig())
+            local = comp[nearest_faces(sub, pts[members])[1]]
+        ids[members] = next_id + local
+        next_id += int(local.max()) + 1
+    return relabel_contiguous(merge_glued(ids, None if glued is None else glued[face]))
+
+
+def segment_coacd_mesh(
+    mesh: trimesh.Trimesh,
+    points: np.ndarray,
+    config: CoacdConfig,
+    *,
+    min_points: int | None = None,
+) -> np.ndarray:
+    """CoACD segmentation of ``points: [N, 3]`` on one surface ``mesh`` (watertight unless
+    ``config.preprocess_mode`` closes it). ``[N] int32``.
+
+    Steps: CoACD hulls; each point to the hull whose boundary is nearest;
     hulls cut along crease walls (:func:`crease_planes`, when ``config.split_creases``); a
     neighbour graph over the points on the union's surface (hidden points left out); small
     pieces merged into neighbours; touching pieces without a concave crease between them merged
     (:func:`merge_smooth_neighbours`, when ``config.max_concave_fraction`` is set); touching
     pieces whose union is nearly convex merged (:func:`merge_convex_neighbours`). Pieces on
-    opposite sides of a crease wall are never merged.
+    opposite sides of a crease wall are never merged. ``min_points`` (default: the
+    ``config.min_part_fraction`` of the points) is the smallest segment kept.
     """
-    config = config_for(getattr(obj_or_mesh, "label", None)) if config is None else config
     pts = np.asarray(points, np.float64)
-    mesh = union_mesh(obj_or_mesh)
     hulls = coacd_hulls(mesh, config)
     if not hulls:
         return np.zeros(len(pts), np.int32)
-    min_points = max(1, int(np.ceil(config.min_part_fraction * len(pts))))
+    if min_points is None:
+        min_points = max(1, int(np.ceil(config.min_part_fraction * len(pts))))
     ids = relabel_contiguous(
         assign_points(pts, hulls, min_points=min_points, nearest_boundary=config.nearest_boundary)
     )

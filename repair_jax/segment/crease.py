@@ -10,7 +10,9 @@ import numpy as np
 import trimesh
 
 from repair_jax.segment.labels import relabel_contiguous
-from repair_jax.segment.mesh import nearest_faces, union_mesh
+from repair_jax.segment.mesh import nearest_faces
+from repair_jax.segment.revolution import split_revolved_handles
+from repair_jax.segment.surface import face_pieces, merge_glued, segmentation_surface
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +38,9 @@ class CreaseConfig:
       samples: dense surface samples that index the mesh's faces for point assignment.
       hidden_candidates: candidate faces for a point off the union's surface
         (:func:`nearest_faces`).
+      revolved_handles: in every connected piece that is a body of revolution about z, the
+        segments inside its radial profile become one body and what sticks out of it the
+        handles (:func:`split_revolved_handles`): mugs modelled as one smooth surface.
     """
 
     crease_angle_deg: float = 40.0
@@ -45,12 +50,15 @@ class CreaseConfig:
     ground_margin: float = 0.02
     samples: int = 20000
     hidden_candidates: int = 128
+    revolved_handles: bool = False
 
 
 #: Per-class crease settings (see :func:`crease_config_for`).
 CREASE_CLASS_CONFIGS: dict[str, CreaseConfig] = {
     # A chair back is posts, rails and slats meeting at creases, one ground-truth part.
     "chair": CreaseConfig(sheet_ratio=1.6),
+    # A mug is a body of revolution and handles, which may join it without a crease.
+    "mug": CreaseConfig(revolved_handles=True),
 }
 
 
@@ -233,6 +241,8 @@ def crease_face_segments(mesh: trimesh.Trimesh, config: CreaseConfig) -> np.ndar
         comp = merge_sheet_components(
             mesh, comp, ratio=config.sheet_ratio, ground_margin=config.ground_margin
         )
+    if config.revolved_handles:
+        comp = split_revolved_handles(mesh, comp, face_pieces(mesh))
     return comp
 
 
@@ -248,8 +258,9 @@ def segment_crease(
     points on hidden faces). ``config=None`` uses ``crease_config_for(obj.label)``.
     """
     config = crease_config_for(getattr(obj_or_mesh, "label", None)) if config is None else config
-    mesh = union_mesh(obj_or_mesh)
-    comp = crease_face_segments(mesh, config)
+    surface = segmentation_surface(obj_or_mesh)
+    mesh = surface.mesh
+    comp = merge_glued(crease_face_segments(mesh, config), surface.glued)
     _, face = nearest_faces(
         mesh, points, samples=config.samples, hidden_candidates=config.hidden_candidates
     )

@@ -35,23 +35,25 @@ def union_mesh(obj_or_mesh: Any) -> trimesh.Trimesh:
     the parts. A single watertight mesh is returned as is.
     """
     meshes = _as_meshes(obj_or_mesh)
+    where = getattr(obj_or_mesh, "name", "") or "object"
+    names = getattr(obj_or_mesh, "part_names", None) or ()
     if not meshes:
-        raise ValueError("segment: the object has no meshes")
+        raise ValueError(f"segment: {where}: no meshes")
     for i, m in enumerate(meshes):
+        part = f"{i} ({names[i]!r})" if i < len(names) else str(i)
         if len(m.faces) == 0:
-            raise ValueError(f"segment: part mesh {i} is empty (no faces)")
+            raise ValueError(f"segment: {where}: part mesh {part} is empty (no faces)")
         if not np.all(np.isfinite(m.vertices)):
-            raise ValueError(f"segment: part mesh {i} has non-finite vertices")
+            raise ValueError(f"segment: {where}: part mesh {part} has non-finite vertices")
     if len(meshes) == 1 and meshes[0].is_watertight:
         return meshes[0]
     open_parts = [i for i, m in enumerate(meshes) if not m.is_volume]
     if open_parts:  # trimesh's own check, with the parts named
-        names = getattr(obj_or_mesh, "part_names", None) or ()
         which = ", ".join(f"{i} ({names[i]!r})" if i < len(names) else str(i) for i in open_parts)
         raise ValueError(
-            f"segment: part mesh(es) {which} of {len(meshes)} not a volume (not watertight, "
-            "inconsistently wound or of no volume); the automatic segmentations need closed "
-            "meshes for the boolean union of the parts (use 'gt' parts, or repair the mesh)"
+            f"segment: {where}: part mesh(es) {which} of {len(meshes)} not a volume (not "
+            "watertight, inconsistently wound or of no volume); the union needs closed "
+            "meshes for the boolean union (segment() falls back to segmentation_surface)"
         )
     merged = trimesh.boolean.union(meshes, engine="manifold")
     if len(merged.faces) == 0:

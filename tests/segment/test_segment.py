@@ -130,7 +130,8 @@ def test_config_for_classes():
     assert segment.config_for(None) == segment.CoacdConfig()
     assert segment.config_for("sofa") == segment.CoacdConfig()
     assert segment.crease_config_for("chair").sheet_ratio is not None
-    assert segment.crease_config_for("mug") == segment.CreaseConfig()
+    assert segment.crease_config_for("mug") == segment.CreaseConfig(revolved_handles=True)
+    assert segment.crease_config_for("table") == segment.CreaseConfig()
     assert segment.recommended_method("chair") == "crease"
 
 

@@ -1,0 +1,3 @@
+from experiments.real_meshes.cli import main
+
+main()

@@ -1,0 +1,80 @@
+"""Real meshes: load, segment and repair every object of a folder with a ``manifest.json``.
+
+    python -m experiments.real_meshes --data ../shared/real_meshes --preset smoke --out /tmp/rm
+    python -m experiments.real_meshes --data ../shared/real_meshes --out docs/real_meshes
+    python -m experiments.real_meshes --data DIR --methods crease auto --seeds 3
+
+The manifest (a JSON list of ``{name, file, class, up_axis, parts, source, front}``; see
+``experiments/real_meshes/manifest.py``) is checked before any work: every problem is listed
+with its entry and field, exit code 2. Each object is loaded (cleaned, z-up, normalised),
+segmented by every ``--methods`` backend (ARI where the parts are known, the segment count
+always; an error is recorded as a failure row and the run goes on) and, with two or more known
+parts, damaged by the test protocol and repaired by its class's shipped checkpoint as loaded and
+at a random yaw, scale and offset. Writes ``results.json``, ``results.md`` and ``<name>.png``
+per object into ``--out`` (default ``results/real_meshes``). Presets (command, time, result to
+expect) are in ``experiments/real_meshes/presets.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from experiments.args import check_output_folder, check_unique, positive_int
+from experiments.real_meshes.manifest import ManifestError, read_manifest
+from experiments.real_meshes.presets import PRESETS
+
+#: The backends ``--methods`` takes (``gt`` is the ground truth itself: nothing to score).
+METHODS = ("crease", "coacd", "auto")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--data", required=True, help="folder with manifest.json and the meshes")
+    p.add_argument("--out", default="results/real_meshes", help="output folder")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    p.add_argument("--methods", nargs="+", choices=METHODS, default=None)
+    p.add_argument("--seeds", type=positive_int, default=None, help="repair seeds per object")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG per object")
+    return p
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The flags, checked (exit code 2 on a bad one, a bad manifest included) before any work."""
+    p = _parser()
+    args = p.parse_args(argv)
+    check_unique(p, args.methods, "--methods")
+    check_output_folder(p, args.out)
+    try:
+        read_manifest(args.data)
+    except ManifestError as e:
+        p.error(f"--data {args.data}: {e}")
+    return args
+
+
+def main(argv=None) -> dict:
+    from experiments.real_meshes.run import run
+    from repair_jax.machine import machine_description
+
+    args = parse_args(argv)
+    overrides = {
+        k: v
+        for k, v in dict(
+            methods=tuple(args.methods) if args.methods else None,
+            seeds=args.seeds,
+            figures=False if args.no_figures else None,
+        ).items()
+        if v is not None
+    }
+    config = dataclasses.replace(PRESETS[args.preset](), **overrides)
+    command = "python -m experiments.real_meshes " + " ".join(
+        sys.argv[1:] if argv is None else argv
+    )
+    results = run(config, args.data, args.out, command=command, machine=machine_description())
+    print(open(f"{args.out}/results.md").read())
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,72 @@
+"""Presets of the real-mesh evaluation, as code: each a :class:`RealMeshConfig` built by a
+function whose docstring gives the command, its time on the 2-core CPU machine and the result to
+expect. ``PRESETS`` maps a preset name to its function (``--preset NAME``); ``--methods`` and
+``--seeds`` override fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class RealMeshConfig:
+    """Everything one run depends on (saved in ``results.json``).
+
+    Attributes:
+      num_points: points sampled on each object for the segmentation protocol (seed ``seed``).
+      methods: segmentation backends scored (``repair_jax.segment.segment`` methods other than
+        ``gt``).
+      seeds: repair examples per object and frame (example ``k`` uses seed ``seed + k``: its
+        cloud, its damage and, in the moved frame, its yaw, scale and offset).
+      seed: base seed.
+      groups_parts: the loader's ``parts=`` for manifest entries with ``parts: "groups"``
+        (``"components"``, ``"groups"`` or ``"group_components"``).
+      scale_range: the moved frame's scale, log-uniform in this range.
+      max_offset: the moved frame's offset length, uniform in ``[0, max_offset]`` along a uniform
+        random direction (object units: the objects are normalised to largest extent 1).
+      figures: write one before/after PNG per object.
+    """
+
+    num_points: int = 2048
+    methods: tuple[str, ...] = ("crease", "coacd", "auto")
+    seeds: int = 5
+    seed: int = 0
+    groups_parts: str = "components"
+    scale_range: tuple[float, float] = (0.3, 5.0)
+    max_offset: float = 20.0
+    figures: bool = True
+
+
+def smoke() -> RealMeshConfig:
+    """A check that the command runs end to end; its numbers are noisy.
+
+        python -m experiments.real_meshes --data ../shared/real_meshes --preset smoke --out /tmp/rm
+
+    256 points, the crease backend only, 1 repair seed per object and frame. 60 s on 2 cores at
+    load 4-5 for the 14 development meshes (most of it loading the three checkpoints and
+    compiling). Expect ``results.json``, ``results.md`` and 14 PNGs, a row for every mesh (a
+    failure row naming the error where one failed); on the development set 8 meshes with known
+    parts (two or more pieces) and 6 of one piece, no failure.
+    """
+    return RealMeshConfig(num_points=256, methods=("crease",), seeds=1)
+
+
+def default() -> RealMeshConfig:
+    """The figures of ``docs/real_meshes/``: 2048 points, crease, CoACD and auto, 5 seeds.
+
+        python -m experiments.real_meshes --data ../shared/real_meshes --out docs/real_meshes
+
+    112 s on 2 cores at load 4-5 for the 14 development meshes (15 min is the limit; CoACD and
+    the first jit of each checkpoint dominate). Expect (measured with the issue-13 loader and
+    segmentation while they were being finished): no failure; mean ARI over the 8 meshes with
+    known parts crease 0.78, CoACD 0.80; moved part placed with the shipped checkpoints, as
+    loaded / moved (yaw, scale, offset) / identity: chairs 30% / 15% / 15%, tables 80% / 13% /
+    20%, mugs (one mesh) 20% / 0% / 20%; untouched parts kept as loaded 92-99%, moved 58-80%:
+    the baseline of issue 14.
+    """
+    return RealMeshConfig()
+
+
+#: The presets by name (``--preset``).
+PRESETS = {"smoke": smoke, "default": default}
