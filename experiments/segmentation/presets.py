@@ -46,10 +46,10 @@ def default() -> Preset:
 
         python -m experiments.segmentation --preset default --out docs/segmentation
 
-    About 4 min on an idle 2-core CPU (CoACD dominates; 307 s at load 8-15). Expect mean ARI,
-    held-out objects (seed 1000): ``coacd-tuned`` chair 0.818, table 0.846, mug 0.472;
-    ``recommended`` chair 0.990, table 0.978, mug 0.984. On the tuning objects (seed 0),
-    ``recommended``: chair 0.986, table 0.992, mug 0.985.
+    About 3.5 min on a 2-core CPU (CoACD dominates; 207 s at load 2-3, manifold3d 4.0,
+    segmentation version 3). Expect mean ARI, held-out objects (seed 1000): ``coacd-tuned``
+    chair 0.796, table 0.856, mug 0.625; ``recommended`` chair 0.990, table 0.978, mug 0.984. On
+    the tuning objects (seed 0), ``recommended``: chair 0.987, table 0.992, mug 0.985.
     """
     return Preset(count=20)
 
