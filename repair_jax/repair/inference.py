@@ -229,8 +229,9 @@ class Repairer:
             ``(points, part_ids)`` pair, a mesh with ``"gt"``, a cloud with an automatic
             segmentation, an empty cloud or mesh, NaN/inf coordinates. Then, naming the object:
             a segment with fewer than :data:`~repair_jax.repair.prepare.MIN_SEGMENT_POINTS`
-            points (refused, not repaired), parts that are not volumes (automatic
-            segmentations), an object with one segment.
+            points (refused, not repaired), an object with one segment. Open, inside-out or
+            non-manifold meshes are not errors: the automatic segmentations cut their cleaned
+            pieces without a boolean union (:func:`repair_jax.segment.segmentation_surface`).
         """
         check_segmentation(segmentation)
         rotation = objects_lib.up_axis_matrix(up_axis)

@@ -86,15 +86,20 @@ def test_one_point_segment_is_left_in_place_and_reported(repairer):
     np.testing.assert_array_equal(result.quaternions[2:], [[1, 0, 0, 0]] * 2)
 
 
-def test_open_mesh_names_the_object_and_the_part(repairer):
+def test_open_mesh_is_segmented_without_a_union_and_repaired(repairer):
     """non-watertight mesh to `repair`"""
     seat = trimesh.creation.box((0.6, 0.6, 0.1))
-    seat.faces = seat.faces[2:]  # two triangles missing: an open mesh
+    seat.faces = seat.faces[2:]  # two triangles missing: an open mesh (no boolean union)
     leg = trimesh.creation.box((0.1, 0.1, 0.5))
-    leg.apply_translation((0, 0, -0.3))
+    leg.apply_translation((0, 0, -0.35))  # z in [-0.6, -0.1], clear of the seat: two pieces
     obj = repair_jax.PartedObject("table", ("top", "leg_0"), (seat, leg), name="open-table")
-    with pytest.raises(ValueError, match=r"object 0 \('open-table'\).*0 \('top'\).*not a volume"):
-        repairer.repair([obj], segmentation="crease")
+    (result,) = repairer.repair([obj], segmentation="crease")
+    # The two pieces are the two segments: the points above z = -0.075 are the seat's.
+    top = result.points_before[:, 2] > -0.075
+    assert len(np.unique(result.part_ids)) == 2
+    assert len(np.unique(result.part_ids[top])) == 1 and len(np.unique(result.part_ids[~top])) == 1
+    assert result.part_ids[top][0] != result.part_ids[~top][0]
+    assert np.all(np.isfinite(result.points_after))
 
 
 def test_nonfinite_real_point_makes_the_loss_nan_under_jit():
