@@ -46,7 +46,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import trimesh
 
+from repair_jax.objects import PartedObject, rotated, up_axis_matrix
 from repair_jax.segment.coacd import (
     CLASS_CONFIGS,
     CoacdConfig,
@@ -78,6 +80,7 @@ from repair_jax.segment.merges import (
     split_concave_components,
 )
 from repair_jax.segment.mesh import (
+    _as_meshes,
     convex_hull,
     hull_volume,
     nearest_faces,
@@ -179,6 +182,7 @@ def segment(
     method: str = "gt",
     gt_part_ids: np.ndarray | None = None,
     config: CoacdConfig | CreaseConfig | None = None,
+    up_axis: str = "z",
 ) -> np.ndarray:
     """Part ids for the points of an object. The one entry point for every backend.
 
@@ -194,6 +198,10 @@ def segment(
       config: :class:`CoacdConfig` for ``"coacd"``, :class:`CreaseConfig` for ``"crease"``;
         ``None`` uses the per-class settings (``config_for(obj.label)``,
         ``crease_config_for(obj.label)``) for a PartedObject, else the defaults.
+      up_axis: the up axis of the meshes and points, ``"x" | "y" | "z"``
+        (:func:`repair_jax.objects.up_axis_matrix`). The rules that know which way is up (the
+        floor margin of thin sheets, a mug's body of revolution) work z-up: the meshes and points
+        are turned z-up first. The ids do not depend on the frame.
 
     Returns:
       ``[N] int32`` part ids ``0..K-1``, contiguous (every id holds at least one point).
@@ -203,8 +211,11 @@ def segment(
             f"segment: unknown method {method!r}; expected one of {', '.join(map(repr, METHODS))}"
         )
     pts = _checked_points(points)
+    rotation = up_axis_matrix(up_axis)
     if method == "gt":
         return _gt_ids(gt_part_ids, len(pts))
+    if up_axis != "z":
+        obj_or_mesh, pts = _turned(obj_or_mesh, rotation), pts @ rotation.T
     if method == "auto":
         method = recommended_method(getattr(obj_or_mesh, "label", None))
     expected = _CONFIG_TYPES[method]
@@ -215,6 +226,17 @@ def segment(
     if method == "coacd":
         return segment_coacd(obj_or_mesh, pts, config)
     return segment_crease(obj_or_mesh, pts, config)
+
+
+def _turned(obj_or_mesh: Any, rotation: np.ndarray) -> Any:
+    """A PartedObject, a mesh or a list of meshes turned by ``rotation: [3, 3]``."""
+    if isinstance(obj_or_mesh, PartedObject):
+        return rotated(obj_or_mesh, rotation)
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    if isinstance(obj_or_mesh, trimesh.Trimesh):
+        return obj_or_mesh.copy().apply_transform(transform)
+    return [m.copy().apply_transform(transform) for m in _as_meshes(obj_or_mesh)]
 
 
 def _checked_points(points: np.ndarray) -> np.ndarray:

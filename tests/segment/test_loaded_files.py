@@ -86,3 +86,21 @@ def test_loaded_file_segments_into_its_pieces(loaded, name, method):
         assert ids.dtype == np.int32 and ids.shape == (len(points),)
         np.testing.assert_array_equal(np.unique(ids), np.arange(ids.max() + 1))
         assert segment.adjusted_rand_index(gt, ids) == 1.0, (name, method, given.num_parts)
+
+
+@pytest.mark.parametrize("method", BACKENDS)
+def test_up_axis_gives_the_z_up_segmentation(method):
+    """A y-up mug (handle fused, one mesh: the body-of-revolution rule needs the up axis) gives,
+    with ``up_axis="y"``, exactly the ids of the same mug z-up. Exact: the quarter turn's matrix
+    holds only 0 and +-1, so turning there and back reproduces every coordinate bit for bit."""
+    from repair_jax.data import shapes
+    from repair_jax.objects import rotated, up_axis_matrix
+
+    mug = shapes.generate("mug", 3)
+    points, _ = sample_surface_points(mug, 1000, seed=0)
+    whole = PartedObject("mug", ("object",), (mug.combined(),), "mug")
+    r = up_axis_matrix("y")
+    ref = segment.segment(whole, points, method=method)
+    got = segment.segment(rotated(whole, r.T), points @ r, method=method, up_axis="y")
+    assert ref.max() >= 1  # the handle is found: the check is not on a single segment
+    np.testing.assert_array_equal(got, ref)
