@@ -12,6 +12,12 @@ interrupted build resumes from the shards it finished. Object ``i`` uses seeds d
 the same parameters give byte-identical shards. ``manifest.json`` (written last) lists the
 shards and their sha256.
 
+Several processes or machines: ``build_dataset(..., shard=(i, n))`` (or ``python -m
+repair_jax.data.shards build ... --shard i/n``) builds only the shard files ``j % n == i`` and a
+part manifest, and :func:`repair_jax.data.shards.merge_dataset` writes the ``manifest.json`` of
+a single-process build, byte for byte. Under ``jax.distributed`` every process builds its part
+by itself and process 0 merges (:mod:`repair_jax.data.shards`).
+
 Reliability: a build holds :func:`repair_jax.cache.entry_lock` on the folder
 (``<folder>.lock`` beside it), so concurrent builders of one dataset wait for each other and
 the later ones reuse the result. A build that finds the folder verifies it first: a
@@ -63,6 +69,8 @@ SPLITS = {"chairs": ("chair",), "tables": ("table",), "mugs": ("mug",), "all": s
 SEGMENTATIONS = ("gt", "coacd")
 _PART_FIELDS = parts_lib.PartBatch._fields
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+#: The part manifests of a sharded build (:mod:`repair_jax.data.shards`).
+PART_MANIFEST_GLOB = "manifest.part-*-of-*.json"
 
 
 #: The budgets type of a dataset: :class:`repair_jax.parts.Budgets` (one type for datasets and
@@ -193,6 +201,7 @@ def build_dataset(
     ood: bool = False,
     progress: bool = True,
     shard_size: int = 32,
+    shard: tuple[int, int] | str | None = None,
 ) -> Path:
     """Build (or finish, or reuse) a cached dataset; returns its folder.
 
@@ -207,6 +216,13 @@ def build_dataset(
       ood: the out-of-distribution variants (1 to 6 redundant legs or handles).
       progress: show a tqdm bar over objects.
       shard_size: objects per shard (part of the key).
+      shard: ``(i, n)`` or ``"i/n"``: build only part ``i`` of ``n`` (the shard files ``j`` with
+        ``j % n == i``) and its part manifest; :func:`repair_jax.data.shards.merge_dataset` then
+        writes ``manifest.json`` once every part is there. ``None``: the whole dataset, or, when
+        ``jax.distributed`` is initialised with several processes, this process's part, then a
+        merge by process 0 (a shared ``cache_dir``), so every process returns the whole
+        dataset. ``n == 1`` is the whole build. Not part of the key: the files do not depend
+        on it (:mod:`repair_jax.data.shards`).
     """
     if split not in SPLITS:
         raise ValueError(f"build_dataset: split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -218,34 +234,79 @@ def build_dataset(
         raise ValueError(f"build_dataset: count must be a positive integer, got {count!r}")
     if shard_size < 1:
         raise ValueError(f"build_dataset: shard_size must be positive, got {shard_size}")
+    from repair_jax.data import shards as shards_lib  # imports this module: not at the top
+
+    part, by_process = shards_lib.resolve_shard(shard)
     params = _params(split, count, seed, segmentation, budgets, ood, shard_size)
     folder = Path(cache_dir) / f"{split}-{segmentation}-{dataset_key(params)}"
     folder.parent.mkdir(parents=True, exist_ok=True)
+    if part is not None:
+        build = dict(workers=workers, progress=progress)
+        return shards_lib.build_sharded(folder, params, budgets, part, by_process, **build)
     with entry_lock(folder):
         if _verified_manifest(folder, params):
             return folder
         folder.mkdir(exist_ok=True)
         for stale in folder.glob(".*.tmp"):  # of killed builds: this build holds the lock
             stale.unlink()
-        params_text = json.dumps(params, indent=1, sort_keys=True) + "\n"
-        write_bytes_atomic(folder / "params.json", params_text.encode())
-        bounds = [(s, min(s + shard_size, count)) for s in range(0, count, shard_size)]
-        todo = [i for i in range(len(bounds)) if not _unlisted_shard_ok(folder / _shard_name(i))]
-        jobs = [
-            (str(folder), i, *bounds[i], split, int(seed), segmentation, budgets, bool(ood))
-            for i in todo
-        ]
-        done = count - sum(bounds[i][1] - bounds[i][0] for i in todo)
-        workers = (os.cpu_count() or 1) if workers is None else int(workers)
-        _run_shard_jobs(jobs, workers, count, done, folder.name if progress else None)
-        shards = [
-            {"file": _shard_name(i), "count": b - a, "sha256": file_sha256(folder / _shard_name(i))}
-            for i, (a, b) in enumerate(bounds)
-        ]
-        manifest = {"params": params, "shards": shards}
-        manifest_text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
-        write_bytes_atomic(folder / "manifest.json", manifest_text.encode())
+        write_params(folder, params)
+        indices = range(len(shard_bounds(count, shard_size)))
+        build_shards(folder, indices, params, budgets, workers, folder.name if progress else None)
+        write_manifest(folder, params, shard_entries(folder, params, indices))
+        # Part manifests of sharded builds are now redundant (this build holds the lock).
+        for part_manifest in folder.glob(PART_MANIFEST_GLOB):
+            part_manifest.unlink()
     return folder
+
+
+def shard_bounds(count: int, shard_size: int) -> list[tuple[int, int]]:
+    """``[(start, stop)]`` of every shard file's objects, in shard-file order."""
+    return [(s, min(s + shard_size, count)) for s in range(0, count, shard_size)]
+
+
+def build_shards(folder: Path, indices, params: dict, budgets, workers, desc: str | None) -> None:
+    """Build the shard files ``indices`` of the dataset ``params`` in ``folder`` that are not
+    there; a shard left by an unfinished build that reads back is kept
+    (:func:`_unlisted_shard_ok`). ``workers`` as in :func:`build_dataset`; a tqdm bar named
+    ``desc`` over these shards' objects unless ``desc`` is None."""
+    bounds = shard_bounds(params["count"], params["shard_size"])
+    indices = list(indices)
+    todo = [i for i in indices if not _unlisted_shard_ok(folder / _shard_name(i))]
+    split, seed, segmentation = params["split"], params["seed"], params["segmentation"]
+    jobs = [
+        (str(folder), i, *bounds[i], split, seed, segmentation, budgets, params["ood"])
+        for i in todo
+    ]
+    total = sum(bounds[i][1] - bounds[i][0] for i in indices)
+    done = total - sum(bounds[i][1] - bounds[i][0] for i in todo)
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    _run_shard_jobs(jobs, workers, total, done, desc)
+
+
+def shard_entries(folder: Path, params: dict, indices) -> list[dict]:
+    """The manifest entries (``file``, ``count``, ``sha256``) of the shard files ``indices``."""
+    bounds = shard_bounds(params["count"], params["shard_size"])
+    return [
+        {
+            "file": _shard_name(i),
+            "count": bounds[i][1] - bounds[i][0],
+            "sha256": file_sha256(folder / _shard_name(i)),
+        }
+        for i in indices
+    ]
+
+
+def write_params(folder: Path, params: dict) -> None:
+    """Write ``params.json`` (sorted keys, one-space indent) atomically."""
+    params_text = json.dumps(params, indent=1, sort_keys=True) + "\n"
+    write_bytes_atomic(folder / "params.json", params_text.encode())
+
+
+def write_manifest(folder: Path, params: dict, shards: list[dict]) -> None:
+    """Write ``manifest.json`` (``{"params", "shards"}``, sorted keys, one-space indent: equal
+    datasets give equal bytes) atomically."""
+    manifest_text = json.dumps({"params": params, "shards": shards}, indent=1, sort_keys=True)
+    write_bytes_atomic(folder / "manifest.json", (manifest_text + "\n").encode())
 
 
 def _run_shard_jobs(jobs: list, workers: int, count: int, done: int, desc: str | None) -> None:
@@ -270,6 +331,11 @@ def _read_manifest(folder: Path) -> dict:
     does not parse as a manifest."""
     path = folder / "manifest.json"
     if not path.exists():
+        if any(folder.glob(PART_MANIFEST_GLOB)):
+            raise ValueError(
+                f"{folder}: no manifest.json, but part manifests of a sharded build: merge them "
+                f"(python -m repair_jax.data.shards merge {folder})"
+            )
         raise ValueError(f"{folder}: no manifest.json (not a dataset, or its build did not finish)")
     try:
         manifest = json.loads(path.read_text())

@@ -1,0 +1,165 @@
+"""Dataset build over processes (issue 16): 2 processes x 1 worker against 1 process x 1 worker.
+
+    python -m benchmarks.bench_dataset_build    # 12 coacd objects, 3 repeats (~6 min, 2 idle cores)
+    python -m benchmarks.bench_dataset_build --count 6 --repeats 1   # shorter
+
+Every run is a fresh build (split ``all``, CoACD segmentation) into an empty cache by
+``python -m repair_jax.data.shards build`` subprocesses, each with ``OMP_NUM_THREADS=1``, timed
+end to end (interpreter start and library import included, as a user pays them):
+
+* ``1 process``: one process, ``--workers 1`` (the baseline);
+* ``2 processes``: ``--shard 0/2`` and ``--shard 1/2`` at once, ``--workers 1`` each, then
+  ``repair_jax.data.shards.merge_dataset`` in this process (timed with them);
+* ``pool``: for reference, one process with the existing worker pool, ``--workers 2``.
+
+The three runs of a repeat go back to back, so load from elsewhere falls on all of them; the
+load average (``/proc/loadavg``, 1 minute) is printed beside every run. The speed-up is the
+baseline's wall seconds over a run's, per repeat; the median over repeats is the figure. Beside
+it, the critical CPU seconds (the busiest process's user + system time, plus the merge) and the
+baseline's CPU seconds over them: the speed-up on cores that nothing else uses, which a loaded
+machine's wall clock cannot show. Each sharded
+build is checked to give the baseline's files byte for byte. Target: 2 processes >= 1.8x on 2
+cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from repair_jax.data import shards
+from repair_jax.machine import machine_description
+
+
+def load_average() -> str:
+    try:
+        with open("/proc/loadavg") as f:
+            return f.read().split()[0]
+    except OSError:
+        return "n/a"
+
+
+def build_command(count: int, shard_size: int, cache: str, workers: int) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "repair_jax.data.shards",
+        "build",
+        *("--split", "all", "--count", str(count), "--segmentation", "coacd"),
+        *("--num-points", "2048", "--points-per-part", "256", "--adjacency", "contact"),
+        *("--shard-size", str(shard_size), "--cache", cache, "--workers", str(workers)),
+        "--no-progress",
+    ]
+
+
+def run_together(commands: list[list[str]], timeout_s: float) -> tuple[list[str], list[float]]:
+    """Start the commands at once; their stdout and CPU seconds (user + system, each process
+    with the children it waited for). Each must exit 0; all are killed after ``timeout_s``."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", JAX_PLATFORMS="cpu")
+    procs = [subprocess.Popen(c, env=env, stdout=subprocess.PIPE, text=True) for c in commands]
+    timer = threading.Timer(timeout_s, _kill, (procs,))
+    timer.start()
+    outs, cpu = [], []
+    try:
+        for proc in procs:
+            outs.append(proc.stdout.read())
+            proc.stdout.close()
+            _, status, usage = os.wait4(proc.pid, 0)  # Popen's wait has no rusage
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            cpu.append(usage.ru_utime + usage.ru_stime)
+    finally:
+        timer.cancel()
+        _kill(procs)
+    for proc in procs:
+        if proc.returncode:
+            raise RuntimeError(f"{proc.args} exited with {proc.returncode}")
+    return outs, cpu
+
+
+def _kill(procs) -> None:
+    for proc in procs:
+        if proc.returncode is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(proc.pid, signal.SIGKILL)
+
+
+def timed_build(kind: str, count: int, shard_size: int, cache: str, timeout_s: float):
+    """``(wall seconds, critical CPU seconds, folder)`` of one fresh build of ``kind``: the CPU
+    time of its busiest process plus the merge (the wall time on free cores)."""
+    start = time.perf_counter()
+    if kind == "2 processes":
+        base = build_command(count, shard_size, cache, 1)
+        outs, cpu = run_together([base + ["--shard", f"{i}/2"] for i in (0, 1)], timeout_s)
+        merge_start = time.perf_counter()
+        folder = shards.merge_dataset(outs[0].strip())
+        critical = max(cpu) + time.perf_counter() - merge_start
+    else:
+        workers = 2 if kind == "pool" else 1
+        (out,), (critical,) = run_together(
+            [build_command(count, shard_size, cache, workers)], timeout_s
+        )
+        folder = Path(out.strip())
+    return time.perf_counter() - start, critical, folder
+
+
+def files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--count", type=int, default=12, help="objects per build")
+    parser.add_argument("--shard-size", type=int, default=1, help="objects per shard file")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--timeout", type=float, default=600, help="seconds per build")
+    args = parser.parse_args(argv)
+    kinds = ("1 process", "2 processes", "pool")
+    print(f"machine: {machine_description()}")
+    print(f"{args.count} objects (chair, table, mug in turn), coacd, shards of {args.shard_size}")
+    print(
+        "| repeat | build | wall s | load avg before | wall speed-up | critical CPU s "
+        "| CPU speed-up |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    ratios = {kind: ([], []) for kind in kinds[1:]}
+    for repeat in range(args.repeats):
+        wall, cpu = {}, {}
+        with tempfile.TemporaryDirectory() as tmp:
+            for kind in kinds:
+                load = load_average()
+                cache = str(Path(tmp, kind.replace(" ", "-")))
+                wall[kind], cpu[kind], folder = timed_build(
+                    kind, args.count, args.shard_size, cache, args.timeout
+                )
+                if kind == "1 process":
+                    reference = files(folder)
+                elif files(folder) != reference:
+                    raise AssertionError(f"{kind}: the files differ from the 1-process build")
+                speedup = wall["1 process"] / wall[kind], cpu["1 process"] / cpu[kind]
+                if kind in ratios:
+                    ratios[kind][0].append(speedup[0])
+                    ratios[kind][1].append(speedup[1])
+                print(
+                    f"| {repeat} | {kind} | {wall[kind]:.1f} | {load} | {speedup[0]:.2f}x "
+                    f"| {cpu[kind]:.1f} | {speedup[1]:.2f}x |",
+                    flush=True,
+                )
+    for kind, (walls, cpus) in ratios.items():
+        print(
+            f"{kind}: median wall speed-up {statistics.median(walls):.2f}x, CPU (free cores) "
+            f"{statistics.median(cpus):.2f}x over {len(walls)} repeats"
+        )
+    print(f"load average after: {load_average()}")
+
+
+if __name__ == "__main__":
+    main()
