@@ -41,17 +41,21 @@ def example():
     )
 
 
+# Jitted once for the module (every call has one shape); test_batched_and_jit_agree compares
+# the jitted batch with the eager single-object call.
+_kabsch = jax.jit(geometry.kabsch)
+_repair_metrics = jax.jit(metrics.repair_metrics)
+
+
 def _true_pose(ex):
-    t, q = geometry.kabsch(
+    t, q = _kabsch(
         jnp.asarray(ex["points"]), jnp.asarray(ex["target"]), jnp.asarray(ex["point_mask"])
     )
     return t, q
 
 
-def _call(ex, t, q):
-    return metrics.repair_metrics(
-        ex["points"], ex["target"], ex["point_mask"], ex["part_mask"], ex["centers"], t, q
-    )
+def _call(ex, t, q, fn=_repair_metrics):
+    return fn(ex["points"], ex["target"], ex["point_mask"], ex["part_mask"], ex["centers"], t, q)
 
 
 def test_perfect_repair(example):
@@ -91,7 +95,7 @@ def test_moving_an_untouched_part_is_counted(example):
 def test_batched_and_jit_agree(example):
     t, q = _true_pose(example)
     t = t + 0.01
-    single = _call(example, t, q)
+    single = _call(example, t, q, fn=metrics.repair_metrics)  # eager
     stack = lambda a: jnp.stack([jnp.asarray(a)] * 2)  # noqa: E731
     args = [stack(example[k]) for k in ("points", "target", "point_mask", "part_mask", "centers")]
     batched = jax.jit(metrics.repair_metrics_batched)(*args, stack(t), stack(q))

@@ -72,6 +72,7 @@ SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow  # a subprocess on 4 forced host devices (about 30 s on 2 cores)
 def test_four_forced_host_devices_match_one_device():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4")
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -99,6 +100,7 @@ def test_indivisible_batch_is_a_clear_error():
         parallel.shard_batch({"x": np.float32(1.0)}, mesh)
 
 
+@pytest.mark.slow  # spawns worker processes, each importing the library
 def test_process_map_equals_map_in_and_out_of_order(monkeypatch):
     # math.factorial / os.getenv: picklable module-level functions, so spawned workers can run
     # them (a test-local function could not be imported there).

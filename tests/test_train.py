@@ -83,6 +83,7 @@ def test_loss_falls_on_a_smoke_run():
     assert losses[-1] < 0.5 * losses[0], losses
 
 
+@pytest.mark.slow  # kill-and-resume: three fits with orbax checkpoints
 def test_resume_after_kill_equals_uninterrupted_run(setup, tmp_path):
     straight, _ = _fit(setup, str(tmp_path / "a"), STEPS)
     # "Kill" after 4 steps (checkpoint at step 3), then run again to the end.

@@ -200,7 +200,8 @@ def test_graph_ensemble_averages_member_probabilities():
     import jax
     import jax.numpy as jnp
 
-    cfg = classify.GraphNetConfig(hidden=8, layers=1, num_steps=3, batch_size=8, ensemble=3)
+    # The settings of the no-recompile test below, but for the ensemble: one compiled step.
+    cfg = classify.GraphNetConfig(hidden=8, layers=1, num_steps=3, batch_size=4, ensemble=3)
     nodes, adjs, labels = _graph_problem(12, 0)
     train = classify.pad_graphs(nodes, adjs, labels, max_parts=6)
     model, members, histories = classify.train_graph_ensemble(train, num_classes=2, config=cfg)

@@ -89,6 +89,7 @@ def test_bad_arguments(tmp_path):
         datasets.load_dataset(tmp_path)
 
 
+@pytest.mark.slow  # spawns two worker processes, each importing the library
 def test_two_worker_processes_give_the_same_bytes(built, tmp_path):
     _, path = built
     other = datasets.build_dataset(
@@ -120,7 +121,12 @@ def test_dataset_key_is_unchanged_by_the_budgets_refactor():
     params = datasets._params("chairs", 5, 0, "gt", BUDGETS, False, 2)
     assert datasets.dataset_key(params) == "7d83b35b9314a455"
     params = datasets._params("tables", 1, 0, "coacd", BUDGETS, False, 32)
-    assert datasets.dataset_key(params) == "8325b0a1be2c2cc8"
+    # Measured at segmentation ALGORITHM_VERSION 2; a newer segmentation must change the key
+    # (its cached segments are stale), and nothing else may.
+    assert datasets.dataset_key({**params, "segmentation_version": 2}) == "8325b0a1be2c2cc8"
+    assert params["segmentation_version"] >= 2
+    if params["segmentation_version"] != 2:
+        assert datasets.dataset_key(params) != "8325b0a1be2c2cc8"
 
 
 def test_interrupted_build_with_a_damaged_shard_and_temporaries_is_finished(built, tmp_path):

@@ -144,22 +144,22 @@ def test_multi_hypothesis_loss_is_min_plus_weighted_mean():
     batch = box.make_batch_fn(ref, "none", 2, 32, seed=0)(0)
     model = _FixedHypotheses(jnp.zeros((3, 3)), jnp.asarray(_QS))
     loss_fn = pose.multi_hypothesis_loss("chamfer", mean_weight=0.1)
-    loss, metrics = loss_fn(model, 0.0, batch, None)
+    loss_at = jax.jit(lambda p: loss_fn(model, p, batch, None))  # as in training
+    loss, metrics = loss_at(0.0)
     from repair_jax.losses import chamfer_distance_batched
 
-    d = [
-        chamfer_distance_batched(
-            apply_pose(batch.reference, jnp.zeros(3), jnp.asarray(qk)), batch.points
-        )
-        for qk in _QS
-    ]
+    @jax.jit  # one compilation for the three hypotheses
+    def one(qk):
+        return chamfer_distance_batched(apply_pose(batch.reference, jnp.zeros(3), qk), batch.points)
+
+    d = [one(jnp.asarray(qk)) for qk in _QS]
     d = jnp.stack(d, -1)  # [B, K]; hypothesis 1 (identity) is exact
     np.testing.assert_allclose(d[:, 1], 0.0, atol=1e-7)
     expected = jnp.mean(jnp.min(d, -1) + 0.1 * jnp.mean(d, -1))
     np.testing.assert_allclose(loss, expected, rtol=1e-5)
     assert float(metrics["l2"]) < 1e-6
     # The gradient reaches the winning hypothesis (here via the shared translation offset).
-    g = jax.grad(lambda p: loss_fn(model, p, batch, None)[0])(0.01)
+    g = jax.jit(jax.grad(lambda p: loss_at(p)[0]))(0.01)
     assert np.isfinite(g) and g > 0
     with pytest.raises(ValueError, match="mean_weight"):
         pose.multi_hypothesis_loss("chamfer", mean_weight=-1.0)

@@ -132,7 +132,7 @@ def test_test_set_cache_key_tracks_segmentation(monkeypatch):
     assert name(cfg, "gt", 4, ood=False) == before["gt"]
 
 
-def test_test_set_names_are_unchanged_by_the_budgets_refactor():
+def test_test_set_names_are_unchanged_by_the_budgets_refactor(monkeypatch):
     """Names measured with the code before ``Budgets`` had ``merge_excess``: caches stay valid."""
     cfg = PRESETS["smoke"]
     assert (
@@ -144,7 +144,14 @@ def test_test_set_names_are_unchanged_by_the_budgets_refactor():
         == "repair-test-chairs-gt-01543352d0d5d4c2.npz"
     )
     mugs = dataclasses.replace(PRESETS["default"], split="mugs")
+    # Measured at segmentation ALGORITHM_VERSION 2; a newer segmentation must change the name
+    # (its cached segments are stale), and nothing else may.
+    current = repair_run.test_set_filename(mugs, "coacd", 4, ood=False)
+    monkeypatch.setattr(repair_run.segment_lib, "ALGORITHM_VERSION", 2)
     assert (
         repair_run.test_set_filename(mugs, "coacd", 4, ood=False)
         == "repair-test-mugs-coacd-381c38ff880098da.npz"
     )
+    monkeypatch.undo()
+    if repair_run.segment_lib.ALGORITHM_VERSION != 2:
+        assert current != "repair-test-mugs-coacd-381c38ff880098da.npz"

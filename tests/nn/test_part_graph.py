@@ -13,28 +13,28 @@ SMALL = dict(feature_dim=32, backbone=(16,), node_dim=32, hidden=(32,))
 
 @pytest.fixture(scope="module")
 def batch():
-    k = jax.random.split(jax.random.key(0), 3)
-    points = jax.random.normal(k[0], (B, P, N, 3))
-    point_mask = jax.random.uniform(k[1], (B, P, N)) > 0.2
+    rng = np.random.default_rng(0)  # numpy draws: no random-number kernel to compile
+    points = jnp.asarray(rng.standard_normal((B, P, N, 3), np.float32))
+    point_mask = jnp.asarray(rng.random((B, P, N)) > 0.2)
     part_mask = jnp.array([[True, True, True, True, False], [True, True, True, False, False]])
-    centers = jax.random.normal(k[2], (B, P, 3))
+    centers = jnp.asarray(rng.standard_normal((B, P, 3), np.float32))
     adjacency = jnp.ones((B, P, P), bool)
     return points, point_mask, part_mask, centers, adjacency
 
 
 def _perturbed(params, seed=1):
     """Random weights everywhere (the heads start at zero, which would hide every effect)."""
-    leaves, tree = jax.tree_util.tree_flatten(params)
-    keys = jax.random.split(jax.random.key(seed), len(leaves))
-    new = [x + 0.1 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
-    return jax.tree_util.tree_unflatten(tree, new)
+    rng = np.random.default_rng(seed)  # numpy draws: no random-number kernel to compile
+    return jax.tree.map(
+        lambda x: x + np.float32(0.1) * rng.standard_normal(x.shape, np.float32), params
+    )
 
 
 @pytest.mark.parametrize("rotation", ["quat", "6d"])
-def test_identity_at_init_and_shapes(batch, rotation):
+def test_identity_at_init_and_shapes(jit_apply, init_params, batch, rotation):
     model = PartGraphPose(rotation=rotation, **SMALL)
-    params = model.init(jax.random.key(0), *batch)
-    t, q = model.apply(params, *batch)
+    params = init_params(model, *batch)
+    t, q = jit_apply(model)(params, *batch)
     assert t.shape == (B, P, 3) and q.shape == (B, P, 4)
     ti, qi = identity_poses(batch[2])
     np.testing.assert_allclose(t, ti, atol=1e-6)
@@ -42,14 +42,14 @@ def test_identity_at_init_and_shapes(batch, rotation):
 
 
 @pytest.mark.parametrize("edge_features", [False, True])
-def test_padded_parts_and_points_do_not_matter(batch, edge_features):
+def test_padded_parts_and_points_do_not_matter(jit_apply, init_params, batch, edge_features):
     points, point_mask, part_mask, centers, adjacency = batch
     model = PartGraphPose(edge_features=edge_features, **SMALL)
-    params = _perturbed(model.init(jax.random.key(0), *batch))
-    t, q = model.apply(params, *batch)
+    params = _perturbed(init_params(model, *batch))
+    t, q = jit_apply(model)(params, *batch)
     garbage = jnp.where(point_mask[..., None], points, 1e3)
     garbage = jnp.where(part_mask[..., None, None], garbage, -7e2)
-    t2, q2 = model.apply(
+    t2, q2 = jit_apply(model)(
         params,
         garbage,
         point_mask,
@@ -63,13 +63,13 @@ def test_padded_parts_and_points_do_not_matter(batch, edge_features):
 
 
 @pytest.mark.parametrize("edge_features", [False, True])
-def test_part_permutation_equivariance(batch, edge_features):
+def test_part_permutation_equivariance(jit_apply, init_params, batch, edge_features):
     model = PartGraphPose(edge_features=edge_features, **SMALL)
-    params = _perturbed(model.init(jax.random.key(0), *batch))
+    params = _perturbed(init_params(model, *batch))
     perm = jnp.array([2, 0, 3, 1, 4])
     points, point_mask, part_mask, centers, adjacency = batch
-    t, q = model.apply(params, *batch)
-    tp, qp = model.apply(
+    t, q = jit_apply(model)(params, *batch)
+    tp, qp = jit_apply(model)(
         params,
         points[:, perm],
         point_mask[:, perm],
@@ -81,36 +81,36 @@ def test_part_permutation_equivariance(batch, edge_features):
     np.testing.assert_allclose(qp, q[:, perm], rtol=1e-5, atol=1e-5)
 
 
-def test_graph_edges_change_the_prediction(batch):
+def test_graph_edges_change_the_prediction(jit_apply, init_params, batch):
     points, point_mask, part_mask, centers, adjacency = batch
     model = PartGraphPose(global_context=False, **SMALL)
-    params = _perturbed(model.init(jax.random.key(0), *batch))
-    t_full, _ = model.apply(params, *batch)
-    t_none, _ = model.apply(
+    params = _perturbed(init_params(model, *batch))
+    t_full, _ = jit_apply(model)(params, *batch)
+    t_none, _ = jit_apply(model)(
         params, points, point_mask, part_mask, centers, jnp.zeros_like(adjacency)
     )
     assert np.abs(np.asarray(t_full - t_none)).max() > 1e-3
     # Without graph layers and context, edges cannot matter.
     flat = PartGraphPose(graph_layers=0, global_context=False, **SMALL)
-    fp = _perturbed(flat.init(jax.random.key(0), *batch))
-    a, _ = flat.apply(fp, *batch)
-    b, _ = flat.apply(fp, points, point_mask, part_mask, centers, jnp.zeros_like(adjacency))
+    fp = _perturbed(init_params(flat, *batch))
+    a, _ = jit_apply(flat)(fp, *batch)
+    b, _ = jit_apply(flat)(fp, points, point_mask, part_mask, centers, jnp.zeros_like(adjacency))
     np.testing.assert_allclose(a, b, atol=1e-6)
 
 
-def test_jit_equals_no_jit(batch):
+def test_jit_equals_no_jit(init_params, batch):
     model = PartGraphPose(edge_features=True, **SMALL)
-    params = _perturbed(model.init(jax.random.key(0), *batch))
+    params = _perturbed(init_params(model, *batch))
     eager = model.apply(params, *batch)
     jitted = jax.jit(model.apply)(params, *batch)
     for a, b in zip(eager, jitted, strict=True):
         np.testing.assert_allclose(a, b, atol=1e-5)
 
 
-def test_global_baseline(batch):
+def test_global_baseline(jit_apply, init_params, batch):
     model = GlobalPose(num_parts=P, feature_dim=32, backbone=(16,), hidden=(32,))
-    params = model.init(jax.random.key(0), *batch)
-    t, q = model.apply(params, *batch)
+    params = init_params(model, *batch)
+    t, q = jit_apply(model)(params, *batch)
     assert t.shape == (B, P, 3) and q.shape == (B, P, 4)
     np.testing.assert_allclose(q, identity_poses(batch[2])[1], atol=1e-6)
     with pytest.raises(ValueError, match="built for 5 parts"):

@@ -24,83 +24,92 @@ SMALL = dict(feature_dim=32, backbone=(8, 16), hidden=(16,))
 
 
 def _points(shape, seed=0):
-    return jax.random.normal(jax.random.PRNGKey(seed), (*shape, 3))
+    """``[*shape, 3] float32`` normal draws (numpy: no random-number kernel to compile)."""
+    return jnp.asarray(np.random.default_rng(seed).standard_normal((*shape, 3), np.float32))
+
+
+# Every init goes through one input shape (the weights do not depend on the batch or point
+# counts), so each model setting compiles its init once for the whole module.
+X0 = np.asarray(_points((2, 9)))
 
 
 @pytest.mark.parametrize("rotation", ["quat", "6d"])
 @pytest.mark.parametrize("mode", ["absolute", "centroid"])
-def test_shapes_and_unit_quaternion(rotation, mode):
+def test_shapes_and_unit_quaternion(jit_apply, init_params, rotation, mode):
     x = _points((2, 3, 7))  # [B, P, N, 3]: arbitrary leading dims
     model = PointNetPose(rotation=rotation, translation_mode=mode, **SMALL)
-    params = model.init(jax.random.PRNGKey(0), x)
-    t, q = model.apply(params, x)
+    params = init_params(model, X0)
+    t, q = jit_apply(model)(params, x)
     assert t.shape == (2, 3, 3) and q.shape == (2, 3, 4)
     np.testing.assert_allclose(jnp.linalg.norm(q, axis=-1), 1.0, atol=1e-6)
     feat = PointNet(features=(8, 16))
-    f = feat.apply(feat.init(jax.random.PRNGKey(0), x), x)
+    f = jit_apply(feat)(init_params(feat, X0), x)
     assert f.shape == (2, 3, 16)
 
 
 @pytest.mark.parametrize("rotation", ["quat", "6d"])
-def test_identity_at_init_for_any_input(rotation):
+def test_identity_at_init_for_any_input(jit_apply, init_params, rotation):
     model = PointNetPose(rotation=rotation, **SMALL)
-    params = model.init(jax.random.PRNGKey(0), _points((2, 9)))
+    params = init_params(model, X0)
     for seed in range(3):
-        t, q = model.apply(params, 5.0 * _points((4, 9), seed))
+        t, q = jit_apply(model)(params, 5.0 * _points((4, 9), seed))
         np.testing.assert_allclose(t, 0.0, atol=1e-7)
         np.testing.assert_allclose(q, jnp.tile(jnp.array([1.0, 0, 0, 0]), (4, 1)), atol=1e-6)
 
 
-def test_centroid_mode_at_init_is_centroid_minus_rotated_reference_centroid():
+def test_centroid_mode_at_init_is_centroid_minus_rotated_reference_centroid(jit_apply, init_params):
     model = PointNetPose(rotation="6d", translation_mode="centroid", **SMALL)
     x = _points((3, 10)) + jnp.array([1.0, -2.0, 0.5])
     mask = jnp.arange(10)[None, :] < jnp.array([[10], [4], [7]])
-    params = model.init(jax.random.PRNGKey(0), x, mask)
+    params = init_params(model, X0)
     ref_c = jnp.array([0.1, 0.2, -0.3])
-    t, q = model.apply(params, x, mask, ref_c)
+    t, q = jit_apply(model)(params, x, mask, ref_c)
     expected = masked_centroid(x, mask) - ref_c  # R = identity at init
     np.testing.assert_allclose(t, expected, atol=1e-6)
     # Padded points are excluded from the centroid.
     np.testing.assert_allclose(t[1], x[1, :4].mean(0) - ref_c, atol=1e-6)
 
 
-def test_padded_equals_unpadded_even_with_nan_garbage():
+def test_padded_equals_unpadded_even_with_nan_garbage(jit_apply, init_params):
     net = PointNet(features=(8, 16, 32))
     x = _points((2, 12))
-    params = net.init(jax.random.PRNGKey(1), x)
+    params = init_params(net, X0, seed=1)
     garbage = jnp.concatenate([x, jnp.full((2, 5, 3), jnp.nan)], axis=1)
     garbage = garbage.at[1, 12:].set(1e6)
     mask = jnp.arange(17)[None] < 12
     mask = jnp.broadcast_to(mask, (2, 17))
-    np.testing.assert_allclose(net.apply(params, garbage, mask), net.apply(params, x), atol=1e-6)
+    np.testing.assert_allclose(
+        jit_apply(net)(params, garbage, mask), jit_apply(net)(params, x), atol=1e-6
+    )
 
     # Gradients with respect to the parameters are finite and equal too.
     def loss(p, pts, m):
         return jnp.sum(net.apply(p, pts, m) ** 2)
 
-    g1 = jax.grad(loss)(params, garbage, mask)
-    g2 = jax.grad(loss)(params, x, None)
+    grad = jax.jit(jax.grad(loss))  # as in training: one compilation per shape
+    g1 = grad(params, garbage, mask)
+    g2 = grad(params, x, None)
     for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g2), strict=True):
         assert np.all(np.isfinite(a))
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
-def test_fully_masked_row_gives_zero_feature_and_finite_grad():
+def test_fully_masked_row_gives_zero_feature_and_finite_grad(jit_apply, init_params):
     net = PointNet(features=(8, 16))
     x = _points((2, 6))
     mask = jnp.array([[True] * 6, [False] * 6])
-    params = net.init(jax.random.PRNGKey(0), x, mask)
-    f = net.apply(params, x, mask)
+    params = init_params(net, X0)
+    f = jit_apply(net)(params, x, mask)
     np.testing.assert_array_equal(f[1], 0.0)
     assert np.all(np.isfinite(f))
-    g = jax.grad(lambda p: jnp.sum(net.apply(p, x, mask)))(params)
+    g = jax.grad(lambda p: jnp.sum(jit_apply(net)(p, x, mask)))(params)
     assert all(np.all(np.isfinite(v)) for v in jax.tree.leaves(g))
 
 
-def test_jit_equals_no_jit_and_permutation_invariance():
+def test_jit_equals_no_jit_and_permutation_invariance(jit_apply, init_params):
     model = PointNetPose(rotation="6d", translation_mode="centroid", **SMALL)
     x = _points((3, 20))
-    params = model.init(jax.random.PRNGKey(0), x)
+    params = init_params(model, X0)
     # Move the output away from the identity so the test is not trivially satisfied.
     params = jax.tree.map(lambda v: v + 0.1 * jnp.cos(jnp.arange(v.size).reshape(v.shape)), params)
     eager = model.apply(params, x)
@@ -108,18 +117,18 @@ def test_jit_equals_no_jit_and_permutation_invariance():
     for a, b in zip(eager, jitted, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
     assert float(jnp.abs(eager[0]).max()) > 1e-3  # non-trivial output
-    perm = jax.random.permutation(jax.random.PRNGKey(3), 20)
-    permuted = model.apply(params, x[:, perm])
+    perm = np.random.default_rng(3).permutation(20)
+    permuted = jit_apply(model)(params, x[:, perm])
     for a, b in zip(eager, permuted, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
 def test_dense_max_pool_matches_dense_reference_value_and_gradient():
-    x = _points((3, 9))[..., :3]
-    x = jax.random.normal(jax.random.PRNGKey(0), (3, 9, 4))
-    w = jax.random.normal(jax.random.PRNGKey(1), (4, 5))
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.standard_normal((3, 9, 4), np.float32))
+    w = jnp.asarray(rng.standard_normal((4, 5), np.float32))
     mask = jnp.array([[1] * 5 + [0] * 4, [1] * 9, [0] * 9], bool)
-    g = jax.random.normal(jax.random.PRNGKey(2), (3, 5))
+    g = jnp.asarray(rng.standard_normal((3, 5), np.float32))
     valid = mask.any(1)[:, None]
 
     def ref(x, w):
@@ -129,8 +138,9 @@ def test_dense_max_pool_matches_dense_reference_value_and_gradient():
     def ours(x, w):
         return jnp.sum(jnp.where(valid, dense_max_pool(x, w, mask), 0.0) * g)
 
-    np.testing.assert_allclose(ours(x, w), ref(x, w), rtol=1e-6)
-    for a, b in zip(jax.grad(ours, (0, 1))(x, w), jax.grad(ref, (0, 1))(x, w), strict=True):
+    np.testing.assert_allclose(jax.jit(ours)(x, w), jax.jit(ref)(x, w), rtol=1e-6)
+    grads = [jax.jit(jax.grad(f, (0, 1)))(x, w) for f in (ours, ref)]
+    for a, b in zip(*grads, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6)
 
 
@@ -139,9 +149,10 @@ def test_dense_max_pool_several_rows_per_step_equals_one_row_per_step(monkeypatc
     values and gradients are bit-identical to one row per step, with and without jit."""
     from repair_jax.nn import pointnet as models
 
-    x = jax.nn.relu(jax.random.normal(jax.random.PRNGKey(0), (7, 256, 16)))
-    w = jax.random.normal(jax.random.PRNGKey(1), (16, 32))
-    mask = jax.random.uniform(jax.random.PRNGKey(2), (7, 256)) > 0.3
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(np.maximum(rng.standard_normal((7, 256, 16), np.float32), 0))  # relu'd
+    w = jnp.asarray(rng.standard_normal((16, 32), np.float32))
+    mask = jnp.asarray(rng.random((7, 256)) > 0.3)
     mask = mask.at[3].set(False)
     valid = mask.any(1)[:, None]
 
@@ -163,11 +174,11 @@ def test_dense_max_pool_several_rows_per_step_equals_one_row_per_step(monkeypatc
             np.testing.assert_array_equal(a, b)
 
 
-def test_rotation_6d_head_can_represent_a_given_pose():
+def test_rotation_6d_head_can_represent_a_given_pose(jit_apply, init_params):
     # Setting the 6D head's bias to a rotation's first two columns outputs that rotation.
     model = PointNetPose(rotation="6d", **SMALL)
     x = _points((1, 8))
-    params = model.init(jax.random.PRNGKey(0), x)
+    params = init_params(model, X0)
     q_true = random_quaternion(jax.random.PRNGKey(5))
     r = quat_to_matrix(q_true)
     bias = jnp.concatenate([r[:, 0], r[:, 1]])
@@ -179,7 +190,7 @@ def test_rotation_6d_head_can_represent_a_given_pose():
         ),
         params,
     )
-    _, q = model.apply(params, x)
+    _, q = jit_apply(model)(params, x)
     p = _points((5,), 9)
     np.testing.assert_allclose(apply_pose(p, jnp.zeros(3), q[0]), p @ r.T, atol=1e-5)
 
@@ -195,14 +206,14 @@ def test_bad_shapes_raise_clear_errors():
 
 
 @pytest.mark.parametrize("rotation", ["quat", "6d"])
-def test_multi_hypothesis_head_starts_at_distinct_box_cosets(rotation):
+def test_multi_hypothesis_head_starts_at_distinct_box_cosets(jit_apply, init_params, rotation):
     k = len(HYPOTHESIS_ROTATIONS)
     model = PointNetPose(rotation=rotation, translation_mode="centroid", hypotheses=k, **SMALL)
     x = _points((2, 3, 9)) + 1.0  # [B, P, N, 3]
     mask = jnp.arange(9) < 6
     mask = jnp.broadcast_to(mask, (2, 3, 9))
-    params = model.init(jax.random.PRNGKey(0), x, mask)
-    t, q = model.apply(params, x, mask)
+    params = init_params(model, X0)
+    t, q = jit_apply(model)(params, x, mask)
     assert t.shape == (2, 3, k, 3) and q.shape == (2, 3, k, 4)
     # At init: the listed rotations (up to sign) and the input's masked centroid.
     expected = jnp.asarray(HYPOTHESIS_ROTATIONS)
@@ -218,12 +229,12 @@ def test_multi_hypothesis_head_starts_at_distinct_box_cosets(rotation):
     assert float(jnp.min(off)) > 1.0  # radians; distinct cosets are >= 90 deg apart
 
 
-def test_multi_hypothesis_centroid_mode_uses_each_hypothesis_rotation():
+def test_multi_hypothesis_centroid_mode_uses_each_hypothesis_rotation(jit_apply, init_params):
     model = PointNetPose(rotation="6d", translation_mode="centroid", hypotheses=3, **SMALL)
     x = _points((2, 8))
-    params = model.init(jax.random.PRNGKey(0), x)
+    params = init_params(model, X0)
     ref_c = jnp.array([0.3, -0.1, 0.2])
-    t, q = model.apply(params, x, None, ref_c)
+    t, q = jit_apply(model)(params, x, None, ref_c)
     r = quat_to_matrix(q)  # [2, 3, 3, 3]
     expected = x.mean(-2)[:, None, :] - jnp.einsum("bkij,j->bki", r, ref_c)
     np.testing.assert_allclose(t, expected, atol=1e-5)

@@ -22,17 +22,16 @@ SPEC = {
 
 
 def _perturbed(params):
-    leaves, tree = jax.tree_util.tree_flatten(params)
-    keys = jax.random.split(jax.random.key(3), len(leaves))
-    return jax.tree_util.tree_unflatten(
-        tree, [x + 0.05 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
+    rng = np.random.default_rng(3)  # numpy draws: no random-number kernel to compile
+    return jax.tree.map(
+        lambda x: x + np.float32(0.05) * rng.standard_normal(x.shape, np.float32), params
     )
 
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     model = ckpt.build_model(SPEC)
-    params = _perturbed(model.init(jax.random.key(0), *ckpt.example_inputs(BUDGETS)))
+    params = _perturbed(jax.jit(model.init)(jax.random.key(0), *ckpt.example_inputs(BUDGETS)))
     path = tmp_path_factory.mktemp("ckpt") / "tiny"
     ckpt.save_checkpoint(path, model_spec=SPEC, params=params, budgets=BUDGETS)
     return path, model, params
@@ -43,12 +42,29 @@ def chairs():
     return [shapes.generate("chair", s) for s in range(3)]
 
 
-def test_roundtrip_and_predict_matches_model(checkpoint, chairs):
-    path, model, params = checkpoint
-    rep = inference.Repairer.from_pretrained(path, batch_size=2)
-    ex = repair.stack(
+@pytest.fixture(scope="module")
+def examples(chairs):
+    """The three chairs as one stacked ``RepairBatch`` (object ``i`` damaged with seed ``i``)."""
+    return repair.stack(
         [repair.make_repair_example(c, i, budgets=BUDGETS) for i, c in enumerate(chairs)]
     )
+
+
+# One Repairer per setting for the module: each instance jits its own predictor, so sharing
+# them compiles each predictor once (3 objects in chunks of 2 keep every call at one shape).
+@pytest.fixture(scope="module")
+def repairer(checkpoint):
+    return inference.Repairer.from_pretrained(checkpoint[0], batch_size=2)
+
+
+@pytest.fixture(scope="module")
+def repairer_one(checkpoint):
+    return inference.Repairer.from_pretrained(checkpoint[0], batch_size=2, moved_parts="one")
+
+
+def test_roundtrip_and_predict_matches_model(checkpoint, repairer, examples):
+    path, model, params = checkpoint
+    rep, ex = repairer, examples
     t, q = rep.predict_poses(ex)
     assert t.shape == (3, 16, 3) and q.shape == (3, 16, 4)
     t_ref, q_ref = model.apply(params, *repair.model_inputs(ex))
@@ -59,8 +75,8 @@ def test_roundtrip_and_predict_matches_model(checkpoint, chairs):
     assert rep._apply._cache_size() == 1
 
 
-def test_repair_objects_clouds_and_meshes(checkpoint, chairs):
-    rep = inference.Repairer.from_pretrained(checkpoint[0], batch_size=2)
+def test_repair_objects_clouds_and_meshes(repairer, chairs):
+    rep = repairer
     results = rep.repair(chairs[:2])
     assert len(results) == 2
     r = results[0]
@@ -73,8 +89,8 @@ def test_repair_objects_clouds_and_meshes(checkpoint, chairs):
     assert cloud.mesh is None
 
 
-def test_bad_inputs_are_clear_errors(checkpoint, chairs):
-    rep = inference.Repairer.from_pretrained(checkpoint[0])
+def test_bad_inputs_are_clear_errors(repairer):
+    rep = repairer
     pts = np.random.default_rng(0).normal(size=(100, 3))
     bad = pts.copy()
     bad[5] = np.nan
@@ -138,14 +154,12 @@ def test_corrupt_and_mismatched_checkpoints(checkpoint, tmp_path):
         ckpt.save_checkpoint(path, model_spec=SPEC, params=checkpoint[2], budgets=BUDGETS)
 
 
-def test_moved_parts_one_applies_only_the_largest_motion(checkpoint, chairs):
-    path, model, params = checkpoint
-    ex = repair.stack(
-        [repair.make_repair_example(c, i, budgets=BUDGETS) for i, c in enumerate(chairs)]
-    )
-    t_all, q_all = inference.Repairer.from_pretrained(path).predict_poses(ex)
-    rep = inference.Repairer.from_pretrained(path, moved_parts="one")
-    t, q = rep.predict_poses(ex)
+def test_moved_parts_one_applies_only_the_largest_motion(
+    checkpoint, repairer, repairer_one, examples
+):
+    path, ex = checkpoint[0], examples
+    t_all, q_all = repairer.predict_poses(ex)
+    t, q = repairer_one.predict_poses(ex)
     t_ref, q_ref = repair.keep_one_motion(
         ex.points, ex.point_mask, ex.part_mask, ex.centers, t_all, q_all
     )

@@ -21,13 +21,18 @@ SPEC = {
 @pytest.fixture(scope="module")
 def repairer():
     model = build_model(SPEC)
-    params = model.init(jax.random.key(0), *example_inputs(BUDGETS))
-    leaves, tree = jax.tree_util.tree_flatten(params)
-    keys = jax.random.split(jax.random.key(1), len(leaves))
-    params = jax.tree_util.tree_unflatten(
-        tree, [x + 0.05 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
+    params = jax.jit(model.init)(jax.random.key(0), *example_inputs(BUDGETS))
+    rng = np.random.default_rng(1)  # numpy draws: no random-number kernel to compile
+    params = jax.tree.map(
+        lambda x: x + np.float32(0.05) * rng.standard_normal(x.shape, np.float32), params
     )
     return repair.Repairer(model, params, BUDGETS, batch_size=2)
+
+
+@pytest.fixture(scope="module")
+def model_apply(repairer):
+    """``model.apply`` jitted once for the module (the experiment's evaluation is jitted too)."""
+    return jax.jit(repairer.model.apply)
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +41,7 @@ def table():
 
 
 @pytest.mark.parametrize("segmentation", ["gt", "coacd", "crease", "auto"])
-def test_repairer_and_evaluation_give_the_same_poses(repairer, table, segmentation):
+def test_repairer_and_evaluation_give_the_same_poses(repairer, model_apply, table, segmentation):
     seed = 5
     # The evaluation path: the test protocol's example, predicted through repair.evaluate as the
     # experiment does (model.apply on model_inputs, chunked).
@@ -45,7 +50,7 @@ def test_repairer_and_evaluation_give_the_same_poses(repairer, table, segmentati
     seen = []
 
     def predict(chunk):
-        t, q = repairer.model.apply(repairer.params, *repair.model_inputs(chunk))
+        t, q = model_apply(repairer.params, *repair.model_inputs(chunk))
         seen.append((np.asarray(t), np.asarray(q)))
         return t, q
 

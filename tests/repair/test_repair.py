@@ -102,12 +102,14 @@ class _FixedPoses:
 def test_loss_is_zero_at_the_true_poses_and_not_at_identity(stored):
     batch = repair.DamageSampler(stored, 2, 0, DamageConfig(min_translation=0.1))(0)
     pm = batch.point_mask & batch.part_mask[..., None]
-    t, q = geometry.kabsch(jnp.asarray(batch.points), jnp.asarray(batch.target), jnp.asarray(pm))
+    t, q = jax.jit(geometry.kabsch)(batch.points, batch.target, pm)
     t = jnp.where(batch.part_mask[..., None], t, 0.0)
     loss_fn = repair.repair_loss("chamfer", object_weight=1.0)
-    true_loss, _ = loss_fn(_FixedPoses(t, q), None, batch, None)
+    # Jitted as in training; both pose sets have one shape: one compilation.
+    loss_at = jax.jit(lambda t, q: loss_fn(_FixedPoses(t, q), None, batch, None))
+    true_loss, _ = loss_at(t, q)
     ident = (jnp.zeros_like(t), jnp.tile(jnp.array([1.0, 0, 0, 0]), (*t.shape[:-1], 1)))
-    id_loss, metrics = loss_fn(_FixedPoses(*ident), None, batch, None)
+    id_loss, metrics = loss_at(*ident)
     assert float(true_loss) < 1e-6
     assert float(id_loss) > 1e-3
     assert set(metrics) == {"part_loss", "object_loss"}
@@ -171,7 +173,8 @@ def test_keep_one_motion_keeps_the_largest_rigid_motion_only():
     q[2] = q_big
     t[2] = np.asarray(world(centers[2][None])[0]) - centers[2]
     t[0], t[3] = 0.01, -0.02
-    t_out, q_out = repair.keep_one_motion(
+    keep_one = jax.jit(repair.keep_one_motion)  # as the predictor runs it: one compilation
+    t_out, q_out = keep_one(
         jnp.asarray(pts), pmask, part_mask, jnp.asarray(centers), jnp.asarray(t), jnp.asarray(q)
     )
     t_out, q_out = np.asarray(t_out), np.asarray(q_out)
@@ -182,8 +185,8 @@ def test_keep_one_motion_keeps_the_largest_rigid_motion_only():
     # A padded part that the model (wrongly) moves a lot is never the "top" motion.
     t_pad = t.copy()
     t_pad[4] = 10.0
-    t2, _ = repair.keep_one_motion(
-        jnp.asarray(pts), pmask, part_mask, jnp.asarray(centers), jnp.asarray(t_pad), q
+    t2, _ = keep_one(
+        jnp.asarray(pts), pmask, part_mask, jnp.asarray(centers), jnp.asarray(t_pad), jnp.asarray(q)
     )
     np.testing.assert_allclose(np.asarray(t2)[1], t_big, atol=1e-6)
     np.testing.assert_array_equal(np.asarray(t2)[4], 0.0)

@@ -23,12 +23,11 @@ SPEC = {
 @pytest.fixture(scope="module")
 def repairer(tmp_path_factory):
     model = ckpt.build_model(SPEC)
-    params = model.init(jax.random.key(0), *ckpt.example_inputs(BUDGETS))
+    params = jax.jit(model.init)(jax.random.key(0), *ckpt.example_inputs(BUDGETS))
     # Random non-zero poses so that turning the frame back is visible in every field.
-    leaves, tree = jax.tree_util.tree_flatten(params)
-    keys = jax.random.split(jax.random.key(1), len(leaves))
-    params = jax.tree_util.tree_unflatten(
-        tree, [x + 0.1 * jax.random.normal(k, x.shape) for x, k in zip(leaves, keys, strict=True)]
+    rng = np.random.default_rng(1)  # numpy draws: no random-number kernel to compile
+    params = jax.tree.map(
+        lambda x: x + np.float32(0.1) * rng.standard_normal(x.shape, np.float32), params
     )
     path = tmp_path_factory.mktemp("ckpt") / "tiny"
     ckpt.save_checkpoint(path, model_spec=SPEC, params=params, budgets=BUDGETS)

@@ -1,0 +1,75 @@
+"""Shared test settings and helpers.
+
+Compilation is most of the fast suite's time on CPU, so:
+
+- Tests not marked ``slow`` compile with ``jax_disable_most_optimizations`` (XLA's backend
+  optimisation level 0: LLVM's expensive passes off, HLO passes and fusion kept), which halves
+  the compile time of the small programs they run. It changes no semantics; floats may differ
+  in the last bits (no FMA contraction), as they do between machines, and every tolerance in the
+  suite is derived for that. Tests marked ``slow`` (end-to-end runs and the recorded results
+  they reproduce) compile as users do. ``REPAIR_JAX_TEST_OPTIMIZED=1`` compiles everything as
+  users do.
+- Eager ``module.init`` / ``module.apply`` compile every primitive on its own (about 100 for a
+  PointNet), and each weight shape's random draw (threefry) once more: seconds per model on 2
+  cores. Tests that only need a model's initial parameters ask ``init_params`` (one jitted
+  init per setting and input shapes, for the session); tests that only need its outputs ask
+  ``jit_apply``. Tests that compare jit with no jit keep calling the model eagerly.
+"""
+
+import os
+
+import jax
+import numpy as np
+import pytest
+
+_PARAMS: dict = {}
+_APPLY: dict = {}
+_OPTIMIZE_ALL = os.environ.get("REPAIR_JAX_TEST_OPTIMIZED", "") not in ("", "0")
+
+
+@pytest.fixture(autouse=True)
+def _compile_effort(request):
+    """Backend optimisation off for tests not marked slow (see the module docstring)."""
+    fast = not _OPTIMIZE_ALL and request.node.get_closest_marker("slow") is None
+    jax.config.update("jax_disable_most_optimizations", fast)
+    yield
+
+
+def _signature(x):
+    return None if x is None else (tuple(np.shape(x)), str(np.asarray(x).dtype))
+
+
+@pytest.fixture(scope="session")
+def init_params():
+    """``init_params(module, *inputs, seed=0)``: ``module.init(PRNGKey(seed), *inputs)``, jitted
+    and cached by (module setting, input shapes and dtypes, seed). Flax modules are frozen
+    dataclasses that hash by their settings; the parameters only depend on the key and the
+    input shapes, so equal keys give equal parameters."""
+
+    def init(module, *inputs, seed=0):
+        key = (module, seed, tuple(_signature(x) for x in inputs))
+        if key not in _PARAMS:
+            present = [x for x in inputs if x is not None]
+            where = [x is not None for x in inputs]
+
+            def call(rng, *xs):
+                it = iter(xs)
+                return module.init(rng, *(next(it) if w else None for w in where))
+
+            _PARAMS[key] = jax.jit(call)(jax.random.PRNGKey(seed), *present)
+        return _PARAMS[key]
+
+    return init
+
+
+@pytest.fixture(scope="session")
+def jit_apply():
+    """``jit_apply(module)``: ``jax.jit(module.apply)``, one per module setting for the session,
+    so tests applying equal modules to equal shapes share one compilation."""
+
+    def get(module):
+        if module not in _APPLY:
+            _APPLY[module] = jax.jit(module.apply)
+        return _APPLY[module]
+
+    return get
