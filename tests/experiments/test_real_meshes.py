@@ -12,6 +12,7 @@ import trimesh
 from experiments.real_meshes import cli, manifest, report, run
 from experiments.real_meshes.presets import PRESETS, RealMeshConfig
 from repair_jax import geometry, repair
+from repair_jax.objects import PartedObject
 from repair_jax.parts import Budgets
 
 
@@ -133,15 +134,18 @@ def test_segmentation_scores_record_a_backend_error_and_go_on(monkeypatch):
     calls = []
 
     def fake(obj, points, *, method):
-        calls.append(method)
+        calls.append((method, obj.num_parts, obj.label))
         if method == "coacd":
             raise ValueError("Not all meshes are volumes!")
         return np.zeros(len(points), np.int32)
 
     monkeypatch.setattr(run.segment, "segment", fake)
     pts = np.zeros((10, 3), np.float32)
-    scores, labels = run.segmentation_scores(None, pts, np.zeros(10, int), ("coacd", "crease"))
-    assert calls == ["coacd", "crease"]
+    boxes = tuple(trimesh.creation.box(bounds=[[k, 0, 0], [k + 0.5, 1, 1]]) for k in range(2))
+    two_parts = PartedObject("table", ("a", "b"), boxes, "two")
+    scores, labels = run.segmentation_scores(two_parts, pts, np.zeros(10, int), ("coacd", "crease"))
+    # The backends get the object as one mesh (its parts not handed over), with its class.
+    assert calls == [("coacd", 1, "table"), ("crease", 1, "table")]
     assert scores["coacd"]["error"] == "ValueError: Not all meshes are volumes!"
     assert scores["coacd"]["ari"] is None and labels["coacd"] is None
     assert scores["crease"]["segments"] == 1 and scores["crease"]["error"] is None
