@@ -4,10 +4,15 @@ A 1D mesh over a ``data`` axis: batches are split along their leading axis, the 
 replicated, and ``jax.jit`` inserts the gradient all-reduce itself (GSPMD), so the same
 ``train_step`` runs on one CPU, several forced host devices, or every GPU of a host.
 
-Multi-host: call ``jax.distributed.initialize()`` (coordinator address, process count and id
-from the arguments or the cluster's environment) in every process *before* anything else
-touches JAX; ``data_mesh()`` then spans ``jax.devices()`` of all processes and each process
-feeds its own slice of the global batch (``jax.make_array_from_process_local_data``).
+Multi-process (several hosts, or several processes on one host): call
+``jax.distributed.initialize()`` (coordinator address, process count and id from the arguments
+or the cluster's environment) in every process *before* anything else touches JAX;
+``data_mesh()`` then spans ``jax.devices()`` of all processes. Each process builds only its own
+rows of the global batch (:func:`process_rows`), :func:`shard_batch` assembles them into one
+global array (``jax.make_array_from_process_local_data``) and :func:`replicate` places the same
+host values (the train state, which every process initialises from the same seed) on every
+device. ``tests/test_multiprocess.py`` runs two processes on one machine with CPU collectives
+(gloo, jax's default).
 
 On CPU, test several devices with ``XLA_FLAGS=--xla_force_host_platform_device_count=4``
 set before JAX is imported.
@@ -41,31 +46,86 @@ def replicated(mesh: Mesh) -> NamedSharding:
     return NamedSharding(mesh, PartitionSpec())
 
 
+def _local_positions(mesh: Mesh) -> list[int]:
+    """Positions in the flattened mesh of this process's devices."""
+    return [i for i, d in enumerate(mesh.devices.flat) if d.process_index == jax.process_index()]
+
+
+def process_rows(global_batch_size: int, mesh: Mesh) -> slice:
+    """The rows ``[start, stop)`` of a ``[global_batch_size, ...]`` batch that this process
+    builds and feeds: the rows that :func:`batch_sharding` places on its devices. One process:
+    every row.
+
+    Raises ``ValueError`` when the batch does not divide by ``mesh.size`` or this process's
+    devices are not contiguous in the mesh (build the mesh over ``jax.devices()``, which lists
+    the devices process by process).
+    """
+    if global_batch_size % mesh.size:
+        raise ValueError(
+            f"global batch of {global_batch_size} rows does not divide by the {mesh.size} "
+            f"devices of the data mesh"
+        )
+    per_device = global_batch_size // mesh.size
+    mine = _local_positions(mesh)
+    if not mine or mine != list(range(mine[0], mine[0] + len(mine))):
+        raise ValueError(f"process {jax.process_index()} holds mesh positions {mine}: not one run")
+    return slice(mine[0] * per_device, (mine[-1] + 1) * per_device)
+
+
+def process_batch_fn(batch_fn, global_batch_size: int, mesh: Mesh):
+    """``k -> this process's rows`` (:func:`process_rows`) of ``batch_fn(k)``, a whole global
+    batch (every leaf ``[global_batch_size, ...]``): for a ``batch_fn`` that cannot build
+    single rows, at the cost of every process building the whole batch."""
+    rows = process_rows(global_batch_size, mesh)
+    return lambda k: jax.tree_util.tree_map(lambda x: np.asarray(x)[rows], batch_fn(k))
+
+
 def shard_batch(batch, mesh: Mesh):
     """Place every array leaf of ``batch`` split along its leading axis.
 
-    Raises ``ValueError`` when a leading axis does not divide by the number of devices (pad the
-    batch on the host to a multiple of ``mesh.size``).
+    One process: ``batch`` is the whole batch. Several processes: ``batch`` holds this
+    process's rows only (:func:`process_rows`, ``[global_batch_size / process_count, ...]``
+    when every process has as many devices) and the result is the global array.
+
+    Raises ``ValueError`` when a leading axis does not divide by the number of this process's
+    devices in the mesh (pad the batch on the host to a multiple of ``mesh.size``).
     """
-    n = mesh.size
+    n = len(_local_positions(mesh))
+    sharding = batch_sharding(mesh)
 
     def put(x):
         x = np.asarray(x) if not isinstance(x, jax.Array) else x
-        if x.ndim == 0 or x.shape[0] % n:
+        if x.ndim == 0 or n == 0 or x.shape[0] % n:
             raise ValueError(
                 f"batch leaf with shape {tuple(x.shape)}: leading axis must divide by the "
-                f"{n} devices of the data mesh"
+                f"{n} devices of the data mesh in process {jax.process_index()}"
             )
         if jax.process_count() > 1:
-            return jax.make_array_from_process_local_data(batch_sharding(mesh), x)
-        return jax.device_put(x, batch_sharding(mesh))
+            return jax.make_array_from_process_local_data(sharding, np.asarray(x))
+        return jax.device_put(x, sharding)
 
     return jax.tree_util.tree_map(put, batch)
 
 
 def replicate(tree, mesh: Mesh):
-    """Place every array leaf of ``tree`` on all devices of the mesh."""
-    return jax.device_put(tree, replicated(mesh))
+    """Place every array leaf of ``tree`` on all devices of the mesh.
+
+    Several processes: every process must pass the same values (nothing checks it); leaves
+    are copied through the host (PRNG keys through their key data).
+    """
+    sharding = replicated(mesh)
+    if jax.process_count() == 1:
+        return jax.device_put(tree, sharding)
+
+    def put(x):
+        if isinstance(x, jax.Array) and x.sharding == sharding:
+            return x
+        if isinstance(x, jax.Array) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            data = jax.device_put(np.asarray(jax.random.key_data(x)), sharding)
+            return jax.random.wrap_key_data(data, impl=jax.random.key_impl(x))
+        return jax.device_put(np.asarray(x), sharding)
+
+    return jax.tree_util.tree_map(put, tree)
 
 
 def _single_threaded_worker() -> None:

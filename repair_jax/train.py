@@ -11,6 +11,12 @@
   line left by a kill is dropped with a warning). The batch of step ``k`` must come from
   ``batch_fn(k)`` depending only on ``(seed, k)``; then a killed run that is started again ends
   with exactly the result of an uninterrupted run.
+* ``fit(..., mesh=parallel.data_mesh())`` trains data-parallel over the mesh's devices, in one
+  process or in every process of a ``jax.distributed`` run: the state is replicated, each
+  process's ``batch_fn(k)`` returns only its rows of the global batch
+  (:func:`repair_jax.parallel.process_rows`) and the gradient all-reduce is jit's. Every
+  process saves the orbax checkpoint (orbax writes it once) and resumes from it; only process
+  0 writes ``metrics.jsonl`` and ``config.json``.
 
 Only the generic loop lives here; losses and batches belong to their experiments (the box
 experiment's pose loss is ``experiments.box_ablation.pose``, the repair loss
@@ -34,6 +40,7 @@ import numpy as np
 import optax
 import orbax.checkpoint as ocp
 
+from repair_jax import parallel
 from repair_jax.checkpoint import CheckpointError  # noqa: F401  (raised here)
 
 Batch = Any
@@ -230,13 +237,29 @@ def _restore(manager: ocp.CheckpointManager, step: int, template: TrainState) ->
     return restored
 
 
+def _is_writer() -> bool:
+    """Whether this process writes the run's files (process 0 of a ``jax.distributed`` run)."""
+    return jax.process_index() == 0
+
+
+def _sync(name: str) -> None:
+    """Wait for every process of a multi-process run (nothing to wait for in one process)."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices(f"repair_jax.train.{name}")
+
+
 def _check_config(workdir: str, config: dict | None) -> None:
-    """Write ``config.json`` on a fresh run; on resume insist it matches."""
+    """Write ``config.json`` on a fresh run; on resume insist it matches. Several processes:
+    each checks the file as it was before the run (so all raise together), then process 0
+    writes it."""
     if config is None:
         return
     path = os.path.join(workdir, CONFIG_FILE)
     text = json.dumps(config, sort_keys=True, default=str)
-    if os.path.exists(path):
+    exists = os.path.exists(path)
+    if exists:
         with open(path) as f:
             old = f.read()
         if json.loads(old) != json.loads(text):
@@ -244,7 +267,8 @@ def _check_config(workdir: str, config: dict | None) -> None:
                 f"{path} was written by a run with a different configuration; resume with the "
                 f"same settings or use a new workdir.\n old: {old.strip()}\n new: {text}"
             )
-    else:
+    _sync("config_checked")
+    if not exists and _is_writer():
         with open(path, "w") as f:
             f.write(text + "\n")
 
@@ -273,7 +297,7 @@ class _Run:
 
     def log(self, row: dict) -> None:
         self.history.append(row)
-        if self.workdir is not None:
+        if self.workdir is not None and _is_writer():
             with open(os.path.join(self.workdir, METRICS_FILE), "a") as f:
                 f.write(json.dumps(row) + "\n")
 
@@ -297,7 +321,8 @@ def _open_workdir(
         return None, state
     os.makedirs(workdir, exist_ok=True)
     _check_config(workdir, config)
-    _drop_torn_tail(os.path.join(workdir, METRICS_FILE))
+    if _is_writer():
+        _drop_torn_tail(os.path.join(workdir, METRICS_FILE))
     manager = _manager(workdir, keep)
     latest = manager.latest_step()
     if latest is not None:
@@ -306,7 +331,7 @@ def _open_workdir(
 
 
 def _progress_bar(progress: bool, total: int, initial: int, desc: str):
-    if not progress:
+    if not progress or not _is_writer():
         return None
     from tqdm.auto import tqdm
 
@@ -385,6 +410,7 @@ def fit(
     progress: bool = True,
     desc: str = "train",
     stop_after: int | None = None,
+    mesh: jax.sharding.Mesh | None = None,
 ) -> tuple[TrainState, list[dict]]:
     """Train to ``num_steps`` steps, resuming from ``workdir`` if it holds a checkpoint.
 
@@ -403,16 +429,34 @@ def fit(
         ``eval_every`` steps and at the end.
       config: a JSON-able dict saved as ``config.json``; resuming with a different one raises.
       stop_after: stop after this many steps of *this call* (to simulate a kill in tests).
+      mesh: a ``data`` mesh (:func:`repair_jax.parallel.data_mesh`, over the devices of every
+        process) to train data-parallel on: ``state`` and ``rng`` are replicated on it and each
+        ``batch_fn(k)`` is split over it (:func:`repair_jax.parallel.shard_batch`). In a
+        multi-process run every process calls ``fit`` with the same arguments and
+        ``batch_fn(k)`` returns only this process's rows of global batch ``k``
+        (:func:`repair_jax.parallel.process_rows`); ``workdir`` must be one folder that
+        every process sees (orbax writes each checkpoint once, process 0 the metrics and
+        config); ``eval_fn`` runs in every process on the replicated state. None (default):
+        the arrays stay where they are (one process only).
 
     Returns:
       ``(state, history)`` with the history read back from ``metrics.jsonl`` (all resumes).
 
     Raises:
       CheckpointError: the latest checkpoint cannot be read.
-      ValueError: inconsistent settings (see ``config``).
+      ValueError: inconsistent settings (see ``config``), or several processes and no mesh.
     """
     if num_steps < 0:
         raise ValueError(f"num_steps must be >= 0, got {num_steps}")
+    if mesh is None and jax.process_count() > 1:
+        raise ValueError(
+            f"fit in process {jax.process_index()} of {jax.process_count()} without a mesh: "
+            f"pass mesh=repair_jax.parallel.data_mesh() so the processes train one model"
+        )
+    if mesh is not None:
+        state, rng = parallel.replicate((state, rng), mesh)
+        local_batch_fn = batch_fn
+        batch_fn = lambda k: parallel.shard_batch(local_batch_fn(k), mesh)  # noqa: E731
     manager, state = _open_workdir(workdir, config, keep, state)
     start = int(state.step)
     end = num_steps if stop_after is None else min(num_steps, start + stop_after)
@@ -433,4 +477,7 @@ def fit(
         )
     finally:
         run.close()
-    return state, (run.history if workdir is None else read_metrics(workdir))
+    if workdir is None:
+        return state, run.history
+    _sync("metrics_written")  # the other processes read process 0's metrics.jsonl
+    return state, read_metrics(workdir)
