@@ -121,6 +121,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--shard-size", type=int, default=1, help="objects per shard file")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--timeout", type=float, default=600, help="seconds per build")
+    parser.add_argument("--png", default=None, help="also draw the median wall times here")
     args = parser.parse_args(argv)
     kinds = ("1 process", "2 processes", "pool")
     print(f"machine: {machine_description()}")
@@ -131,6 +132,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     print("|---|---|---|---|---|---|---|")
     ratios = {kind: ([], []) for kind in kinds[1:]}
+    walls_all = {kind: [] for kind in kinds}
     for repeat in range(args.repeats):
         wall, cpu = {}, {}
         with tempfile.TemporaryDirectory() as tmp:
@@ -144,6 +146,7 @@ def main(argv: list[str] | None = None) -> None:
                     reference = files(folder)
                 elif files(folder) != reference:
                     raise AssertionError(f"{kind}: the files differ from the 1-process build")
+                walls_all[kind].append(wall[kind])
                 speedup = wall["1 process"] / wall[kind], cpu["1 process"] / cpu[kind]
                 if kind in ratios:
                     ratios[kind][0].append(speedup[0])
@@ -159,6 +162,39 @@ def main(argv: list[str] | None = None) -> None:
             f"{statistics.median(cpus):.2f}x over {len(walls)} repeats"
         )
     print(f"load average after: {load_average()}")
+    if args.png:
+        _figure(args.png, {k: statistics.median(v) for k, v in walls_all.items()}, args.count)
+
+
+def _figure(path: str, walls: dict[str, float], count: int) -> None:
+    """A bar chart of the median wall time of each build, with its speed-up over 1 process."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = {
+        "1 process": "1 process",
+        "2 processes": "2 processes",
+        "pool": "1 process, 2 workers",
+    }
+    fig, ax = plt.subplots(figsize=(6, 2.2), dpi=110)
+    names = list(walls)[::-1]
+    bars = ax.barh([labels[k] for k in names], [walls[k] for k in names], color="C0")
+    for bar, k in zip(bars, names, strict=True):
+        ax.text(
+            bar.get_width(),
+            bar.get_y() + bar.get_height() / 2,
+            f" {walls[k]:.1f} s, {walls['1 process'] / walls[k]:.2f}x",
+            va="center",
+            fontsize=8,
+        )
+    ax.set_xlim(0, 1.35 * max(walls.values()))
+    ax.set_xlabel(f"dataset build of {count} CoACD objects, wall s (median)")
+    ax.set_title(f"{machine_description().split(';')[0]}; load {load_average()}", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
