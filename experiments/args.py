@@ -11,6 +11,7 @@ is prepared or any model is built, and reports a bad one as argparse does: a one
   ``os.access`` says yes to root for any mode bits).
 * :func:`check_input_file` refuses a file argument (``--rewrite``) that is missing.
 * :func:`check_unique` refuses repeated values (``--seeds 0 0`` would count seed 0 twice).
+* :func:`given` keeps the flags that were given (not ``None``): the overrides of a preset.
 """
 
 from __future__ import annotations
@@ -118,3 +119,9 @@ def check_choices(
     unknown = [v for v in values if v not in allowed]
     if unknown:
         parser.error(f"{flag}: unknown {unknown}; choose from {list(allowed)}")
+
+
+def given(**values) -> dict:
+    """``values`` without the ``None`` ones: the flags a user gave, to override a preset's fields
+    with ``dataclasses.replace(preset, **given(...))``."""
+    return {k: v for k, v in values.items() if v is not None}

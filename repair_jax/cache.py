@@ -127,7 +127,15 @@ def atomic_write(path, write: Callable[[BinaryIO], None]) -> None:
     path = Path(path)
     with _temp_file(path) as (f, tmp):
         write(f)
+    _commit(tmp, path)
+
+
+def _commit(tmp, path: Path, *, before=None) -> None:
+    """Rename the complete temporary file ``tmp`` onto ``path`` (after ``before()``, if given)
+    and fsync the folder; on any failure the temporary file is removed and the error raised."""
     try:
+        if before is not None:
+            before()
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -211,14 +219,7 @@ def write_entry(path, value: T, write: Callable[[T, BinaryIO], None]) -> None:
     path = Path(path)
     with _temp_file(path) as (f, tmp):
         write(value, f)
-    try:
-        _record_digest(path, file_sha256(tmp))
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    fsync_folder(path.parent)
+    _commit(tmp, path, before=lambda: _record_digest(path, file_sha256(tmp)))
 
 
 def cached_entry(

@@ -91,11 +91,16 @@ def solid_bodies(mesh: trimesh.Trimesh) -> int:
         return 1
     tiny = 1e-9 * float(np.prod(mesh.extents))
 
-    def volume(m):  # signed tetrahedra sum; trimesh's mass properties warn on zero volume
-        t = m.triangles
-        return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6)
+    pieces = mesh.split(only_watertight=False)
+    return sum(1 for b in pieces if abs(signed_volume(b.triangles)) > tiny)
 
-    return sum(1 for b in mesh.split(only_watertight=False) if abs(volume(b)) > tiny)
+
+def signed_volume(triangles: np.ndarray) -> float:
+    """Signed volume enclosed by ``triangles: [F, 3, 3]`` (the tetrahedra sum of the divergence
+    theorem): positive for a closed, outward-wound surface. trimesh's mass properties warn on
+    zero volume; this does not."""
+    t = np.asarray(triangles, np.float64)
+    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6)
 
 
 def _normalisation(meshes) -> np.ndarray:
@@ -138,9 +143,14 @@ def up_axis_matrix(up_axis: str) -> np.ndarray:
     return np.asarray(rows, np.float64)
 
 
-def rotated(obj: PartedObject, rotation: np.ndarray) -> PartedObject:
-    """``obj`` with every part turned by ``rotation: [3, 3]`` about the origin."""
+def rotated_mesh(mesh: trimesh.Trimesh, rotation: np.ndarray) -> trimesh.Trimesh:
+    """A copy of ``mesh`` turned by ``rotation: [3, 3]`` about the origin."""
     transform = np.eye(4)
     transform[:3, :3] = rotation
-    meshes = tuple(m.copy().apply_transform(transform) for m in obj.meshes)
+    return mesh.copy().apply_transform(transform)
+
+
+def rotated(obj: PartedObject, rotation: np.ndarray) -> PartedObject:
+    """``obj`` with every part turned by ``rotation: [3, 3]`` about the origin."""
+    meshes = tuple(rotated_mesh(m, rotation) for m in obj.meshes)
     return PartedObject(obj.label, obj.part_names, meshes, obj.name)

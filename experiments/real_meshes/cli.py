@@ -21,7 +21,7 @@ import argparse
 import dataclasses
 import sys
 
-from experiments.args import check_output_folder, check_unique, positive_int
+from experiments.args import check_output_folder, check_unique, given, positive_int
 from experiments.real_meshes.manifest import ManifestError, read_manifest
 from experiments.real_meshes.presets import PRESETS
 
@@ -58,15 +58,11 @@ def main(argv=None) -> dict:
     from repair_jax.machine import machine_description
 
     args = parse_args(argv)
-    overrides = {
-        k: v
-        for k, v in dict(
-            methods=tuple(args.methods) if args.methods else None,
-            seeds=args.seeds,
-            figures=False if args.no_figures else None,
-        ).items()
-        if v is not None
-    }
+    overrides = given(
+        methods=tuple(args.methods) if args.methods else None,
+        seeds=args.seeds,
+        figures=False if args.no_figures else None,
+    )
     config = dataclasses.replace(PRESETS[args.preset](), **overrides)
     command = "python -m experiments.real_meshes " + " ".join(
         sys.argv[1:] if argv is None else argv

@@ -20,7 +20,13 @@ import argparse
 import dataclasses
 import sys
 
-from experiments.args import check_output_folder, check_unique, non_negative_int, positive_int
+from experiments.args import (
+    check_output_folder,
+    check_unique,
+    given,
+    non_negative_int,
+    positive_int,
+)
 from experiments.repair.presets import PRESETS
 from experiments.repair.run import run
 
@@ -83,20 +89,16 @@ def main(argv=None) -> dict:
     from repair_jax.machine import machine_description
 
     args = parse_args(argv)
-    overrides = {
-        k: v
-        for k, v in dict(
-            split=args.split,
-            loss=args.loss,
-            steps=args.steps,
-            batch_size=args.batch_size,
-            graph_layers=args.graph_layers,
-            models=tuple(args.models) if args.models else None,
-            train_segmentation=args.train_segmentation,
-            seed=args.seed,
-        ).items()
-        if v is not None
-    }
+    overrides = given(
+        split=args.split,
+        loss=args.loss,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        graph_layers=args.graph_layers,
+        models=tuple(args.models) if args.models else None,
+        train_segmentation=args.train_segmentation,
+        seed=args.seed,
+    )
     config = dataclasses.replace(PRESETS[args.preset], **overrides)
     out = args.out
     command = "python -m experiments.repair " + " ".join(sys.argv[1:] if argv is None else argv)

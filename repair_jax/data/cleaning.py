@@ -22,7 +22,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 import trimesh
 
-from repair_jax.objects import DEGENERATE_HEIGHT
+from repair_jax.objects import DEGENERATE_HEIGHT, signed_volume
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -246,8 +246,7 @@ def drop_repeated_faces(faces: np.ndarray) -> tuple[np.ndarray, int, int]:
 
 
 def _signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    t = vertices[faces]
-    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6)
+    return signed_volume(vertices[faces])
 
 
 def orient_closed_pieces(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int, bool]:

@@ -399,12 +399,10 @@ def _result(points, prep, t_all, q_all, parted, *, gt: bool) -> RepairResult:
 
 def _turned(obj, rotation: np.ndarray):
     """One input of :meth:`Repairer.repair` turned by ``rotation: [3, 3]`` (to z-up)."""
-    transform = np.eye(4)
-    transform[:3, :3] = rotation
     if isinstance(obj, objects.PartedObject):
         return objects.rotated(obj, rotation)
     if isinstance(obj, trimesh.Trimesh):
-        return obj.copy().apply_transform(transform)
+        return objects.rotated_mesh(obj, rotation)
     if isinstance(obj, SampledObject):
         source = obj.source
         if source is not None:
@@ -426,11 +424,7 @@ def _turned_back(result: RepairResult, rotation: np.ndarray) -> RepairResult:
     def back(x):
         return (np.asarray(x, np.float64) @ r).astype(np.float32)
 
-    mesh = result.mesh
-    if mesh is not None:
-        transform = np.eye(4)
-        transform[:3, :3] = r.T
-        mesh = mesh.copy().apply_transform(transform)
+    mesh = None if result.mesh is None else objects.rotated_mesh(result.mesh, r.T)
     return result._replace(
         points_before=back(result.points_before),
         points_after=back(result.points_after),

@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from repair_jax.objects import PartedObject, rotated, up_axis_matrix
+from repair_jax.objects import PartedObject, rotated, rotated_mesh, up_axis_matrix
 from repair_jax.segment.coacd import (
     CLASS_CONFIGS,
     CoacdConfig,
@@ -232,11 +232,9 @@ def _turned(obj_or_mesh: Any, rotation: np.ndarray) -> Any:
     """A PartedObject, a mesh or a list of meshes turned by ``rotation: [3, 3]``."""
     if isinstance(obj_or_mesh, PartedObject):
         return rotated(obj_or_mesh, rotation)
-    transform = np.eye(4)
-    transform[:3, :3] = rotation
     if isinstance(obj_or_mesh, trimesh.Trimesh):
-        return obj_or_mesh.copy().apply_transform(transform)
-    return [m.copy().apply_transform(transform) for m in _as_meshes(obj_or_mesh)]
+        return rotated_mesh(obj_or_mesh, rotation)
+    return [rotated_mesh(m, rotation) for m in _as_meshes(obj_or_mesh)]
 
 
 def _checked_points(points: np.ndarray) -> np.ndarray:

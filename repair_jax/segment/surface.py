@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import trimesh
 
+from repair_jax.objects import signed_volume
 from repair_jax.segment.mesh import _as_meshes, union_mesh
 
 
@@ -58,25 +59,17 @@ def merge_glued(comp: np.ndarray, glued: np.ndarray | None) -> np.ndarray:
 def _glue_groups(faces: np.ndarray, piece_of: np.ndarray) -> np.ndarray:
     """``[K] int64``: the glue group of each of the ``K`` pieces (``piece_of: [F]`` over
     ``faces: [F, 3]``): pieces that share an edge (only possible across a non-manifold edge,
-    since pieces are split there) are joined, transitively."""
+    since pieces are split there) are joined, transitively (connected components of the graph
+    between pieces and the edges they hold)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     k = int(piece_of.max()) + 1 if len(piece_of) else 0
-    root = np.arange(k)
-
-    def find(a):
-        while root[a] != a:
-            root[a] = root[root[a]]
-            a = root[a]
-        return a
-
     edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    owner = np.repeat(piece_of, 3)
-    pairs = np.unique(np.column_stack([edges, owner]), axis=0)
-    _, first, counts = np.unique(pairs[:, :2], axis=0, return_index=True, return_counts=True)
-    for start, count in zip(first, counts, strict=True):
-        for other in pairs[start + 1 : start + count, 2]:
-            ra, rb = find(int(pairs[start, 2])), find(int(other))
-            root[max(ra, rb)] = min(ra, rb)
-    return np.array([find(a) for a in range(k)], np.int64)
+    edge_id = np.unique(edges, axis=0, return_inverse=True)[1].reshape(-1)
+    n = k + int(edge_id.max()) + 1 if len(edge_id) else k
+    graph = coo_matrix((np.ones(len(edge_id)), (np.repeat(piece_of, 3), k + edge_id)), (n, n))
+    return connected_components(graph, directed=False)[1][:k].astype(np.int64)
 
 
 def face_pieces(mesh: trimesh.Trimesh) -> np.ndarray:
@@ -119,9 +112,8 @@ def outward_score(mesh: trimesh.Trimesh) -> float:
     """How much the normals of ``mesh`` point away from its centroid: the area-weighted mean of
     ``n . (c - centroid)``. Positive for an outward-facing tube, open box or cup; negative for
     the same surfaces inside out. The signed volume for closed meshes, a proxy for open ones."""
-    if mesh.is_watertight:  # the signed volume (trimesh's mass properties warn on volume 0)
-        t = np.asarray(mesh.triangles, np.float64)
-        return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6)
+    if mesh.is_watertight:
+        return signed_volume(mesh.triangles)
     centre = np.asarray(mesh.triangles_center)
     offset = centre - np.average(centre, axis=0, weights=mesh.area_faces)
     return float(np.sum(mesh.area_faces * np.sum(mesh.face_normals * offset, axis=1)))
