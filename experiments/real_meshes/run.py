@@ -42,6 +42,7 @@ from repair_jax.data import sampling
 from repair_jax.data.damage import DamageConfig
 from repair_jax.metrics import PART_CD_THRESHOLD
 from repair_jax.nn.part_graph import identity_poses
+from repair_jax.repair import frame as frame_lib
 
 #: The shipped checkpoint of each class.
 CHECKPOINTS = {"chair": "chairs", "table": "tables", "mug": "mugs"}
@@ -95,65 +96,35 @@ def segmentation_scores(obj, points, gt_ids, methods) -> tuple[dict, dict]:
 
 
 def moved_frame(seed: int, config: RealMeshConfig) -> tuple[float, float, np.ndarray]:
-    """``(yaw, scale, offset [3])`` of example ``seed``'s moved frame, from
-    ``np.random.default_rng([seed, 13])``: yaw uniform in ``[0, 2 pi)`` about z, scale
-    log-uniform in ``config.scale_range``, offset of length uniform in ``[0, max_offset]`` along a
-    uniform random direction."""
-    rng = np.random.default_rng([seed, 13])
-    yaw = float(rng.uniform(0.0, 2 * np.pi))
-    lo, hi = config.scale_range
-    scale = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
-    direction = rng.normal(size=3)
-    offset = direction / np.linalg.norm(direction) * rng.uniform(0.0, config.max_offset)
-    return yaw, scale, offset
-
-
-def _yaw_matrix(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def _yaw_quaternion(yaw: float) -> np.ndarray:
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+    """``(yaw, scale, offset [3])`` of example ``seed``'s moved frame
+    (:func:`repair_jax.repair.frame.random_frame` with the config's ranges)."""
+    fr = frame_lib.random_frame(seed, scale_range=config.scale_range, max_offset=config.max_offset)
+    return fr.yaw, fr.scale, fr.offset
 
 
 def to_moved_frame(
     batch: repair.RepairBatch, yaw: float, scale: float, offset, budgets: parts_lib.Budgets
 ) -> repair.RepairBatch:
-    """One example (no leading dim) in the frame ``x -> scale * R_z(yaw) x + offset``: points,
-    targets and centres mapped (padding stays 0), the part graph rebuilt with ``budgets`` (as
-    ``Repairer`` would build it for an object given in that frame)."""
-    rot = _yaw_matrix(yaw) * scale
-    offset = np.asarray(offset, np.float64)
-
-    def move(x, mask):
-        moved = np.asarray(x, np.float64) @ rot.T + offset
-        return np.where(mask[..., None], moved, 0.0).astype(np.float32)
-
-    points = move(batch.points, batch.point_mask)
-    adjacency = parts_lib.padded_part_adjacency(
-        points,
-        batch.point_mask,
-        batch.part_mask,
-        adjacency=budgets.adjacency,
-        contact_tol=budgets.contact_tol,
-    )
-    return batch._replace(
-        points=points,
-        target=move(batch.target, batch.point_mask),
-        centers=move(batch.centers, batch.part_mask),
-        adjacency=adjacency,
-    )
+    """One example (no leading dim) in the frame ``x -> scale * R_z(yaw) x + offset``
+    (:func:`repair_jax.repair.frame.to_frame`: the part graph rebuilt with ``budgets``)."""
+    return frame_lib.to_frame(batch, frame_lib.Frame(yaw, scale, np.asarray(offset)), budgets)
 
 
 def poses_to_loaded_frame(translation, quaternion, yaw: float, scale: float):
-    """Poses predicted in the moved frame (about the moved centres) as poses in the loaded frame
-    (about the loaded centres): ``R_back = R_z^T R R_z``, ``t_back = R_z^T t / scale``; the
-    offset cancels. ``translation [..., 3]``, ``quaternion [..., 4]`` -> the same shapes."""
-    qz = jnp.asarray(_yaw_quaternion(yaw), jnp.float32)
-    q = geometry.quat_multiply(geometry.quat_conjugate(qz), geometry.quat_multiply(quaternion, qz))
-    t = np.asarray(translation, np.float64) @ _yaw_matrix(yaw) / scale  # rows: R_z^T t
-    return t.astype(np.float32), np.asarray(q, np.float32)
+    """Poses predicted in the moved frame as poses in the loaded frame
+    (:func:`repair_jax.repair.frame.poses_from_frame`; the offset cancels)."""
+    return frame_lib.poses_from_frame(
+        translation, quaternion, frame_lib.Frame(yaw, scale, np.zeros(3))
+    )
+
+
+def predict(repairer, batch):
+    """The repairer's poses of a stacked batch in its own frame: by yaw hypotheses
+    (:meth:`repair_jax.Repairer.predict_poses_any_frame`) for a checkpoint trained for any
+    frame, else the plain model poses (then the one-motion prior)."""
+    if repairer.frame == "any":
+        return repairer.predict_poses_any_frame(batch)
+    return repairer.predict_poses(batch)
 
 
 # --------------------------------------------------------------------------------------------
@@ -206,13 +177,13 @@ def repair_scores(obj, repairer, config: RealMeshConfig) -> tuple[dict, dict | N
     if not examples:
         return row, None
     batch = repair.stack(examples)
-    t, q = repairer.predict_poses(batch)
+    t, q = predict(repairer, batch)
     row["loaded"] = frame_scores(batch, t, q)
     frames = [moved_frame(s, config) for s in seeds]
     moved = repair.stack(
         [to_moved_frame(ex, *f, repairer.budgets) for ex, f in zip(examples, frames, strict=True)]
     )
-    tm, qm = repairer.predict_poses(moved)
+    tm, qm = predict(repairer, moved)
     back = [poses_to_loaded_frame(tm[i], qm[i], f[0], f[1]) for i, f in enumerate(frames)]
     row["moved"] = frame_scores(
         batch, np.stack([b[0] for b in back]), np.stack([b[1] for b in back])

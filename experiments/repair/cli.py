@@ -54,6 +54,32 @@ def _parser() -> argparse.ArgumentParser:
         help="evaluate this checkpoint (a shipped name such as 'chairs', or a checkpoint folder) "
         "as the first of --models instead of training it",
     )
+    p.add_argument(
+        "--init-checkpoint",
+        default=None,
+        help="fine-tune: start the first model from this checkpoint's parameters (a shipped "
+        "name or a folder; its model must be the preset's)",
+    )
+    p.add_argument(
+        "--frame-jitter-deg",
+        type=float,
+        default=None,
+        help="train in the bounding-box frame of the damaged cloud at a yaw within +-this",
+    )
+    p.add_argument(
+        "--yaw-hypotheses",
+        type=non_negative_int,
+        default=None,
+        help="add *_anyframe rows (random yaw/scale/offset, this many yaw hypotheses); 0: none",
+    )
+    p.add_argument("--variety", choices=("base", "real"), default=None)
+    p.add_argument("--train-objects", type=positive_int, default=None)
+    p.add_argument(
+        "--ood-train-objects",
+        type=non_negative_int,
+        default=None,
+        help="also train on this many objects with redundant parts (left in place)",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -82,6 +108,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     check_output_folder(p, args.cache, "--cache")
     if args.checkpoint is not None:
         _check_checkpoint(p, args, args.models or PRESETS[args.preset].models)
+    if args.init_checkpoint is not None:
+        from repair_jax.checkpoint import CheckpointError, resolve_checkpoint
+
+        try:
+            resolve_checkpoint(args.init_checkpoint)
+        except CheckpointError as e:
+            p.error(f"--init-checkpoint {args.init_checkpoint}: {e}")
+    if args.frame_jitter_deg is not None and not 0 <= args.frame_jitter_deg <= 180:
+        p.error(f"--frame-jitter-deg must be in [0, 180], got {args.frame_jitter_deg}")
     return args
 
 
@@ -98,6 +133,12 @@ def main(argv=None) -> dict:
         models=tuple(args.models) if args.models else None,
         train_segmentation=args.train_segmentation,
         seed=args.seed,
+        init_checkpoint=args.init_checkpoint,
+        frame_jitter_deg=args.frame_jitter_deg,
+        yaw_hypotheses=args.yaw_hypotheses,
+        variety=args.variety,
+        train_objects=args.train_objects,
+        ood_train_objects=args.ood_train_objects,
     )
     config = dataclasses.replace(PRESETS[args.preset], **overrides)
     out = args.out

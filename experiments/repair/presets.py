@@ -7,6 +7,8 @@ flags override fields.
 
 from __future__ import annotations
 
+import dataclasses
+
 from experiments.repair.run import RepairConfig
 
 
@@ -78,4 +80,31 @@ def paper() -> RepairConfig:
     )
 
 
-PRESETS: dict[str, RepairConfig] = {"smoke": smoke(), "default": default(), "paper": paper()}
+def anyframe() -> RepairConfig:
+    """Fine-tune a default-preset model to repair in any frame (``repair_jax.repair.frame``).
+
+        python -m experiments.repair --split chairs --preset anyframe \
+            --init-checkpoint results/repair/chairs/checkpoint_graph
+
+    Training examples in the bounding-box frame of their damaged cloud at a yaw within +-22.5
+    degrees (the spacing of 8 test-time yaw hypotheses); rows ``*_anyframe``: every test object
+    at a random yaw, scale 0.3-5 and offset up to 20, repaired with 8 hypotheses and scored back
+    in the generator's frame. Times and results: ``docs/any_frame/``.
+    """
+    return dataclasses.replace(
+        default(),
+        steps=1500,
+        warmup_steps=50,
+        learning_rate=5e-4,
+        frame_jitter_deg=22.5,
+        yaw_hypotheses=8,
+        models=("graph", "identity"),
+    )
+
+
+PRESETS: dict[str, RepairConfig] = {
+    "smoke": smoke(),
+    "default": default(),
+    "paper": paper(),
+    "anyframe": anyframe(),
+}

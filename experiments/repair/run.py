@@ -35,6 +35,7 @@ from repair_jax.data.damage import DamageConfig
 from repair_jax.nn.part_graph import identity_poses
 from repair_jax.parallel import process_map
 from repair_jax.parts import Budgets
+from repair_jax.repair import frame as frame_lib
 from repair_jax.repair.inference import predictor
 
 FORMAT = "repair-testset-v1"
@@ -76,6 +77,22 @@ class RepairConfig:
     seed: int = 0
     checkpoint_every: int = 250
     workers: int | None = None
+    # Any frame (repair_jax.repair.frame): None trains in the generator's frame; a number J puts
+    # every training example in the bounding-box frame of its damaged cloud at a yaw within
+    # +-J degrees (J = 180 / yaw_hypotheses covers the hypotheses' spacing).
+    frame_jitter_deg: float | None = None
+    # Test-time yaw hypotheses of the "*_anyframe" rows (every test object given at a random
+    # yaw, scale and offset) and of the "gt_so3" row (also tilted uniformly in SO(3), with six
+    # up-axis hypotheses); 0: no such rows.
+    yaw_hypotheses: int = 0
+    # Start from this checkpoint's parameters (a shipped name or a folder) instead of a random
+    # initialisation: a fine-tune. Its model must be the config's.
+    init_checkpoint: str | None = None
+    # Generator variety of the training objects (repair_jax.data.shapes.generate).
+    variety: str = "base"
+    # Training objects with redundant parts (the OOD variants' extra legs or handles), left in
+    # place unless drawn as the damaged part: a redundant part is not damage.
+    ood_train_objects: int = 0
 
     @property
     def budgets(self) -> Budgets:
@@ -122,22 +139,33 @@ def model_spec(config: RepairConfig, kind: str) -> dict:
 
 
 def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
-    """The stored training objects (built once, cached) as arrays for the DamageSampler."""
+    """The stored training objects (built once, cached) as arrays for the DamageSampler: the
+    ``train_objects`` plain ones, then ``ood_train_objects`` with redundant parts (which the
+    sampler damages like any part, and otherwise leaves in place)."""
     # Stored with the full graph whatever config.adjacency (the sampler recomputes the graph).
     b = dataclasses.replace(config.budgets, adjacency="full")
-    folder = datasets.build_dataset(
-        config.split,
-        config.train_objects,
-        config.seed,
-        config.train_segmentation,
-        b,
-        cache_dir=cache_dir,
-        workers=config.workers,
-        progress=progress,
-    )
-    arrays = datasets.load_dataset(folder)._asdict()
-    arrays.update(datasets.load_dataset_extras(folder))
-    return arrays
+    parts = []
+    for count, ood in ((config.train_objects, False), (config.ood_train_objects, True)):
+        if not count:
+            continue
+        folder = datasets.build_dataset(
+            config.split,
+            count,
+            config.seed + (2000 if ood else 0),  # other objects than the plain ones
+            config.train_segmentation,
+            b,
+            cache_dir=cache_dir,
+            workers=config.workers,
+            progress=progress,
+            ood=ood,
+            **({"variety": config.variety} if config.variety != "base" else {}),
+        )
+        arrays = datasets.load_dataset(folder)._asdict()
+        arrays.update(datasets.load_dataset_extras(folder))
+        parts.append(arrays)
+    if len(parts) == 1:
+        return parts[0]
+    return {k: np.concatenate([a[k] for a in parts]) for k in parts[0]}
 
 
 def _test_example(job) -> repair.RepairBatch:
@@ -260,9 +288,12 @@ def train_model(
         config.damage,
         config.budgets,
         extra_damage=config.extra_damage,
+        frame_jitter_deg=config.frame_jitter_deg,
     )
-    example = sampler(0)
-    params = model.init(jax.random.key(config.seed), *repair.model_inputs(example))
+    if config.init_checkpoint:
+        params = _init_params(config.init_checkpoint, spec)
+    else:
+        params = model.init(jax.random.key(config.seed), *repair.model_inputs(sampler(0)))
     opt = train.make_optimizer(
         config.learning_rate,
         schedule="warmup_cosine",
@@ -302,6 +333,17 @@ def train_model(
         desc=f"{config.split}/{kind}",
     )
     return model, state.params, history
+
+
+def _init_params(checkpoint, spec: dict):
+    """The parameters of ``checkpoint`` to fine-tune; its model must be ``spec``."""
+    loaded = load_checkpoint(checkpoint)
+    got = loaded[3].get("model") or {}
+    if got and json.loads(json.dumps(got)) != json.loads(json.dumps(spec)):
+        raise ValueError(
+            f"init_checkpoint {checkpoint}: its model {got} is not the config's model {spec}"
+        )
+    return loaded[1]
 
 
 # --------------------------------------------------------------------------------------------
@@ -394,6 +436,28 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
             entry = {"train_seconds": train_s}
             for test_name, batch in tests.items():
                 entry[test_name] = repair.evaluate(predict_fn, batch, config.batch_size)
+            if config.yaw_hypotheses and kind == config.models[0]:
+                for test_name, batch in tests.items():
+                    entry[f"{test_name}_anyframe"] = frame_lib.evaluate_any_frame(
+                        named[kind],
+                        batch,
+                        config.budgets,
+                        config.batch_size,
+                        hypotheses=config.yaw_hypotheses,
+                        one_motion=name.endswith("_one"),
+                        seed=_test_seed(config, test_name.startswith("ood")),
+                    )
+                # No known up axis: a uniform SO(3) tilt too, six up hypotheses (6 K in all).
+                entry["gt_so3"] = frame_lib.evaluate_any_frame(
+                    named[kind],
+                    tests["gt"],
+                    config.budgets,
+                    config.batch_size,
+                    hypotheses=config.yaw_hypotheses,
+                    one_motion=name.endswith("_one"),
+                    seed=_test_seed(config, False),
+                    so3=True,
+                )
             results["models"][name] = entry
     return predictors, histories
 

@@ -1,6 +1,8 @@
 """Procedural chairs: a seat on legs, a back, optional arms and stretchers.
 
-A chair faces +y (its back is at -y). Part names: ``seat, leg_*, back, arm_*, stretcher_*``.
+A chair faces +y (its back is at -y). Part names: ``seat, leg_*, back, arm_*, stretcher_*``;
+with ``chair(rng, split_back=True)`` (the "real" variety) a framed back is
+``back_post_0, back_post_1, back_rail, back_midrail, back_slat_*`` instead of ``back``.
 The OOD variant adds redundant legs under the seat (``legs.extra_legs``).
 
 Each helper draws from the one ``rng`` in the order the original single function did, so a
@@ -61,15 +63,19 @@ class _BackSize:
         return self.seat_top + self.height
 
 
-def chair(rng) -> tuple[list, Support]:
-    """One chair from ``rng``: ``(parts [(name, mesh)], support for the OOD extra legs)``."""
+def chair(rng, *, split_back: bool = False) -> tuple[list, Support]:
+    """One chair from ``rng``: ``(parts [(name, mesh)], support for the OOD extra legs)``.
+
+    ``split_back=True`` (the "real" variety, same draws) gives a framed back as separate parts
+    (``back_post_0, back_post_1, back_rail, back_midrail, back_slat_*``); a slab back stays
+    ``back``."""
     seat, seat_mesh = _seat(rng)
     parts = [("seat", seat_mesh)]
     n_legs = int(choice(rng, (3, 4, 5, 6), p=(0.12, 0.6, 0.14, 0.14)))
     z_leg_top = seat.bottom + seat.thickness / 2
     legs = draw_legs(rng, seat.footprint, n_legs, z_leg_top, seat.thickness, LEG_RANGES)
     parts += [(f"leg_{i}", m) for i, m in enumerate(legs.meshes)]
-    parts += _back_and_arms(rng, seat, legs.sides)
+    parts += _back_and_arms(rng, seat, legs.sides, split_back=split_back)
     obstacles = legs.obstacles
     if rng.random() < 0.4:
         stretchers, stretcher_obstacles = _stretchers(rng, legs, z_leg_top)
@@ -96,9 +102,9 @@ def _seat(rng) -> tuple[_Seat, trimesh.Trimesh]:
     return _Seat(fp, ts, seat_top, seat_bottom), slab(fp.outline, seat_bottom, seat_top, bevel)
 
 
-def _back_and_arms(rng, seat: _Seat, sides: int) -> list:
+def _back_and_arms(rng, seat: _Seat, sides: int, *, split_back: bool = False) -> list:
     """The back (tilted) and, with probability 0.3, two arms; the arms' positions are drawn
-    before the back's width, which they may narrow."""
+    before the back's width, which they may narrow. ``split_back``: see :func:`chair`."""
     fp = seat.footprint
     tb = rng.uniform(0.015, min(0.07, 0.6 * 2 * fp.hy))
     if fp.kind == "ellipse":
@@ -117,10 +123,14 @@ def _back_and_arms(rng, seat: _Seat, sides: int) -> list:
             bw_max = min(bw_max, 2 * (arm_x - aw) - 0.01)
     bw = rng.uniform(0.6, 1.0) * bw_max
     hb = rng.uniform(0.2, 0.75)
-    back = chair_back(rng, _BackSize(bw, tb, hb, yb, seat.top, seat.thickness))
+    size = _BackSize(bw, tb, hb, yb, seat.top, seat.thickness)
+    if split_back:
+        parts = chair_back_pieces(rng, size)
+    else:
+        parts = [("back", chair_back(rng, size))]
     tilt = rng.uniform(0, np.radians(22)) if rng.random() < 0.6 else 0.0
-    rotate_about(back, tilt, (1.0, 0, 0), (0, yb, seat.top))
-    parts = [("back", back)]
+    for _, mesh in parts:
+        rotate_about(mesh, tilt, (1.0, 0, 0), (0, yb, seat.top))
     if has_arms:
         parts += _arms(rng, seat, arm_x, aw, yb - tb / 2, sides)
     return parts
@@ -181,9 +191,16 @@ def _stretchers(rng, legs: LegSet, z_leg_top: float) -> tuple[list, list]:
 def chair_back(rng, size: _BackSize) -> trimesh.Trimesh:
     """A chair back (not yet tilted) centred on x at y = size.y, from inside the seat up to
     seat_top + height: a solid slab, a frame (two posts and a top rail) or slats in a frame."""
+    return union(mesh for _, mesh in chair_back_pieces(rng, size))
+
+
+def chair_back_pieces(rng, size: _BackSize) -> list:
+    """The pieces of :func:`chair_back` (same draws) as named parts: ``[("back", slab)]`` or
+    ``back_post_0, back_post_1, back_rail`` and maybe ``back_midrail`` or ``back_slat_*``;
+    each piece is a closed box or strut overlapping its neighbours."""
     style = choice(rng, ("slab", "frame", "slats"))
     if style == "slab":
-        return _slab_back(rng, size)
+        return [("back", _slab_back(rng, size))]
     return _framed_back(rng, size, style)
 
 
@@ -205,8 +222,9 @@ def _slab_back(rng, size: _BackSize) -> trimesh.Trimesh:
     return loft(np.stack(rings))
 
 
-def _framed_back(rng, size: _BackSize, style: str) -> trimesh.Trimesh:
-    """Two posts and a top rail; a "frame" may get a middle rail, "slats" get slats."""
+def _framed_back(rng, size: _BackSize, style: str) -> list:
+    """Two posts and a top rail; a "frame" may get a middle rail, "slats" get slats: the
+    pieces as ``[(name, mesh)]``."""
     bw, tb, hb, yb, z0, z1 = size.width, size.thickness, size.height, size.y, size.z0, size.z1
     pw = rng.uniform(0.01, min(0.035, bw / 6))
     rh = rng.uniform(0.025, max(0.03, min(0.15, 0.35 * hb)))
@@ -216,26 +234,29 @@ def _framed_back(rng, size: _BackSize, style: str) -> trimesh.Trimesh:
     # Pieces overlap without sharing face planes (coplanar faces leave slivers in a union): the
     # posts stop inside the top rail, the rail overhangs the posts, slats start above the posts.
     zp = z1 - rng.uniform(0.2, 0.8) * rh
-    for sx in (-1, 1):
+    for i, sx in enumerate((-1, 1)):
         if post_round:
             r = min(pw, tb / 2)
-            pieces.append(strut((sx * px, yb, z0), (sx * px, yb, zp), r, r, sides=12))
+            post = strut((sx * px, yb, z0), (sx * px, yb, zp), r, r, sides=12)
         else:
-            pieces.append(box((sx * px - pw, yb - tb / 2, z0), (sx * px + pw, yb + tb / 2, zp)))
+            post = box((sx * px - pw, yb - tb / 2, z0), (sx * px + pw, yb + tb / 2, zp))
+        pieces.append((f"back_post_{i}", post))
     rail_t = tb * rng.uniform(0.6, 0.97)
     hang = bw / 2 + rng.uniform(0.002, 0.03)
-    pieces.append(box((-hang, yb - rail_t / 2, z1 - rh), (hang, yb + rail_t / 2, z1)))
+    pieces.append(
+        ("back_rail", box((-hang, yb - rail_t / 2, z1 - rh), (hang, yb + rail_t / 2, z1)))
+    )
     post_half = min(pw, tb / 2) if post_round else pw
     inner = px - post_half * 0.5  # slats and rails reach halfway into the posts
     if style == "frame" and rng.random() < 0.4 and hb - rh > 0.1:
         zm = size.seat_top + rng.uniform(0.3, 0.6) * (hb - rh)
         mh = rng.uniform(0.02, 0.5) * rh + 0.01
-        pieces.append(
-            box((-inner, yb - rail_t / 2, zm - mh / 2), (inner, yb + rail_t / 2, zm + mh / 2))
-        )
+        midrail = box((-inner, yb - rail_t / 2, zm - mh / 2), (inner, yb + rail_t / 2, zm + mh / 2))
+        pieces.append(("back_midrail", midrail))
     if style == "slats":
-        pieces += _slats(rng, size, px - post_half, inner, rh)
-    return union(pieces)
+        slats = _slats(rng, size, px - post_half, inner, rh)
+        pieces += [(f"back_slat_{i}", m) for i, m in enumerate(slats)]
+    return pieces
 
 
 def _slats(rng, size: _BackSize, gap_half: float, inner: float, rh: float) -> list:

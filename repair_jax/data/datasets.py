@@ -37,6 +37,10 @@ in the undamaged object, so that a damage applied later knows where every point 
   the raw sampled cloud, its ground-truth part ids and the segmentation the parts came from;
 * ``label [S] int32`` (index into ``shapes.CLASSES``), ``gt_num_parts [S] int32``,
   ``object_seed [S] int64``, ``extra_parts [S] int32`` (redundant parts of the OOD variants).
+
+``variety="real"`` builds the objects of ``shapes.generate(..., variety="real")`` (the part
+granularities of real meshes); ``params.json`` then records ``"variety"``. A base build records
+no variety, so its key is the key from before varieties existed.
 """
 
 from __future__ import annotations
@@ -82,12 +86,16 @@ def _derived_seed(*values: int) -> int:
     return int(np.random.SeedSequence([int(v) for v in values]).generate_state(1)[0])
 
 
-def object_spec(split: str, index: int, seed: int, ood: bool) -> tuple[str, int, int]:
+def object_spec(
+    split: str, index: int, seed: int, ood: bool, variety: str = "base"
+) -> tuple[str, int, int]:
     """``(label, object_seed, extra_parts)`` of object ``index`` of a split.
 
     Classes of ``"all"`` alternate (chair, table, mug, chair, ...); object ``j`` of a class is
-    object ``j`` of ``shapes.generate_many(label, count, seed, ood=ood)``.
+    object ``j`` of ``shapes.generate_many(label, count, seed, ood=ood, variety=variety)``
+    (the seeds do not depend on ``variety``; it is validated here).
     """
+    _check_variety(variety)
     labels = SPLITS[split]
     label = labels[index % len(labels)]
     j = index // len(labels)
@@ -95,12 +103,19 @@ def object_spec(split: str, index: int, seed: int, ood: bool) -> tuple[str, int,
     return label, shapes.object_seed(seed, j), extra
 
 
+def _check_variety(variety: str) -> None:
+    if variety not in shapes.VARIETIES:
+        raise ValueError(f"unknown variety {variety!r}; expected one of {shapes.VARIETIES}")
+
+
 def segmentation_configs(split: str) -> dict:
     """The CoACD settings of every class of a split, ``{label: settings dict}`` (cache keys)."""
     return {lab: dataclasses.asdict(segment_lib.config_for(lab)) for lab in SPLITS[split]}
 
 
-def _params(split, count, seed, segmentation, budgets, ood, shard_size) -> dict:
+def _params(split, count, seed, segmentation, budgets, ood, shard_size, variety="base") -> dict:
+    """The build parameters (the key's input). ``variety`` is recorded only when it is not
+    ``"base"``, so the keys of base datasets are those from before varieties existed."""
     coacd = segmentation_configs(split) if segmentation == "coacd" else None
     out = {
         "version": FORMAT_VERSION,
@@ -115,6 +130,8 @@ def _params(split, count, seed, segmentation, budgets, ood, shard_size) -> dict:
     }
     if segmentation != "gt":
         out["segmentation_version"] = segment_lib.ALGORITHM_VERSION
+    if variety != "base":
+        out["variety"] = variety
     return out
 
 
@@ -124,10 +141,19 @@ def dataset_key(params: dict) -> str:
     return cache_key(params)
 
 
-def build_object(split: str, index: int, seed: int, segmentation: str, budgets: Budgets, ood: bool):
-    """All stored arrays of one object (no leading dimension); see the module docstring."""
-    label, obj_seed, extra = object_spec(split, index, seed, ood)
-    obj = shapes.generate(label, obj_seed, extra_parts=extra)
+def build_object(
+    split: str,
+    index: int,
+    seed: int,
+    segmentation: str,
+    budgets: Budgets,
+    ood: bool,
+    variety: str = "base",
+):
+    """All stored arrays of one object (no leading dimension); see the module docstring.
+    ``variety``: the generator variety (``shapes.generate``)."""
+    label, obj_seed, extra = object_spec(split, index, seed, ood, variety)
+    obj = shapes.generate(label, obj_seed, extra_parts=extra, variety=variety)
     cloud, gt_ids = sampling.sample_surface_points(
         obj, budgets.num_points, _derived_seed(seed, index, 1)
     )
@@ -182,8 +208,11 @@ def _shard_name(i: int) -> str:
 
 
 def _build_shard(job: tuple) -> tuple[int, int]:
-    folder, shard, start, stop, split, seed, segmentation, budgets, ood = job
-    objects = [build_object(split, i, seed, segmentation, budgets, ood) for i in range(start, stop)]
+    folder, shard, start, stop, split, seed, segmentation, budgets, ood, variety = job
+    objects = [
+        build_object(split, i, seed, segmentation, budgets, ood, variety)
+        for i in range(start, stop)
+    ]
     arrays = {key: np.stack([o[key] for o in objects]) for key in objects[0]}
     write_npz_deterministic(Path(folder) / _shard_name(shard), arrays)
     return shard, stop - start
@@ -202,6 +231,7 @@ def build_dataset(
     progress: bool = True,
     shard_size: int = 32,
     shard: tuple[int, int] | str | None = None,
+    variety: str = "base",
 ) -> Path:
     """Build (or finish, or reuse) a cached dataset; returns its folder.
 
@@ -223,6 +253,9 @@ def build_dataset(
         merge by process 0 (a shared ``cache_dir``), so every process returns the whole
         dataset. ``n == 1`` is the whole build. Not part of the key: the files do not depend
         on it (:mod:`repair_jax.data.shards`).
+      variety: the generator variety (``shapes.VARIETIES``): ``"base"`` or ``"real"`` (the part
+        granularities of real meshes, :mod:`repair_jax.data.variety`). Part of the key only
+        when it is not ``"base"`` (base keys are unchanged).
     """
     if split not in SPLITS:
         raise ValueError(f"build_dataset: split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -234,10 +267,14 @@ def build_dataset(
         raise ValueError(f"build_dataset: count must be a positive integer, got {count!r}")
     if shard_size < 1:
         raise ValueError(f"build_dataset: shard_size must be positive, got {shard_size}")
+    if variety not in shapes.VARIETIES:
+        raise ValueError(
+            f"build_dataset: variety must be one of {shapes.VARIETIES}, got {variety!r}"
+        )
     from repair_jax.data import shards as shards_lib  # imports this module: not at the top
 
     part, by_process = shards_lib.resolve_shard(shard)
-    params = _params(split, count, seed, segmentation, budgets, ood, shard_size)
+    params = _params(split, count, seed, segmentation, budgets, ood, shard_size, variety)
     folder = Path(cache_dir) / f"{split}-{segmentation}-{dataset_key(params)}"
     folder.parent.mkdir(parents=True, exist_ok=True)
     if part is not None:
@@ -273,8 +310,9 @@ def build_shards(folder: Path, indices, params: dict, budgets, workers, desc: st
     indices = list(indices)
     todo = [i for i in indices if not _unlisted_shard_ok(folder / _shard_name(i))]
     split, seed, segmentation = params["split"], params["seed"], params["segmentation"]
+    variety = params.get("variety", "base")
     jobs = [
-        (str(folder), i, *bounds[i], split, seed, segmentation, budgets, params["ood"])
+        (str(folder), i, *bounds[i], split, seed, segmentation, budgets, params["ood"], variety)
         for i in todo
     ]
     total = sum(bounds[i][1] - bounds[i][0] for i in indices)

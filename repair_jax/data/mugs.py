@@ -1,6 +1,7 @@
 """Procedural mugs: a revolved body and one or more handles.
 
-A mug's first handle points along +x. Part names: ``body, handle_*``. The OOD variant adds
+A mug's first handle points along +x. Part names: ``body, handle_*``; ``real_mug`` (the
+"real" variety) adds D, angular and ring handles, bottomless tube bodies and ``bottom``. The OOD variant adds
 handles at other azimuths and heights (``extra_handles``), clear of the other handles.
 """
 
@@ -11,7 +12,8 @@ import dataclasses
 import numpy as np
 import trimesh
 
-from repair_jax.data.primitives import choice, clearance, sample_segment, sweep
+from repair_jax.data.legs import Footprint
+from repair_jax.data.primitives import choice, clearance, sample_segment, slab, sweep
 from repair_jax.objects import mesh_problems, solid_bodies
 
 
@@ -32,8 +34,10 @@ class MugBody:
         return self.r_bottom + (self.r_top - self.r_bottom) * f + self.bulge * np.sin(np.pi * f)
 
 
-def _mug_body(rng) -> tuple[MugBody, trimesh.Trimesh]:
-    """The body's profile and its mesh (a revolved, closed profile with a floor)."""
+def _mug_body(rng, *, floor_kind: str = "closed") -> tuple[MugBody, trimesh.Trimesh]:
+    """The body's profile and its mesh: a revolved, closed profile with a floor
+    (``floor_kind="closed"``) or, with the same draws, a thick-walled tube without a floor
+    (``"open"``; a closed solid of genus 1, the watertight stand-in of a bottomless cup)."""
     h = rng.uniform(0.07, 0.16)
     rb = rng.uniform(0.028, 0.06)
     rt = rb * rng.uniform(0.7, 1.4)
@@ -46,10 +50,16 @@ def _mug_body(rng) -> tuple[MugBody, trimesh.Trimesh]:
     chamfer = rng.uniform(0, 0.6) * wall
     outer = np.stack([body.r_out(zo), zo], 1)
     outer[0, 0] -= chamfer
-    zi = np.linspace(h, floor, m)
-    inner = np.stack([body.r_out(zi) - wall, zi], 1)
-    # Counter-clockwise closed profile in (r, z): axis, outside up, rim, inside down, axis.
-    profile = np.concatenate([[[0.0, 0.0]], outer, inner, [[0.0, floor]]])
+    if floor_kind == "open":
+        zi = np.linspace(h, 0.0, m)
+        inner = np.stack([body.r_out(zi) - wall, zi], 1)
+        # Counter-clockwise closed loop in (r, z): outside up, rim, inside down, back to start.
+        profile = np.concatenate([outer, inner, outer[:1]])
+    else:
+        zi = np.linspace(h, floor, m)
+        inner = np.stack([body.r_out(zi) - wall, zi], 1)
+        # Counter-clockwise closed profile in (r, z): axis, outside up, rim, inside down, axis.
+        profile = np.concatenate([[[0.0, 0.0]], outer, inner, [[0.0, floor]]])
     sections = int(choice(rng, (16, 24, 32, 48, 64)))
     return body, trimesh.creation.revolve(profile, sections=sections)
 
@@ -64,6 +74,8 @@ def _handle(rng, body: MugBody, *, style, z_lo, z_hi, reach, tn, tb, azimuth, si
     ends = (x_lo, x_hi, x_out, z_lo, z_hi)
     if style == "bar":
         mesh, line, radius = _bar_handle(ends, tn, tb)
+    elif style in SHAPED_HANDLES:
+        mesh, line, radius = _shaped_handle(rng, ends, style, tn, tb, sides)
     else:
         mesh, line, radius = _arc_handle(rng, ends, reach, tn, tb, sides)
     rot = trimesh.transformations.rotation_matrix(azimuth, (0, 0, 1.0))
@@ -86,6 +98,49 @@ def _bar_handle(ends, tn: float, tb: float):
         ]
     )
     return mesh, line, float(np.hypot(tn, tb))
+
+
+#: Handle shapes of the "real" variety beside the base "arc" and "bar" (a square handle):
+#: a "D" (straight outer side, rounded corners), an "angular" trapezoid and a round "ring".
+SHAPED_HANDLES = ("D", "angular", "ring")
+
+
+def _shaped_handle(rng, ends, style: str, tn: float, tb: float, sides: int):
+    """A "D", "angular" or "ring" handle swept along a planar path in y = 0 from (x_hi, z_hi)
+    out to x_out and back in to (x_lo, z_lo): (mesh, centreline [K, 3], radius)."""
+    x_lo, x_hi, x_out, z_lo, z_hi = ends
+    x_in = max(x_lo, x_hi)
+    if style == "angular":
+        cut = rng.uniform(0.15, 0.35) * (z_hi - z_lo)
+        corners = np.array([[x_hi, z_hi], [x_out, z_hi - cut], [x_out, z_lo + cut], [x_lo, z_lo]])
+        path = np.concatenate(
+            [sample_segment(a, b, 10)[:-1] for a, b in zip(corners[:-1], corners[1:], strict=True)]
+            + [corners[-1:]]
+        )
+    else:
+        # A rounded rectangle's outer half: corner radius rc, a full half-circle for a ring.
+        half = (z_hi - z_lo) / 2
+        depth = x_out - x_in
+        if style == "ring":
+            rc = min(half, depth)
+        else:
+            rc = rng.uniform(0.3, 0.7) * min(half, depth)
+        rc = max(rc, 1.6 * tn)
+        zc = (z_lo + z_hi) / 2
+        cx = x_out - rc
+        top = [[x_hi, z_hi]] + ([[cx, z_hi]] if cx > x_hi + 1e-4 else [])
+        t = np.linspace(np.pi / 2, 0, 9)
+        upper = np.stack([cx + rc * np.cos(t), zc + half - rc + rc * np.sin(t)], 1)
+        lower = np.stack([cx + rc * np.cos(-t[::-1]), zc - half + rc + rc * np.sin(-t[::-1])], 1)
+        if half - rc < 1e-4:
+            lower = lower[1:]
+        bottom = ([[cx, z_lo]] if cx > x_lo + 1e-4 else []) + [[x_lo, z_lo]]
+        path = np.concatenate([top, upper, lower, bottom])
+    path = np.concatenate([path[:, :1], np.zeros((len(path), 1)), path[:, 1:]], 1)
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(path, axis=0), axis=1) > 1e-6])
+    path = path[keep]
+    section_sides = 4 if style == "angular" and rng.random() < 0.5 else sides
+    return sweep(path, tn, tb, section_sides), path, float(np.hypot(tn, tb))
 
 
 def _arc_handle(rng, ends, reach: float, tn: float, tb: float, sides: int):
@@ -164,6 +219,42 @@ def mug(rng) -> tuple[list, dict]:
     parts = [("body", mesh), ("handle_0", handle)]
     support = dict(body=body, mesh=mesh, style=style, sides=sides, obstacles=[(line, radius)])
     return parts, support
+
+
+def real_mug(rng) -> tuple[list, dict]:
+    """A mug of the "real" variety: a base-style body or a bottomless tube (on its own, or with
+    its floor as a separate part ``bottom``), and a handle of any shape (arc, bar = square, D,
+    angular, ring). Parts: ``body, [bottom,] handle_0``."""
+    floor_kind = choice(rng, ("closed", "open", "separate"), p=(0.5, 0.2, 0.3))
+    body, mesh = _mug_body(rng, floor_kind="closed" if floor_kind == "closed" else "open")
+    parts = [("body", mesh)]
+    if floor_kind == "separate":
+        parts.append(("bottom", _bottom(rng, body)))
+    style = choice(rng, ("arc", "bar") + SHAPED_HANDLES, p=(0.2, 0.2, 0.2, 0.2, 0.2))
+    sides = int(choice(rng, (8, 12, 16, 24)))
+    handle = None
+    for attempt in range(40):
+        params = _handle_params(rng, body, (0.35, 0.8))
+        if attempt >= 20:
+            style = "bar"  # always attaches in practice
+        handle, line, radius = _handle(rng, body, style=style, azimuth=0.0, sides=sides, **params)
+        if _attaches(mesh, handle):
+            break
+    else:
+        raise RuntimeError("could not attach a mug handle (should not happen)")
+    parts.append(("handle_0", handle))
+    support = dict(body=body, mesh=mesh, style=style, sides=sides, obstacles=[(line, radius)])
+    return parts, support
+
+
+def _bottom(rng, body: MugBody) -> trimesh.Trimesh:
+    """A floor disc inside a bottomless tube, raised a little above the floor plane, its rim
+    half a wall into the wall at its narrowest (never out through the outside)."""
+    z0 = rng.uniform(0.0, 0.3) * body.floor + 1e-3 * body.height
+    z1 = z0 + body.floor
+    radius = float(np.min(body.r_out(np.linspace(z0, z1, 8)))) - body.wall / 2
+    disc = Footprint("ellipse", radius, radius)
+    return slab(lambda inset: disc.outline(inset, n=64), z0, z1)
 
 
 def extra_handles(rng, support: dict, count: int) -> list:

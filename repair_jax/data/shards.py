@@ -322,6 +322,9 @@ def _parser() -> argparse.ArgumentParser:
         else:
             build.add_argument(flag, type=type(field.default), default=field.default)
     build.add_argument("--ood", action="store_true", help="the out-of-distribution variants")
+    build.add_argument(
+        "--variety", choices=datasets.shapes.VARIETIES, default="base", help="generator variety"
+    )
     build.add_argument("--shard-size", type=int, default=32, help="objects per shard file")
     build.add_argument("--cache", default="cache/datasets", help="parent of dataset folders")
     build.add_argument("--workers", type=int, default=None, help="default: one per core")
@@ -360,6 +363,7 @@ def main(argv=None) -> Path:
                 progress=not args.no_progress,
                 shard_size=args.shard_size,
                 shard=args.shard,
+                variety=args.variety,
             )
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)

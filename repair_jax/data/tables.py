@@ -2,6 +2,8 @@
 
 Part names: ``top, leg_*, apron_*, shelf`` or ``top, pedestal, base``. The OOD variant adds
 redundant legs under the top (``legs.extra_legs``), clear of the pedestal's base when it can.
+The "real" variety's tables (stretchers, tops of several boards ``top.*``, round tops on legs)
+are built from these helpers in :mod:`repair_jax.data.variety`.
 
 Each helper draws from the one ``rng`` in the order the original single function did, so a
 seed gives the same table bit for bit; the order is part of the generator's contract.

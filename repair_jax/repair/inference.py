@@ -139,6 +139,8 @@ class Repairer:
         batch_size: int = 8,
         config: dict | None = None,
         moved_parts: str = "all",
+        frame: str = "auto",
+        yaw_hypotheses: int | None = None,
     ):
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
@@ -146,18 +148,34 @@ class Repairer:
         self.batch_size = _checked_batch_size(batch_size)
         self.config = config or {}
         self.moved_parts = moved_parts
+        self.frame, self.yaw_hypotheses = _checked_frame(frame, yaw_hypotheses, self.config)
         self._apply = jax.jit(predictor(model, moved_parts))
         self._apply_holding = jax.jit(predictor(model, moved_parts, min_points=MIN_SEGMENT_POINTS))
+        self._apply_holding_all = jax.jit(predictor(model, "all", min_points=MIN_SEGMENT_POINTS))
 
     @classmethod
     def from_pretrained(
-        cls, name_or_path, *, batch_size: int = 8, moved_parts: str = "all"
+        cls,
+        name_or_path,
+        *,
+        batch_size: int = 8,
+        moved_parts: str = "all",
+        frame: str = "auto",
+        yaw_hypotheses: int | None = None,
     ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
         _checked_batch_size(batch_size)  # before loading
+        _checked_frame(frame, yaw_hypotheses, {})
         model, params, budgets, config = load_checkpoint(name_or_path)
         return cls(
-            model, params, budgets, batch_size=batch_size, config=config, moved_parts=moved_parts
+            model,
+            params,
+            budgets,
+            batch_size=batch_size,
+            config=config,
+            moved_parts=moved_parts,
+            frame=frame,
+            yaw_hypotheses=yaw_hypotheses,
         )
 
     def predict_poses(self, batch) -> tuple[np.ndarray, np.ndarray]:
@@ -200,6 +218,39 @@ class Repairer:
             ts.append(np.asarray(t)[:real])
             qs.append(np.asarray(q)[:real])
         return np.concatenate(ts), np.concatenate(qs)
+
+    def predict_poses_any_frame(self, batch) -> tuple[np.ndarray, np.ndarray]:
+        """Poses for padded objects at any position, scale and turn about z, in their frame.
+
+        :func:`repair_jax.repair.frame.predict_any_frame` with this repairer's
+        ``yaw_hypotheses`` over the model's poses (segments of :func:`held_segments` held),
+        then this repairer's ``moved_parts`` prior. ``batch`` as for :meth:`predict_poses`;
+        returns ``translations [B, P, 3]``, ``quaternions [B, P, 4]`` about ``batch.centers``.
+        """
+        return self._predict_any_frame(batch)
+
+    def _predict_any_frame(self, stacked) -> tuple[np.ndarray, np.ndarray]:
+        """Poses of padded objects in any frame (:func:`repair_jax.repair.frame.
+        predict_any_frame` over the raw poses), then the one-motion prior if asked."""
+        from repair_jax.repair import frame as frame_lib
+
+        pred = frame_lib.predict_any_frame(
+            lambda b: self._predict(b, self._apply_holding_all),
+            stacked,
+            self.budgets,
+            hypotheses=self.yaw_hypotheses,
+        )
+        t, q = pred.translations, pred.quaternions
+        if self.moved_parts == "one":
+            t, q = keep_one_motion(
+                jnp.asarray(stacked.points),
+                jnp.asarray(stacked.point_mask),
+                jnp.asarray(stacked.part_mask),
+                jnp.asarray(stacked.centers),
+                jnp.asarray(t),
+                jnp.asarray(q),
+            )
+        return np.asarray(t), np.asarray(q)
 
     def repair(
         self, objects, *, segmentation: str = "gt", seed: int = 0, up_axis: str = "z"
@@ -255,12 +306,34 @@ class Repairer:
             parted.append(mesh_source)
         stacked = parts_lib.stack_batches([p.parts for _, p in prepared])
         _warn_held(held_segments(stacked.point_mask, stacked.part_mask))
-        t_all, q_all = self._predict(stacked, self._apply_holding)
+        if self.frame == "any":
+            t_all, q_all = self._predict_any_frame(stacked)
+        else:
+            t_all, q_all = self._predict(stacked, self._apply_holding)
         results = [
             _result(points, prep, t_all[i], q_all[i], parted[i], gt=segmentation == "gt")
             for i, (points, prep) in enumerate(prepared)
         ]
         return results if up_axis == "z" else [_turned_back(r, rotation) for r in results]
+
+
+#: ``Repairer(frame=...)`` choices.
+FRAMES = ("auto", "any", "given")
+
+
+def _checked_frame(frame: str, hypotheses, config: dict) -> tuple[str, int]:
+    """``(frame, yaw hypotheses)`` with ``"auto"`` and None resolved from the checkpoint's
+    ``config``; ``ValueError`` naming the choices otherwise."""
+    if frame not in FRAMES:
+        raise ValueError(f"frame must be one of {', '.join(map(repr, FRAMES))}, got {frame!r}")
+    trained = (config.get("repair_config") or {}) if config else {}
+    if frame == "auto":
+        frame = "any" if trained.get("frame_jitter_deg") is not None else "given"
+    if hypotheses is None:
+        hypotheses = int(trained.get("yaw_hypotheses") or 8)
+    if isinstance(hypotheses, bool) or int(hypotheses) != hypotheses or hypotheses < 1:
+        raise ValueError(f"yaw_hypotheses must be an integer >= 1, got {hypotheses!r}")
+    return frame, int(hypotheses)
 
 
 def _checked_batch_size(batch_size) -> int:

@@ -20,6 +20,7 @@ from repair_jax import objects
 from repair_jax import parts as parts_lib
 from repair_jax.data import sampling
 from repair_jax.data.damage import DamageConfig, damage_points, sample_damage
+from repair_jax.repair import frame as frame_lib
 from repair_jax.repair.prepare import (
     RepairBatch,
     SampledObject,
@@ -139,6 +140,12 @@ class DamageSampler:
         part always is). The test protocol damages one part; damaging more in training gives
         the pose heads several damaged parts per object instead of one (``0.5`` is the
         experiment's default); at ``1.0`` nothing is left intact to infer positions from.
+      frame_jitter_deg: None (default): examples stay in the stored (generator's) frame. A
+        number ``J``: every damaged example is put in the canonical frame inference gives it
+        (:func:`repair_jax.repair.frame.bbox_frame` of the *damaged* points) at a yaw drawn
+        uniformly in ``[-J, J]`` degrees, points and targets alike, the part graph rebuilt there.
+        ``J = 180 / K`` covers the yaw error of ``K`` inference hypotheses
+        (:func:`repair_jax.repair.frame.predict_any_frame`).
     """
 
     def __init__(
@@ -149,7 +156,14 @@ class DamageSampler:
         damage: DamageConfig,
         budgets: parts_lib.Budgets = parts_lib.Budgets(),
         extra_damage: float = 0.0,
+        frame_jitter_deg: float | None = None,
     ):
+        if frame_jitter_deg is not None and not 0.0 <= frame_jitter_deg <= 180.0:
+            raise ValueError(
+                "DamageSampler: frame_jitter_deg must be None or in [0, 180], "
+                f"got {frame_jitter_deg}"
+            )
+        self.frame_jitter_deg = frame_jitter_deg
         if not 0.0 <= extra_damage <= 1.0:
             raise ValueError(f"DamageSampler: extra_damage must be in [0, 1], got {extra_damage}")
         self.extra_damage = float(extra_damage)
@@ -191,7 +205,7 @@ class DamageSampler:
             adjacency=self.budgets.adjacency,
             contact_tol=self.budgets.contact_tol,
         )
-        return RepairBatch(
+        example = RepairBatch(
             points=points,
             target=target,
             point_mask=point_mask,
@@ -199,6 +213,11 @@ class DamageSampler:
             centers=centers.astype(np.float32),
             adjacency=adjacency,
         )
+        if self.frame_jitter_deg is None:
+            return example
+        yaw = np.radians(rng.uniform(-self.frame_jitter_deg, self.frame_jitter_deg))
+        observed = frame_lib.observed_points(example)
+        return frame_lib.to_frame(example, frame_lib.bbox_frame(observed, yaw), self.budgets)
 
     def __call__(self, step: int) -> RepairBatch:
         rng = np.random.default_rng([self.seed, int(step)])

@@ -156,3 +156,33 @@ def test_interrupted_build_with_a_damaged_shard_and_temporaries_is_finished(buil
     assert _shard_bytes(other) == _shard_bytes(path)
     assert not list(other.glob(".*"))
     assert (other / "manifest.json").read_bytes() == (path / "manifest.json").read_bytes()
+
+
+def test_variety_enters_the_key_only_when_not_base(tmp_path):
+    base = datasets._params("chairs", 5, 0, "gt", BUDGETS, False, 2)
+    assert "variety" not in base
+    assert datasets._params("chairs", 5, 0, "gt", BUDGETS, False, 2, "base") == base
+    real = datasets._params("chairs", 5, 0, "gt", BUDGETS, False, 2, "real")
+    assert real == {**base, "variety": "real"}
+    assert datasets.dataset_key(real) != datasets.dataset_key(base) == "7d83b35b9314a455"
+    with pytest.raises(ValueError, match=r"variety must be one of \('base', 'real'\)"):
+        datasets.build_dataset(
+            "chairs", 2, 0, "gt", BUDGETS, cache_dir=tmp_path, progress=False, variety="rea"
+        )
+    with pytest.raises(ValueError, match="variety"):
+        datasets.object_spec("chairs", 0, 0, False, "x")
+
+
+def test_real_variety_dataset_holds_the_real_objects(tmp_path):
+    path = datasets.build_dataset(
+        "all", 3, 4, "gt", BUDGETS, cache_dir=tmp_path, workers=1, progress=False, variety="real"
+    )
+    assert json.loads((path / "params.json").read_text())["variety"] == "real"
+    extras = datasets.load_dataset_extras(path)
+    for i in range(3):
+        label, seed, extra = datasets.object_spec("all", i, 4, False, "real")
+        obj = shapes.generate(label, seed, extra_parts=extra, variety="real")
+        assert extras["gt_num_parts"][i] == obj.num_parts
+        assert int(extras["object_seed"][i]) == seed
+        # Every ground-truth part is sampled (512 points over these few parts).
+        assert set(np.unique(extras["cloud_gt_ids"][i])) == set(range(obj.num_parts))

@@ -1,6 +1,7 @@
 """Procedural objects: part structure, validity, determinism, variety, OOD variants, errors."""
 
 import functools
+import hashlib
 import re
 
 import numpy as np
@@ -254,3 +255,49 @@ def test_coordinates_match_the_recorded_stream(label):
     anchor, extra = _RECORDED_BOUNDS[label]
     np.testing.assert_allclose(_obj(label, 0).meshes[0].bounds, anchor, rtol=0, atol=1e-9)
     np.testing.assert_allclose(_obj(label, 0, 2).meshes[-1].bounds, extra, rtol=0, atol=1e-9)
+
+
+def _base_digest(**kwargs) -> str:
+    """sha256 over classes x seeds 0..9 x extra_parts (0, 2) of the part names, the faces and
+    the vertices rounded to 1e-6 (``+ 0.0`` maps -0.0 to 0.0): CPU-to-CPU libm differences
+    (~1e-15) cannot change it, a changed draw (~1e-2) always does."""
+    digest = hashlib.sha256()
+    for label in shapes.CLASSES:
+        for seed in range(10):
+            for extra in (0, 2):
+                obj = shapes.generate(label, seed, extra_parts=extra, **kwargs)
+                digest.update("|".join(obj.part_names).encode())
+                for mesh in obj.meshes:
+                    vertices = np.round(np.asarray(mesh.vertices, np.float64), 6) + 0.0
+                    digest.update(vertices.tobytes())
+                    digest.update(np.asarray(mesh.faces, np.int64).tobytes())
+    return digest.hexdigest()
+
+
+# Computed with _base_digest() on the code from before the "real" variety was added (the
+# generators of shapes/chairs/tables/mugs as they were; the same script also gave an identical
+# digest of the unrounded vertex bytes before and after the change).
+_BASE_DIGEST = "7d758ce8de8da2c3d5efdd22721cbcca998644e345309efec403c4cc76aceabf"
+
+
+def test_base_variety_is_the_recorded_objects():
+    assert _base_digest() == _BASE_DIGEST
+
+
+def test_base_variety_never_draws_from_the_variant_stream(monkeypatch):
+    streams = []
+    real_default_rng = np.random.default_rng
+
+    def recording(seed=None):
+        streams.append(list(np.atleast_1d(seed)) if seed is not None else None)
+        return real_default_rng(seed)
+
+    monkeypatch.setattr(np.random, "default_rng", recording)
+    for label in shapes.CLASSES:
+        for seed in range(3):
+            shapes.generate(label, seed, extra_parts=1)
+            shapes.generate(label, seed, variety="base")
+    assert streams and all(s is not None and len(s) <= 2 or s[2] != 2 for s in streams)
+    streams.clear()
+    shapes.generate("chair", 0, variety="real")
+    assert [0, 0, 2] in streams

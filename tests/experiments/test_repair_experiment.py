@@ -155,3 +155,42 @@ def test_test_set_names_are_unchanged_by_the_budgets_refactor(monkeypatch):
     monkeypatch.undo()
     if repair_run.segment_lib.ALGORITHM_VERSION != 2:
         assert current != "repair-test-mugs-coacd-381c38ff880098da.npz"
+
+
+@pytest.mark.slow
+def test_anyframe_finetune_starts_from_the_checkpoint_and_adds_rows(tmp_path):
+    """A fine-tune from an exported checkpoint, trained in the bounding-box frame with redundant
+    parts, reports the any-frame and SO(3) rows; a checkpoint of another model is refused."""
+    base = dataclasses.replace(
+        PRESETS["smoke"],
+        workers=1,
+        models=("graph",),
+        test_objects=2,
+        coacd_test_objects=0,
+        crease_test_objects=0,
+        ood_test_objects=1,
+        steps=2,
+    )
+    first = tmp_path / "first"
+    run(base, first, cache_dir=tmp_path / "cache", progress=False)
+    tuned = dataclasses.replace(
+        base,
+        init_checkpoint=str(first / "checkpoint_graph"),
+        frame_jitter_deg=90.0,
+        yaw_hypotheses=2,
+        ood_train_objects=2,
+        learning_rate=0.0,  # no update: the fine-tune's model is the checkpoint's
+    )
+    res = run(tuned, tmp_path / "tuned", cache_dir=tmp_path / "cache", progress=False)
+    graph = res["models"]["graph"]
+    assert {"gt_anyframe", "ood_gt_anyframe", "gt_so3"} <= set(graph)
+    assert graph["gt_anyframe"]["count"] == 2 and graph["gt_so3"]["count"] == 2
+    # learning rate 0: the fine-tune starts from (and keeps) the first run's parameters
+    assert graph["gt"] == first_metrics(first)
+    wider = dataclasses.replace(tuned, feature_dim=base.feature_dim * 2)
+    with pytest.raises(ValueError, match="init_checkpoint"):
+        run(wider, tmp_path / "bad", cache_dir=tmp_path / "cache", progress=False)
+
+
+def first_metrics(out):
+    return json.loads((out / "results.json").read_text())["models"]["graph"]["gt"]

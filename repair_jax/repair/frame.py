@@ -1,0 +1,375 @@
+"""Canonical frames: repair an object given at any position, scale and turn about the up axis.
+
+The models are trained in a canonical frame. A frame is the similarity ``x_c = s R_z(yaw) x + o``
+(:class:`Frame`). :func:`bbox_frame` is the canonical frame of a (damaged) cloud for a given yaw:
+the cloud turned by ``yaw``, its bounding box centred on x/y, its lowest point on the floor and
+its largest extent 1 (:func:`repair_jax.objects.normalize`, applied to what is observed: the
+damaged cloud, not the unknown undamaged object). Training (:class:`~repair_jax.repair.sampler.
+DamageSampler` with ``frame_jitter_deg``) puts every damaged example in the :func:`bbox_frame`
+of a random yaw within the jitter of the generator's facing, so the model learns the frame
+inference will give it.
+
+The yaw is not known at inference. :func:`predict_any_frame` tries ``K`` yaw hypotheses
+``2 pi k / K``, one of which lies within ``pi / K`` of the object's facing, puts the object in
+each hypothesis' :func:`bbox_frame`, predicts, and keeps per object the hypothesis with the
+least *residual motion* (:func:`residual_motion`): the mean displacement the model asks of the
+segments that the one-motion prior (:func:`~repair_jax.repair.evaluate.keep_one_motion`) drops.
+In its own facing a model moves the damaged part and leaves the rest (residual near 0); turned
+away from it, it "repairs" intact parts into the facing it knows. The selection uses the
+observed cloud and the model only, never a label. Poses come back in the input's frame
+(:func:`poses_from_frame`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from repair_jax import geometry
+from repair_jax import parts as parts_lib
+from repair_jax.repair.evaluate import keep_one_motion
+
+
+class Frame(NamedTuple):
+    """The similarity ``x_c = scale * R_z(yaw) T x + offset`` from an input's frame to a model's.
+
+    Fields: ``yaw`` (radians about +z), ``scale`` (> 0), ``offset [3]``, and ``tilt``: None (no
+    tilt, the input is z-up) or a ``[3, 3]`` rotation ``T`` applied first (an up axis
+    hypothesis for an input turned anyhow in SO(3)).
+    """
+
+    yaw: float
+    scale: float
+    offset: np.ndarray
+    tilt: np.ndarray | None = None
+
+    def rotation(self) -> np.ndarray:
+        """``[3, 3]`` the rotation ``R_z(yaw) T``."""
+        r = yaw_matrix(self.yaw)
+        return r if self.tilt is None else r @ np.asarray(self.tilt, np.float64)
+
+    def matrix(self) -> np.ndarray:
+        """``[3, 3]`` the linear part ``scale * R_z(yaw) T``."""
+        return self.scale * self.rotation()
+
+    def apply(self, x) -> np.ndarray:
+        """Points ``[..., 3]`` of the input's frame in this frame (float64)."""
+        return np.asarray(x, np.float64) @ self.matrix().T + np.asarray(self.offset, np.float64)
+
+    def invert(self, x) -> np.ndarray:
+        """Points ``[..., 3]`` of this frame back in the input's frame (float64)."""
+        x = (np.asarray(x, np.float64) - np.asarray(self.offset, np.float64)) / self.scale
+        return x @ self.rotation()
+
+    def then(self, other: Frame) -> Frame:
+        """The frame ``other(self(x))``."""
+        offset = other.scale * (other.rotation() @ np.asarray(self.offset)) + other.offset
+        yaw = self.yaw + other.yaw
+        tilt = None
+        if self.tilt is not None or other.tilt is not None:
+            tilt = yaw_matrix(-yaw) @ other.rotation() @ self.rotation()
+        return Frame(yaw, self.scale * other.scale, offset, tilt)
+
+
+IDENTITY = Frame(0.0, 1.0, np.zeros(3))
+
+
+def yaw_matrix(yaw: float) -> np.ndarray:
+    """``[3, 3]`` rotation by ``yaw`` radians about +z."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def yaw_quaternion(yaw: float) -> np.ndarray:
+    """``[4]`` ``(w, x, y, z)`` of :func:`yaw_matrix`."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def yaw_hypotheses(count: int) -> np.ndarray:
+    """``[count]`` yaws ``2 pi k / count``: one is within ``pi / count`` of any facing."""
+    if int(count) != count or count < 1:
+        raise ValueError(f"yaw hypotheses: count must be an integer >= 1, got {count!r}")
+    return 2 * np.pi * np.arange(int(count)) / int(count)
+
+
+def bbox_frame(points, yaw: float = 0.0, tilt: np.ndarray | None = None) -> Frame:
+    """The canonical frame of a cloud ``points: [M, 3]`` turned by ``yaw`` (after ``tilt``, if
+    given): bounding box centred on x/y, lowest point at z = 0, largest extent 1
+    (``objects.normalize`` of what is observed).
+
+    Raises ``ValueError`` for an empty cloud, NaN/inf points or a cloud of one point."""
+    p = np.asarray(points, np.float64).reshape(-1, 3)
+    if p.shape[0] == 0:
+        raise ValueError("bbox_frame: the cloud is empty")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("bbox_frame: the cloud has NaN or inf coordinates")
+    turned = p @ Frame(float(yaw), 1.0, np.zeros(3), tilt).rotation().T
+    lo, hi = turned.min(0), turned.max(0)
+    extent = float(np.max(hi - lo))
+    if not extent > 0:
+        raise ValueError("bbox_frame: the cloud has no extent (all points coincide)")
+    scale = 1.0 / extent
+    offset = -scale * np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+    return Frame(float(yaw), scale, offset, tilt)
+
+
+def up_hypotheses(points) -> list[np.ndarray]:
+    """Six tilts ``[3, 3]`` for an input with no known up axis: each turns one of the signed
+    principal axes of ``points: [M, 3]`` to +z (the yaw hypotheses then cover the turn about
+    it)."""
+    p = np.asarray(points, np.float64)
+    _, _, vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
+    tilts = []
+    for axis in vt:
+        for sign in (1.0, -1.0):
+            up = sign * axis
+            a = vt[0] if abs(up @ vt[0]) < 0.5 else vt[1]  # any axis orthogonal to up
+            x = a - (a @ up) * up
+            x /= np.linalg.norm(x)
+            tilts.append(np.stack([x, np.cross(up, x), up]))  # rows: the new x, y, z
+    return tilts
+
+
+def observed_points(batch, index: int | None = None) -> np.ndarray:
+    """The real points ``[M, 3]`` of one padded object (``index`` into a leading ``[B]``, or None
+    for an unbatched one)."""
+    pts, pm, km = batch.points, batch.point_mask, batch.part_mask
+    if index is not None:
+        pts, pm, km = pts[index], pm[index], km[index]
+    return np.asarray(pts)[np.asarray(pm) & np.asarray(km)[:, None]]
+
+
+def to_frame(example, frame: Frame, budgets: parts_lib.Budgets):
+    """One padded example (no leading dim: a :class:`~repair_jax.repair.RepairBatch` or
+    :class:`~repair_jax.parts.PartBatch`) in ``frame``: points (and ``target`` if present) and
+    centres mapped, padding kept at 0, the part graph rebuilt with ``budgets`` (its
+    ``contact_tol`` is in the model's units)."""
+
+    def move(x, mask):
+        return np.where(mask[..., None], frame.apply(x), 0.0).astype(np.float32)
+
+    fields = {
+        "points": move(example.points, example.point_mask),
+        "centers": move(example.centers, example.part_mask),
+    }
+    if hasattr(example, "target"):
+        fields["target"] = move(example.target, example.point_mask)
+    fields["adjacency"] = parts_lib.padded_part_adjacency(
+        fields["points"],
+        example.point_mask,
+        example.part_mask,
+        adjacency=budgets.adjacency,
+        contact_tol=budgets.contact_tol,
+    )
+    return example._replace(**fields)
+
+
+def poses_from_frame(translation, quaternion, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
+    """Poses predicted in ``frame`` (each about its segment's centre there) as poses in the
+    input's frame (about the same centres mapped back): with ``Q = R_z(yaw) T`` the frame's
+    rotation, ``R = Q^T R_c Q``, ``t = Q^T t_c / scale``; the offset cancels.
+    ``translation [..., 3]``, ``quaternion
+    [..., 4]`` -> the same shapes (numpy float32)."""
+    r = frame.rotation()
+    if frame.tilt is None:
+        qz = jnp.asarray(yaw_quaternion(frame.yaw), jnp.float32)
+    else:
+        qz = geometry.matrix_to_quat(jnp.asarray(r, jnp.float32))
+    q = geometry.quat_multiply(
+        geometry.quat_conjugate(qz), geometry.quat_multiply(jnp.asarray(quaternion), qz)
+    )
+    t = np.asarray(translation, np.float64) @ r / frame.scale
+    return t.astype(np.float32), np.asarray(q, np.float32)
+
+
+def residual_motion(points, point_mask, part_mask, centers, translation, quaternion):
+    """Mean displacement the poses ask of the segments the one-motion prior drops.
+
+    Args:
+      points: ``[..., P, N, 3]``; point_mask: ``[..., P, N]``; part_mask: ``[..., P]``;
+        centers: ``[..., P, 3]``; translation: ``[..., P, 3]``; quaternion: ``[..., P, 4]``.
+
+    Returns:
+      ``[...]`` the point-weighted mean displacement over the segments
+      :func:`~repair_jax.repair.evaluate.keep_one_motion` sets to the identity (0 when it keeps
+      every segment), in the frame's units.
+    """
+    kt, kq = keep_one_motion(points, point_mask, part_mask, centers, translation, quaternion)
+    identity = jnp.asarray((1.0, 0.0, 0.0, 0.0), quaternion.dtype)
+    # Dropped: set to the identity by the prior (a kept identity pose moves nothing anyway).
+    dropped = part_mask & jnp.all(kt == 0.0, -1) & jnp.all(kq == identity, -1)
+    moved = geometry.apply_pose_about(points, centers, translation, quaternion)
+    w = (point_mask & part_mask[..., None]).astype(points.dtype)
+    disp = jnp.linalg.norm(moved - points, axis=-1) * w  # [..., P, N]
+    dw = dropped[..., None].astype(points.dtype)
+    return jnp.sum(disp * dw, (-2, -1)) / jnp.maximum(jnp.sum(w, (-2, -1)), 1.0)
+
+
+_residual = jax.jit(residual_motion)
+
+
+class AnyFramePrediction(NamedTuple):
+    """What :func:`predict_any_frame` returns for ``B`` objects.
+
+    Fields:
+      translations: ``[B, P, 3]`` and quaternions: ``[B, P, 4]``: the chosen hypothesis' poses
+        in the input's frame, about the input's centres.
+      frames: the chosen :class:`Frame` of every object.
+      scores: ``[B, H]`` the residual motion of every hypothesis (its frame's units).
+    """
+
+    translations: np.ndarray
+    quaternions: np.ndarray
+    frames: list
+    scores: np.ndarray
+
+
+def canonical_batches(
+    batch, yaws, budgets: parts_lib.Budgets, *, up: str = "z"
+) -> tuple[list, list]:
+    """``(examples, frames)``: every object of ``batch`` (leading ``[B]``) in the
+    :func:`bbox_frame` of every yaw in ``yaws [K]`` (``up="pca"``: of every yaw after each of
+    the six :func:`up_hypotheses`), object-major (``B * H`` of each, ``H`` = K or 6 K)."""
+    if up not in ("z", "pca"):
+        raise ValueError(f"up must be 'z' (the input is z-up) or 'pca', got {up!r}")
+    examples, frames = [], []
+    for i in range(np.asarray(batch.points).shape[0]):
+        one = type(batch)(*(np.asarray(f)[i] for f in batch))
+        observed = observed_points(one)
+        tilts = [None] if up == "z" else up_hypotheses(observed)
+        for tilt in tilts:
+            for yaw in yaws:
+                frame = bbox_frame(observed, float(yaw), tilt)
+                examples.append(to_frame(one, frame, budgets))
+                frames.append(frame)
+    return examples, frames
+
+
+def predict_any_frame(
+    predict, batch, budgets: parts_lib.Budgets, *, hypotheses: int = 8, up: str = "z"
+) -> AnyFramePrediction:
+    """Poses for objects at any position, scale and turn about z, by yaw hypotheses.
+
+    Args:
+      predict: ``predict(stacked) -> (t [B', P, 3], q [B', P, 4])`` on a stacked batch of padded
+        objects in a model's frame (e.g. :meth:`repair_jax.Repairer.predict_poses`); the raw
+        model poses (every segment), before any one-motion prior.
+      batch: padded objects with a leading ``[B]`` in any frame (``points [B, P, N, 3]``,
+        ``point_mask``, ``part_mask``, ``centers``, ``adjacency``; ``target`` if present is
+        mapped along and never read).
+      budgets: the model's budgets (the part graph is rebuilt in every frame).
+      hypotheses: ``K``, the yaw hypotheses ``2 pi k / K`` (1: only the bounding-box frame of the
+        input's own facing).
+      up: ``"z"``: the input is z-up; ``"pca"``: no known up axis, every yaw is tried after each
+        of the six :func:`up_hypotheses` (``6 K`` hypotheses).
+
+    Returns:
+      :class:`AnyFramePrediction`.
+    """
+    yaws = yaw_hypotheses(hypotheses)
+    examples, frames = canonical_batches(batch, yaws, budgets, up=up)
+    stacked = type(batch)(*(np.stack(f) for f in zip(*examples, strict=True)))
+    t, q = predict(stacked)
+    scores = np.asarray(
+        _residual(
+            jnp.asarray(stacked.points),
+            jnp.asarray(stacked.point_mask),
+            jnp.asarray(stacked.part_mask),
+            jnp.asarray(stacked.centers),
+            jnp.asarray(t),
+            jnp.asarray(q),
+        )
+    ).reshape(np.asarray(batch.points).shape[0], -1)
+    best = np.argmin(scores, axis=1)
+    ts, qs, chosen = [], [], []
+    for i, k in enumerate(best):
+        j = i * scores.shape[1] + int(k)
+        tb, qb = poses_from_frame(t[j], q[j], frames[j])
+        ts.append(tb)
+        qs.append(qb)
+        chosen.append(frames[j])
+    return AnyFramePrediction(np.stack(ts), np.stack(qs), chosen, scores)
+
+
+def random_frame(
+    seed: int,
+    *,
+    scale_range: tuple[float, float] = (0.3, 5.0),
+    max_offset: float = 20.0,
+    so3: bool = False,
+) -> Frame:
+    """The evaluations' "moved frame" of example ``seed``, from ``np.random.default_rng([seed,
+    13])``: yaw uniform in ``[0, 2 pi)``, scale log-uniform in ``scale_range``, offset of length
+    uniform in ``[0, max_offset]`` along a uniform random direction; ``so3=True`` adds a tilt
+    uniform on SO(3) (drawn after the rest: the yaw, scale and offset are those of
+    ``so3=False``)."""
+    rng = np.random.default_rng([int(seed), 13])
+    yaw = float(rng.uniform(0.0, 2 * np.pi))
+    lo, hi = scale_range
+    scale = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    direction = rng.normal(size=3)
+    offset = direction / np.linalg.norm(direction) * rng.uniform(0.0, max_offset)
+    tilt = None
+    if so3:
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        tilt = np.asarray(geometry.quat_to_matrix(jnp.asarray(q)), np.float64)
+    return Frame(yaw, scale, offset, tilt)
+
+
+def evaluate_any_frame(
+    predict,
+    batch,
+    budgets: parts_lib.Budgets,
+    size: int,
+    *,
+    hypotheses: int = 8,
+    one_motion: bool = False,
+    seed: int = 0,
+    so3: bool = False,
+) -> dict[str, float]:
+    """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
+    generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
+    predicted by :func:`predict_any_frame`, the poses mapped back to the generator's frame and
+    scored there (:func:`repair_jax.repair.evaluate.evaluate`'s metrics).
+
+    Args:
+      predict: raw model poses of a stacked batch (see :func:`predict_any_frame`).
+      size: objects per chunk of ``batch``.
+      one_motion: apply :func:`~repair_jax.repair.evaluate.keep_one_motion` to the chosen poses.
+      so3: the objects are also tilted uniformly in SO(3) (no known up axis) and predicted with
+        ``up="pca"``.
+    """
+    from repair_jax.repair.evaluate import _nanmean, batch_metrics
+    from repair_jax.repair.prepare import RepairBatch
+
+    rows = []
+    count = int(np.asarray(batch.points).shape[0])
+    for start in range(0, count, size):
+        chunk = RepairBatch(*(np.asarray(f)[start : start + size] for f in batch))
+        frames = [random_frame(seed + start + i, so3=so3) for i in range(chunk.points.shape[0])]
+        moved = [
+            to_frame(RepairBatch(*(f[i] for f in chunk)), fr, budgets)
+            for i, fr in enumerate(frames)
+        ]
+        moved = RepairBatch(*(np.stack(f) for f in zip(*moved, strict=True)))
+        pred = predict_any_frame(
+            predict, moved, budgets, hypotheses=hypotheses, up="pca" if so3 else "z"
+        )
+        back = [
+            poses_from_frame(pred.translations[i], pred.quaternions[i], fr)
+            for i, fr in enumerate(frames)
+        ]
+        t = np.stack([b[0] for b in back])
+        q = np.stack([b[1] for b in back])
+        if one_motion:
+            t, q = keep_one_motion(
+                chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers, t, q
+            )
+        rows.append(batch_metrics(chunk, np.asarray(t), np.asarray(q)))
+    out = {k: _nanmean(np.concatenate([r[k] for r in rows])) for k in rows[0]}
+    out["count"] = count
+    return out

@@ -1,0 +1,62 @@
+"""``Repairer(frame="any")``: an object moved, scaled and turned about z gets the same repair,
+moved along; ``frame`` and ``yaw_hypotheses`` are checked and resolved from the checkpoint."""
+
+import jax
+import numpy as np
+import pytest
+
+from repair_jax import checkpoint as ckpt
+from repair_jax.data import sampling, shapes
+from repair_jax.parts import Budgets
+from repair_jax.repair import frame as F
+from repair_jax.repair import inference
+
+BUDGETS = Budgets(num_points=256, max_parts=12, points_per_part=24)
+SPEC = {
+    "class": "PartGraphPose",
+    "kwargs": {"feature_dim": 8, "backbone": [8], "node_dim": 8, "hidden": [8]},
+}
+
+
+@pytest.fixture(scope="module")
+def checkpoint_path(tmp_path_factory):
+    model = ckpt.build_model(SPEC)
+    params = jax.jit(model.init)(jax.random.key(0), *ckpt.example_inputs(BUDGETS))
+    rng = np.random.default_rng(1)  # random non-zero poses: every field of the result matters
+    params = jax.tree.map(
+        lambda x: x + np.float32(0.1) * rng.standard_normal(x.shape, np.float32), params
+    )
+    path = tmp_path_factory.mktemp("ckpt") / "tiny"
+    extra = {"repair_config": {"frame_jitter_deg": 45.0, "yaw_hypotheses": 4}}
+    ckpt.save_checkpoint(path, model_spec=SPEC, params=params, budgets=BUDGETS, extra=extra)
+    return path
+
+
+def test_frame_resolved_from_the_checkpoint(checkpoint_path):
+    r = inference.Repairer.from_pretrained(checkpoint_path, batch_size=2)
+    assert (r.frame, r.yaw_hypotheses) == ("any", 4)
+    r = inference.Repairer.from_pretrained(checkpoint_path, frame="given", yaw_hypotheses=6)
+    assert (r.frame, r.yaw_hypotheses) == ("given", 6)
+    with pytest.raises(ValueError, match="frame must be one of"):
+        inference.Repairer.from_pretrained(checkpoint_path, frame="canonical")
+    with pytest.raises(ValueError, match="yaw_hypotheses"):
+        inference.Repairer.from_pretrained(checkpoint_path, yaw_hypotheses=0)
+
+
+def test_moved_input_gets_the_same_repair_moved_along(checkpoint_path):
+    repairer = inference.Repairer.from_pretrained(checkpoint_path, batch_size=2, moved_parts="one")
+    points, ids = sampling.sample_surface_points(shapes.generate("table", 6), 256, 0)
+    # A turn by a multiple of the hypotheses' spacing (2 pi / 4): the moved input's hypotheses
+    # are the original's, permuted, so both put the object in the same canonical frames.
+    fr = F.Frame(3 * np.pi / 2, 3.0, np.array([10.0, -4.0, 2.0]))
+    moved = fr.apply(points).astype(np.float32)
+    # (one call each: object i is resampled with seed + i)
+    ref, got = (repairer.repair([cloud])[0] for cloud in ((points, ids), (moved, ids)))
+    np.testing.assert_array_equal(got.part_ids, ref.part_ids)
+    # The canonical clouds agree up to float32 rounding of coordinates of size <= 25 (a few
+    # 1e-6 in units of the moved frame, ~1e-6 in the canonical one); a tiny random network
+    # amplifies that well under 100-fold, and the map back multiplies by scale 3: 1e-3 in the
+    # moved frame separates "the same repair, moved along" from any wrong map (errors ~ 1).
+    np.testing.assert_allclose(got.points_after, fr.apply(ref.points_after), atol=1e-3)
+    np.testing.assert_allclose(got.centers, fr.apply(ref.centers), atol=1e-3)
+    assert np.abs(ref.points_after - ref.points_before).max() > 1e-2  # something moved

@@ -1,0 +1,186 @@
+"""Canonical frames and yaw hypotheses (repair_jax.repair.frame): the maps, and the selection
+with an oracle model that knows where every part of the undamaged object belongs."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from repair_jax import geometry, repair
+from repair_jax.data import shapes
+from repair_jax.parts import Budgets
+from repair_jax.repair import frame as F
+
+BUDGETS = Budgets(num_points=512, max_parts=8, points_per_part=32)
+
+# float32 points of magnitude <= ~25 (scale 5, offset 20) carry a relative rounding of 2^-24,
+# i.e. an absolute error of about 25 * 6e-8 = 1.5e-6 per coordinate and per map; a round trip
+# through two float32 roundings and a rotation stays well under 1e-4 of the frame's units.
+ATOL = 1e-4
+
+
+@pytest.fixture(scope="module")
+def example():
+    return repair.make_repair_example(shapes.generate("chair", 3), 3, budgets=BUDGETS)
+
+
+def test_frame_apply_invert_then():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(50, 3))
+    a, b = F.random_frame(1), F.random_frame(2)
+    np.testing.assert_allclose(a.invert(a.apply(x)), x, atol=1e-9)
+    np.testing.assert_allclose(a.then(b).apply(x), b.apply(a.apply(x)), atol=1e-9)
+    assert 0.3 <= a.scale <= 5.0 and np.linalg.norm(a.offset) <= 20.0
+
+
+def test_bbox_frame_of_a_generated_object_is_the_identity():
+    obj = shapes.generate("table", 5)
+    pts = np.concatenate([m.vertices for m in obj.meshes])
+    fr = F.bbox_frame(pts, 0.0)
+    # generate() normalises exactly this way, so the frame is the identity up to float64.
+    assert fr.scale == pytest.approx(1.0, abs=1e-9)
+    np.testing.assert_allclose(fr.offset, 0.0, atol=1e-9)
+    # and the frame of the same cloud moved anywhere maps it back to the same place
+    moved = F.random_frame(7)
+    again = F.bbox_frame(moved.apply(pts), -moved.yaw)
+    np.testing.assert_allclose(again.apply(moved.apply(pts)), pts, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((0, 3)), np.full((4, 3), np.nan), np.ones((5, 3))])
+def test_bbox_frame_refuses_bad_clouds(bad):
+    with pytest.raises(ValueError, match="bbox_frame"):
+        F.bbox_frame(bad)
+
+
+def test_up_hypotheses_are_rotations_and_one_finds_the_up_axis():
+    # A box longest along its up axis: the first principal axis is up, so a hypothesis maps the
+    # true up (here the tilt's image of z) to +z.
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-1, 1, size=(400, 3)) * np.array([0.3, 0.5, 1.5])
+    tilt = F.random_frame(5, so3=True).tilt
+    seen = pts @ tilt.T
+    hyps = F.up_hypotheses(seen)
+    assert len(hyps) == 6
+    for h in hyps:
+        np.testing.assert_allclose(h @ h.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(h) == pytest.approx(1.0)
+    ups = [h @ (tilt @ np.array([0.0, 0.0, 1.0])) for h in hyps]
+    assert max(u[2] for u in ups) == pytest.approx(1.0, abs=1e-2)
+
+
+def test_frame_then_with_tilts():
+    x = np.random.default_rng(4).normal(size=(20, 3))
+    a, b = F.random_frame(1, so3=True), F.random_frame(2)
+    np.testing.assert_allclose(a.then(b).apply(x), b.apply(a.apply(x)), atol=1e-9)
+    np.testing.assert_allclose(b.then(a).apply(x), a.apply(b.apply(x)), atol=1e-9)
+
+
+def test_yaw_hypotheses_checked():
+    assert np.allclose(F.yaw_hypotheses(4), [0, np.pi / 2, np.pi, 3 * np.pi / 2])
+    with pytest.raises(ValueError, match="count"):
+        F.yaw_hypotheses(0)
+
+
+@pytest.mark.parametrize("so3", [False, True])
+def test_poses_from_frame_commute_with_the_frame(example, so3):
+    """Applying a pose in the frame, then mapping back, equals applying the mapped pose."""
+    fr = F.random_frame(11, so3=so3)
+    assert (fr.tilt is not None) == so3
+    moved = F.to_frame(example, fr, BUDGETS)
+    rng = np.random.default_rng(1)
+    t = rng.normal(size=(BUDGETS.max_parts, 3)).astype(np.float32)
+    q = np.asarray(geometry.quat_normalize(jnp.asarray(rng.normal(size=(BUDGETS.max_parts, 4)))))
+    in_frame = geometry.apply_pose_about(moved.points, moved.centers, t, q)
+    tb, qb = F.poses_from_frame(t, q, fr)
+    direct = geometry.apply_pose_about(example.points, example.centers, tb, qb)
+    m = example.point_mask & example.part_mask[:, None]
+    back = fr.invert(np.asarray(in_frame))
+    np.testing.assert_allclose(back[m], np.asarray(direct)[m], atol=ATOL * 5 / fr.scale)
+
+
+def oracle_predict(reference: repair.RepairBatch):
+    """A "model" that moves every segment's centre to where the reference (the generator's
+    frame) has it, with no rotation: right in the facing it knows, wrong elsewhere."""
+
+    def predict(stacked):
+        b = stacked.points.shape[0]
+        ref_centers = np.broadcast_to(reference.centers_ref, (b, *reference.centers_ref.shape))
+        t = np.where(stacked.part_mask[..., None], ref_centers - stacked.centers, 0.0)
+        q = np.broadcast_to(np.array([1.0, 0, 0, 0], np.float32), (*t.shape[:-1], 4))
+        return t.astype(np.float32), q.copy()
+
+    return predict
+
+
+def test_predict_any_frame_picks_the_facing_and_maps_back(example):
+    """An undamaged-target oracle: only the hypothesis of the generator's facing moves nothing
+    but the damaged part, so it is chosen, and its poses restore the object in the input's
+    frame."""
+    # The oracle's reference: centres of the undamaged parts in the canonical frame of the damaged
+    # cloud (which is where the model's frame puts them).
+    canon = F.bbox_frame(F.observed_points(example), 0.0)
+    ref = np.where(
+        example.part_mask[:, None],
+        canon.apply(_masked_mean(example.target, example.point_mask)),
+        0.0,
+    )
+    holder = type("Ref", (), {"centers_ref": ref.astype(np.float32)})
+    k = 8
+    for turn in [0, 3, 6]:  # exact multiples of the hypotheses' spacing
+        fr = F.Frame(2 * np.pi * turn / k, 2.5, np.array([3.0, -7.0, 1.0]))
+        moved = repair.stack([F.to_frame(example, fr, BUDGETS)])
+        pred = F.predict_any_frame(oracle_predict(holder), moved, BUDGETS, hypotheses=k)
+        chosen = pred.frames[0]
+        # the chosen yaw undoes the applied one (mod 2 pi)
+        assert np.isclose(np.cos(chosen.yaw + fr.yaw), 1.0, atol=1e-6), (turn, chosen.yaw)
+        assert pred.scores.shape == (1, k) and np.argmin(pred.scores[0]) == (-turn) % k
+        # the poses, applied in the input's frame, put every segment centre where it belongs
+        after = geometry.apply_pose_about(
+            moved.points[0], moved.centers[0], pred.translations[0], pred.quaternions[0]
+        )
+        after_gen = fr.invert(np.asarray(after))
+        want = _masked_mean(example.target, example.point_mask)
+        got = _masked_mean(after_gen.astype(np.float32), example.point_mask)
+        np.testing.assert_allclose(got[example.part_mask], want[example.part_mask], atol=1e-3)
+
+
+def test_sampler_frame_jitter_puts_examples_in_the_bbox_frame(example):
+    from repair_jax.data.damage import DamageConfig
+
+    ex = example
+    gt = np.where(ex.part_mask[:, None], np.arange(BUDGETS.max_parts)[:, None], -1)
+    gt = np.broadcast_to(gt, ex.point_mask.shape)
+    arrays = {
+        "points": ex.target[None],
+        "point_mask": ex.point_mask[None],
+        "part_mask": ex.part_mask[None],
+        "part_gt_ids": gt[None],
+        "cloud": ex.target[ex.point_mask & ex.part_mask[:, None]][None],
+        "cloud_gt_ids": gt[ex.point_mask & ex.part_mask[:, None]][None],
+    }
+    plain = repair.DamageSampler(arrays, 1, 0, DamageConfig(), BUDGETS)(0)
+    jit = repair.DamageSampler(arrays, 1, 0, DamageConfig(), BUDGETS, frame_jitter_deg=20.0)(0)
+    m = jit.point_mask[0] & jit.part_mask[0][:, None]
+    pts = jit.points[0][m]
+    lo, hi = pts.min(0), pts.max(0)
+    assert np.max(hi - lo) == pytest.approx(1.0, abs=1e-5)  # largest extent 1
+    assert lo[2] == pytest.approx(0.0, abs=1e-6)  # on the floor
+    np.testing.assert_allclose((lo + hi)[:2] / 2, 0.0, atol=1e-5)  # centred on x/y
+    # the same damage (drawn first), then one similarity for points and targets alike: every
+    # point of both maps by one scale (distances to point 0) and z is kept up to that scale
+    p0, t0 = plain.points[0][m], plain.target[0][m]
+    j0, k0 = jit.points[0][m], jit.target[0][m]
+    s = np.linalg.norm(j0 - j0[0], axis=1)[1:] / np.linalg.norm(p0 - p0[0], axis=1)[1:]
+    assert np.allclose(s, s[0], rtol=1e-3)
+    far = np.linalg.norm(t0 - p0[0], axis=1) > 1e-3  # not point 0 itself (undamaged)
+    st = np.linalg.norm(k0 - j0[0], axis=1)[far] / np.linalg.norm(t0 - p0[0], axis=1)[far]
+    assert np.allclose(st, s[0], rtol=1e-3)
+    np.testing.assert_allclose(j0[:, 2] - j0[0, 2], s[0] * (p0[:, 2] - p0[0, 2]), atol=1e-5)
+    with pytest.raises(ValueError, match="frame_jitter_deg"):
+        repair.DamageSampler(arrays, 1, 0, DamageConfig(), BUDGETS, frame_jitter_deg=200.0)
+
+
+def _masked_mean(x, mask):
+    w = mask[..., None].astype(np.float64)
+    return (np.sum(x * w, -2) / np.maximum(w.sum(-2), 1.0)).astype(np.float32)
