@@ -86,10 +86,13 @@ def anyframe() -> RepairConfig:
         python -m experiments.repair --split chairs --preset anyframe \
             --init-checkpoint results/repair/chairs/checkpoint_graph
 
-    Training examples in the bounding-box frame of their damaged cloud at a yaw within +-22.5
-    degrees (the spacing of 8 test-time yaw hypotheses); rows ``*_anyframe``: every test object
-    at a random yaw, scale 0.3-5 and offset up to 20, repaired with 8 hypotheses and scored back
-    in the generator's frame. Times and results: ``docs/any_frame/``.
+    Training objects of the ``"real"`` generator variety (split backs, posts to the floor,
+    office bases, stools, board tops, handle shapes, merges and splits), 128 more with redundant
+    parts left in place, every example in the bounding-box frame of its damaged cloud at a yaw
+    within +-22.5 degrees. Rows ``*_anyframe``: every test object at a random yaw, scale 0.3-5
+    and offset up to 20, repaired with 16 yaw hypotheses (two model passes each) and scored back
+    in the generator's frame; ``gt_so3``: also tilted uniformly in SO(3). Times and results:
+    ``docs/any_frame/``.
     """
     return dataclasses.replace(
         default(),
@@ -97,7 +100,9 @@ def anyframe() -> RepairConfig:
         warmup_steps=50,
         learning_rate=5e-4,
         frame_jitter_deg=22.5,
-        yaw_hypotheses=8,
+        yaw_hypotheses=16,
+        variety="real",
+        ood_train_objects=128,
         models=("graph", "identity"),
     )
 

@@ -436,30 +436,38 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
             entry = {"train_seconds": train_s}
             for test_name, batch in tests.items():
                 entry[test_name] = repair.evaluate(predict_fn, batch, config.batch_size)
-            if config.yaw_hypotheses and kind == config.models[0]:
-                for test_name, batch in tests.items():
-                    entry[f"{test_name}_anyframe"] = frame_lib.evaluate_any_frame(
-                        named[kind],
-                        batch,
-                        config.budgets,
-                        config.batch_size,
-                        hypotheses=config.yaw_hypotheses,
-                        one_motion=name.endswith("_one"),
-                        seed=_test_seed(config, test_name.startswith("ood")),
-                    )
-                # No known up axis: a uniform SO(3) tilt too, six up hypotheses (6 K in all).
-                entry["gt_so3"] = frame_lib.evaluate_any_frame(
-                    named[kind],
-                    tests["gt"],
-                    config.budgets,
-                    config.batch_size,
-                    hypotheses=config.yaw_hypotheses,
-                    one_motion=name.endswith("_one"),
-                    seed=_test_seed(config, False),
-                    so3=True,
-                )
             results["models"][name] = entry
+        if config.yaw_hypotheses and kind == config.models[0]:
+            _any_frame_rows(config, kind, named[kind], tests, results["models"])
     return predictors, histories
+
+
+#: Objects of the ``gt_so3`` row (the first of the ``gt`` test set).
+SO3_OBJECTS = 32
+
+
+def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
+    """The main model's ``*_anyframe`` rows (every test object at a random yaw, scale and
+    offset) and ``gt_so3`` (also tilted uniformly in SO(3), six up hypotheses), for its rows
+    ``kind`` and ``kind_one`` from one prediction each."""
+    modes = {"all": kind, "one": f"{kind}_one"}
+    jobs = [(f"{name}_anyframe", name, False) for name in tests] + [("gt_so3", "gt", True)]
+    for row, test_name, so3 in jobs:
+        batch = tests[test_name]
+        if so3:  # 6 x K hypotheses, two passes each: the first SO3_OBJECTS objects only
+            batch = repair.RepairBatch(*(f[:SO3_OBJECTS] for f in batch))
+        got = frame_lib.evaluate_any_frame(
+            predict_fn,
+            batch,
+            config.budgets,
+            config.batch_size,
+            hypotheses=config.yaw_hypotheses,
+            seed=_test_seed(config, test_name.startswith("ood")),
+            so3=so3,
+            modes=tuple(m for m, name in modes.items() if name in models),
+        )
+        for mode, metrics in got.items():
+            models[modes[mode]][row] = metrics
 
 
 def _write_outputs(config, out: Path, results, predictors, histories, tests) -> None:

@@ -12,11 +12,13 @@ inference will give it.
 The yaw is not known at inference. :func:`predict_any_frame` tries ``K`` yaw hypotheses
 ``2 pi k / K``, one of which lies within ``pi / K`` of the object's facing, puts the object in
 each hypothesis' :func:`bbox_frame`, predicts, and keeps per object the hypothesis with the
-least *residual motion* (:func:`residual_motion`): the mean displacement the model asks of the
-segments that the one-motion prior (:func:`~repair_jax.repair.evaluate.keep_one_motion`) drops.
-In its own facing a model moves the damaged part and leaves the rest (residual near 0); turned
-away from it, it "repairs" intact parts into the facing it knows. The selection uses the
-observed cloud and the model only, never a label. Poses come back in the input's frame
+least *residual motion* (:func:`residual_motion`: the mean displacement the model asks of the
+segments that the one-motion prior, :func:`~repair_jax.repair.evaluate.keep_one_motion`, drops)
+plus *second-pass motion* (:func:`second_pass_motion`: what it still asks once that repair is
+applied). In its own facing a model moves the damaged part and leaves the rest, and the repaired
+object then looks whole to it; turned away from it, it "repairs" intact parts into the facing
+it knows, or carries a part across (a chair's back to the other side) into an object that still
+looks wrong. The selection uses the observed cloud and the model only, never a label. Poses come back in the input's frame
 (:func:`poses_from_frame`).
 """
 
@@ -248,8 +250,53 @@ def canonical_batches(
     return examples, frames
 
 
+def second_pass_motion(predict, stacked, translation, quaternion, budgets: parts_lib.Budgets):
+    """``[B']`` the mean point displacement the model asks of the objects of ``stacked`` once
+    repaired by ``(translation, quaternion)`` under the one-motion prior: a repair in the
+    model's own facing leaves nothing to move; one in a wrong facing (a chair "repaired" by
+    carrying its back to the other side) still looks wrong to it."""
+    pts, pm = jnp.asarray(stacked.points), jnp.asarray(stacked.point_mask)
+    km, c = jnp.asarray(stacked.part_mask), jnp.asarray(stacked.centers)
+    kt, kq = keep_one_motion(pts, pm, km, c, jnp.asarray(translation), jnp.asarray(quaternion))
+    w = (pm & km[..., None]).astype(pts.dtype)
+    repaired = jnp.where(pm[..., None], geometry.apply_pose_about(pts, c, kt, kq), 0.0)
+    centers = jnp.sum(repaired * w[..., None], -2) / jnp.maximum(w.sum(-1)[..., None], 1.0)
+    repaired = np.asarray(repaired, np.float32)
+    adjacency = np.asarray(stacked.adjacency)
+    if budgets.adjacency != "full":  # the contact graph of the repaired objects
+        adjacency = np.stack(
+            [
+                parts_lib.padded_part_adjacency(
+                    repaired[i],
+                    stacked.point_mask[i],
+                    stacked.part_mask[i],
+                    adjacency=budgets.adjacency,
+                    contact_tol=budgets.contact_tol,
+                )
+                for i in range(repaired.shape[0])
+            ]
+        )
+    again = stacked._replace(
+        points=repaired,
+        centers=np.where(stacked.part_mask[..., None], np.asarray(centers), 0.0).astype(np.float32),
+        adjacency=adjacency,
+    )
+    t2, q2 = predict(again)
+    moved = geometry.apply_pose_about(
+        jnp.asarray(again.points), jnp.asarray(again.centers), jnp.asarray(t2), jnp.asarray(q2)
+    )
+    disp = jnp.linalg.norm(moved - again.points, axis=-1) * w
+    return np.asarray(jnp.sum(disp, (-2, -1)) / jnp.maximum(jnp.sum(w, (-2, -1)), 1.0))
+
+
 def predict_any_frame(
-    predict, batch, budgets: parts_lib.Budgets, *, hypotheses: int = 8, up: str = "z"
+    predict,
+    batch,
+    budgets: parts_lib.Budgets,
+    *,
+    hypotheses: int = 16,
+    up: str = "z",
+    passes: int = 2,
 ) -> AnyFramePrediction:
     """Poses for objects at any position, scale and turn about z, by yaw hypotheses.
 
@@ -265,6 +312,10 @@ def predict_any_frame(
         input's own facing).
       up: ``"z"``: the input is z-up; ``"pca"``: no known up axis, every yaw is tried after each
         of the six :func:`up_hypotheses` (``6 K`` hypotheses).
+      passes: 1: a hypothesis scores its :func:`residual_motion`; 2 (default): plus the
+        :func:`second_pass_motion` of its repair (twice the model calls; on held-out chairs
+        with 16 hypotheses it chose a placing hypothesis 92% of the time against 88%,
+        ``docs/any_frame/``).
 
     Returns:
       :class:`AnyFramePrediction`.
@@ -282,7 +333,12 @@ def predict_any_frame(
             jnp.asarray(t),
             jnp.asarray(q),
         )
-    ).reshape(np.asarray(batch.points).shape[0], -1)
+    )
+    if passes == 2:
+        scores = scores + second_pass_motion(predict, stacked, t, q, budgets)
+    elif passes != 1:
+        raise ValueError(f"predict_any_frame: passes must be 1 or 2, got {passes!r}")
+    scores = scores.reshape(np.asarray(batch.points).shape[0], -1)
     best = np.argmin(scores, axis=1)
     ts, qs, chosen = [], [], []
     for i, k in enumerate(best):
@@ -326,11 +382,12 @@ def evaluate_any_frame(
     budgets: parts_lib.Budgets,
     size: int,
     *,
-    hypotheses: int = 8,
-    one_motion: bool = False,
+    hypotheses: int = 16,
     seed: int = 0,
     so3: bool = False,
-) -> dict[str, float]:
+    modes: tuple[str, ...] = ("all",),
+    passes: int = 2,
+) -> dict[str, dict[str, float]]:
     """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
     generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
     predicted by :func:`predict_any_frame`, the poses mapped back to the generator's frame and
@@ -339,14 +396,18 @@ def evaluate_any_frame(
     Args:
       predict: raw model poses of a stacked batch (see :func:`predict_any_frame`).
       size: objects per chunk of ``batch``.
-      one_motion: apply :func:`~repair_jax.repair.evaluate.keep_one_motion` to the chosen poses.
       so3: the objects are also tilted uniformly in SO(3) (no known up axis) and predicted with
         ``up="pca"``.
+      modes: ``"all"`` (the chosen hypothesis' poses) and/or ``"one"``
+        (:func:`~repair_jax.repair.evaluate.keep_one_motion` of them), from one prediction.
+
+    Returns:
+      ``{mode: {metric: mean, "count": B}}``.
     """
     from repair_jax.repair.evaluate import _nanmean, batch_metrics
     from repair_jax.repair.prepare import RepairBatch
 
-    rows = []
+    rows = {mode: [] for mode in modes}
     count = int(np.asarray(batch.points).shape[0])
     for start in range(0, count, size):
         chunk = RepairBatch(*(np.asarray(f)[start : start + size] for f in batch))
@@ -357,7 +418,7 @@ def evaluate_any_frame(
         ]
         moved = RepairBatch(*(np.stack(f) for f in zip(*moved, strict=True)))
         pred = predict_any_frame(
-            predict, moved, budgets, hypotheses=hypotheses, up="pca" if so3 else "z"
+            predict, moved, budgets, hypotheses=hypotheses, up="pca" if so3 else "z", passes=passes
         )
         back = [
             poses_from_frame(pred.translations[i], pred.quaternions[i], fr)
@@ -365,11 +426,17 @@ def evaluate_any_frame(
         ]
         t = np.stack([b[0] for b in back])
         q = np.stack([b[1] for b in back])
-        if one_motion:
-            t, q = keep_one_motion(
-                chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers, t, q
-            )
-        rows.append(batch_metrics(chunk, np.asarray(t), np.asarray(q)))
-    out = {k: _nanmean(np.concatenate([r[k] for r in rows])) for k in rows[0]}
-    out["count"] = count
+        for mode in modes:
+            tm, qm = t, q
+            if mode == "one":
+                tm, qm = keep_one_motion(
+                    chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers, t, q
+                )
+            elif mode != "all":
+                raise ValueError(f"evaluate_any_frame: modes are 'all' and 'one', got {mode!r}")
+            rows[mode].append(batch_metrics(chunk, np.asarray(tm), np.asarray(qm)))
+    out = {}
+    for mode, got in rows.items():
+        out[mode] = {k: _nanmean(np.concatenate([r[k] for r in got])) for k in got[0]}
+        out[mode]["count"] = count
     return out

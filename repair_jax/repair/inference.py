@@ -317,6 +317,9 @@ class Repairer:
         return results if up_axis == "z" else [_turned_back(r, rotation) for r in results]
 
 
+#: ``Repairer(yaw_hypotheses=None)`` takes a checkpoint's ``inference.yaw_hypotheses``, else this.
+DEFAULT_YAW_HYPOTHESES = 16
+
 #: ``Repairer(frame=...)`` choices.
 FRAMES = ("auto", "any", "given")
 
@@ -330,7 +333,8 @@ def _checked_frame(frame: str, hypotheses, config: dict) -> tuple[str, int]:
     if frame == "auto":
         frame = "any" if trained.get("frame_jitter_deg") is not None else "given"
     if hypotheses is None:
-        hypotheses = int(trained.get("yaw_hypotheses") or 8)
+        inference_cfg = (config.get("inference") or {}) if config else {}
+        hypotheses = int(inference_cfg.get("yaw_hypotheses") or DEFAULT_YAW_HYPOTHESES)
     if isinstance(hypotheses, bool) or int(hypotheses) != hypotheses or hypotheses < 1:
         raise ValueError(f"yaw_hypotheses must be an integer >= 1, got {hypotheses!r}")
     return frame, int(hypotheses)

@@ -27,7 +27,7 @@ def checkpoint_path(tmp_path_factory):
         lambda x: x + np.float32(0.1) * rng.standard_normal(x.shape, np.float32), params
     )
     path = tmp_path_factory.mktemp("ckpt") / "tiny"
-    extra = {"repair_config": {"frame_jitter_deg": 45.0, "yaw_hypotheses": 4}}
+    extra = {"repair_config": {"frame_jitter_deg": 45.0}, "inference": {"yaw_hypotheses": 4}}
     ckpt.save_checkpoint(path, model_spec=SPEC, params=params, budgets=BUDGETS, extra=extra)
     return path
 
