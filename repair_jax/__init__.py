@@ -34,6 +34,7 @@ _LAZY = {
     "available_checkpoints": "repair_jax.repair.inference",
     "RepairBatch": "repair_jax.repair",
     "PartedObject": "repair_jax.objects",
+    "Classifier": "repair_jax.classify.classifier",
 }
 
 __all__ = sorted(_LAZY)

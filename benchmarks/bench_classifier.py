@@ -1,0 +1,75 @@
+"""Classifier throughput: objects per second at 1, 8 and 64 objects per call, with and without
+segmentation.
+
+    python -m benchmarks.bench_classifier            # the shipped default classifier
+    python -m benchmarks.bench_classifier --quick    # 1 and 8 objects per call
+
+Inputs (a mix of procedural chairs, tables and mugs, 1-6 extra parts):
+
+* ``parts``: ``PartedObject`` with their parts (no segmentation): sampling, VFH, contacts, network;
+* ``cloud``: ``(points [2048, 3], part_ids)`` clouds, already segmented: normals estimated;
+* ``one mesh``: each object as one ``trimesh.Trimesh``, segmented by the recommended backend
+  (``crease``) before the rest.
+
+``Classifier.predict(objects)`` with ``batch_size`` = objects per call (one jitted chunk); the
+first call (compilation) is left out, the figure is the best of ``--repeats`` calls. Host-side
+preparation is numpy in this process (one core); the network is one XLA call per chunk.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from benchmarks.roofline import machine_description
+from repair_jax.classify.classifier import Classifier
+from repair_jax.data.sampling import sample_surface_points
+from repair_jax.data.shapes import generate_many
+
+
+def make_inputs(n: int) -> dict[str, list]:
+    objs = []
+    for ci, label in enumerate(("chair", "table", "mug")):
+        objs += generate_many(label, (n + 2) // 3, 7100 + ci, ood=True)
+    objs = objs[:n]
+    clouds = [sample_surface_points(o, 2048, i) for i, o in enumerate(objs)]
+    return {
+        "parts": objs,
+        "cloud": [(p, ids) for p, ids in clouds],
+        "one mesh": [o.combined() for o in objs],
+    }
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--checkpoint", default=None, help="folder or shipped name (default)")
+    args = parser.parse_args(argv)
+    print("machine:", machine_description())
+    print(f"load average (1, 5, 15 min): {os.getloadavg()}")
+    sizes = (1, 8) if args.quick else (1, 8, 64)
+    inputs = make_inputs(max(sizes))
+    print(
+        f"{'input':>9} {'objects/call':>12} {'first call s':>13} {'best s/call':>12} "
+        f"{'objects/s':>10}"
+    )
+    for kind, objs in inputs.items():
+        for n in sizes:
+            clf = Classifier.from_pretrained(args.checkpoint, batch_size=n)
+            t = time.perf_counter()
+            clf.predict(objs[:n])
+            first = time.perf_counter() - t
+            best = np.inf
+            for r in range(args.repeats):
+                t = time.perf_counter()
+                clf.predict(objs[:n], seed=r + 1)
+                best = min(best, time.perf_counter() - t)
+            print(f"{kind:>9} {n:>12} {first:>13.2f} {best:>12.3f} {n / best:>10.1f}")
+
+
+if __name__ == "__main__":
+    main()

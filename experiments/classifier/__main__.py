@@ -1,0 +1,3 @@
+from experiments.classifier.cli import main
+
+main()

@@ -1,0 +1,348 @@
+"""A user's object as a frame-invariant part graph (host numpy): the one data path of the
+shipped classifier (:mod:`repair_jax.classify.classifier`), for training, evaluation and inference.
+
+1. :func:`prepare_input`: points. A mesh or :class:`~repair_jax.objects.PartedObject` is mapped
+   to the standard frame (:func:`standard_frame`: height 1, on ``z = 0``, float64) and sampled
+   (:func:`repair_jax.data.sampling.sample_surface_points`, ``num_points``, face normals); a
+   ``(points, part_ids)`` cloud is used as given (subsampled to ``num_points`` when larger), its
+   normals estimated per part (:func:`estimate_normals`).
+2. segments: the object's own parts when it has two or more (a PartedObject's parts, a cloud's
+   ids); a one-part mesh is segmented by the recommended backend
+   (:func:`repair_jax.segment.recommended_method` of an unknown class, ``"crease"``, with the
+   default :class:`~repair_jax.segment.CreaseConfig`: the class is what is predicted). More than
+   ``max_parts`` segments, or segments of fewer than ``min_segment_points`` points: the smallest
+   are merged into their nearest (:func:`repair_jax.parts.merge_smallest_parts`).
+3. :func:`object_graph`: per segment VFH (:func:`repair_jax.classify.descriptors.vfh`, viewpoint
+   along +z, normals oriented by :func:`orient_normals`) beside :func:`placement_features`;
+   edges: the contact graph (:func:`repair_jax.classify.contact_adjacency`).
+
+Frames: every feature is invariant to a translation, a uniform scale and a turn about the up axis:
+VFH is centred on the part's centroid, its distances are over the part's largest centroid
+distance, its viewpoint (+z) and :func:`orient_normals` are kept by a turn about z;
+:func:`placement_features` uses heights and horizontal distances over the object's height and
+principal-axis extents; the contact tolerance follows the point spacing. Sampling draws the same
+barycentric coordinates in any frame, so a moved mesh gives the moved points up to rounding
+(measured in ``tests/classify/test_classifier.py`` and ``docs/classification``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from repair_jax import objects as objects_lib
+from repair_jax import parts as parts_lib
+from repair_jax.classify import descriptors
+from repair_jax.classify.graphs import contact_adjacency, split_parts
+from repair_jax.data.sampling import sample_surface_points
+from repair_jax.segment import CreaseConfig, recommended_method, segment
+
+PLACEMENT_DIM = 6
+SEGMENTATIONS = ("auto", "given", "crease", "coacd")
+
+
+@dataclasses.dataclass(frozen=True)
+class FeatureSettings:
+    """How an object becomes a part graph (:func:`prepare_input`, :func:`object_graph`).
+
+    Attributes:
+      num_points: surface points sampled per mesh (clouds larger than this are subsampled).
+      max_parts: the part budget (more segments: the smallest merged).
+      contact_factor: contact tolerance in median point spacings.
+      normal_neighbours: neighbours (within a part) of the PCA normals of a cloud.
+      min_segment_points: smaller segments are merged into their nearest
+        (:func:`merge_small_segments`): a descriptor of a few points is noise.
+    """
+
+    num_points: int = 2048
+    max_parts: int = 24
+    contact_factor: float = 3.0
+    normal_neighbours: int = 12
+    min_segment_points: int = 8
+
+    @property
+    def num_features(self) -> int:
+        return descriptors.VFH_DIM + PLACEMENT_DIM
+
+
+class PreparedInput(NamedTuple):
+    """One object ready to describe: ``points, normals: [N, 3] float32`` in the standard frame
+    (:func:`standard_frame`: z up, height 1), ``segment_ids: [N] int32`` (``0..K-1``, every id
+    used, ``K <= max_parts``), ``input_points: [N, 3] float32`` the same points in the input's
+    frame."""
+
+    points: np.ndarray
+    normals: np.ndarray
+    segment_ids: np.ndarray
+    input_points: np.ndarray
+
+
+# ---------------------------------------------------------------------------------------------
+# Features (host numpy)
+# ---------------------------------------------------------------------------------------------
+
+
+def placement_features(points: np.ndarray, segment_ids: np.ndarray) -> np.ndarray:
+    """Where each segment sits in the object and how big it is, in any frame: ``[K, 6]``.
+
+    Columns, lengths over the object's height ``H`` (z extent): centroid height above the lowest
+    point; distance of the centroid from the object's vertical centroid axis; z extent; the
+    extents along the two horizontal principal axes of the segment (large, small); the segment's
+    share of the points. Invariant to translation, uniform scale and turns about z.
+    ``points: [N, 3]`` (z up), ``segment_ids: [N]`` contiguous.
+    """
+    pts = np.asarray(points, np.float64)
+    lo_z = pts[:, 2].min()
+    height = max(float(np.ptp(pts[:, 2])), 1e-9)
+    axis = pts[:, :2].mean(0)
+    out = []
+    for idx in split_parts(segment_ids):
+        q = pts[idx]
+        c = q.mean(0)
+        xy = q[:, :2] - q[:, :2].mean(0)
+        _, vecs = np.linalg.eigh(xy.T @ xy)
+        proj = xy @ vecs
+        ext = np.sort(np.ptp(proj, axis=0))[::-1]
+        out.append(
+            [
+                (c[2] - lo_z) / height,
+                np.linalg.norm(c[:2] - axis) / height,
+                np.ptp(q[:, 2]) / height,
+                ext[0] / height,
+                ext[1] / height,
+                len(idx) / len(pts),
+            ]
+        )
+    return np.asarray(out, np.float32)
+
+
+def estimate_normals(points: np.ndarray, segment_ids: np.ndarray, neighbours: int) -> np.ndarray:
+    """Unit normals ``[N, 3] float32`` of a cloud: the smallest principal axis of each point's
+    ``neighbours`` nearest points of its own segment (sign arbitrary: VFH orients normals to its
+    viewpoint). A segment of fewer than 3 points gets +z."""
+    pts = np.asarray(points, np.float64)
+    normals = np.tile(np.array([0.0, 0.0, 1.0]), (len(pts), 1))
+    for idx in split_parts(segment_ids):
+        if len(idx) < 3:
+            continue
+        k = min(int(neighbours), len(idx))
+        _, nb = cKDTree(pts[idx]).query(pts[idx], k=k)
+        q = pts[idx][nb]
+        q = q - q.mean(1, keepdims=True)
+        _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", q, q))
+        normals[idx] = vecs[:, :, 0]
+    return normals.astype(np.float32)
+
+
+#: Normals with ``|n_z|`` below this are horizontal for :func:`orient_normals`: float32 sampling
+#: of a vertical face gives ``|n_z|`` of order 1e-7, and a yaw changes its sign at random.
+HORIZONTAL_NZ = 1e-4
+
+
+def orient_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """One part's normals ``[n, 3]`` oriented the same way in any frame: towards the viewpoint
+    (+z, VFH's own rule) unless horizontal (:data:`HORIZONTAL_NZ`), then away from the part's
+    vertical centroid axis, their z set to exactly 0. VFH's own orientation flips horizontal
+    normals by the sign of a rounding error, which a turn about z changes (measured: VFH bins
+    moved by up to 60 of 100), and ``n_z = 0`` lies on the edge of two viewpoint bins."""
+    n = np.asarray(normals, np.float64)
+    flat = np.abs(n[:, 2]) < HORIZONTAL_NZ
+    n = np.where(flat[:, None], n * [1.0, 1.0, 0.0], n)  # exactly horizontal: the viewpoint
+    outward = np.sum((points[:, :2] - points[:, :2].mean(0)) * n[:, :2], axis=1)  # bin edge
+    key = np.where(flat, outward, n[:, 2])
+    return np.where((key < 0)[:, None], -n, n)
+
+
+def object_graph(prep: PreparedInput, settings: FeatureSettings) -> tuple[np.ndarray, np.ndarray]:
+    """``(nodes [K, 314] float32, adjacency [K, K] bool)``: VFH beside
+    :func:`placement_features` per segment, and the contact graph.
+
+    Raises:
+      ValueError: a segment with fewer than 3 points (VFH needs them).
+    """
+    parts = split_parts(prep.segment_ids)
+    vfh = []
+    for i, idx in enumerate(parts):
+        if len(idx) < 3:
+            raise ValueError(f"segment {i} has {len(idx)} point(s); the features need at least 3")
+        p = prep.points[idx].astype(np.float64)
+        vfh.append(descriptors.vfh(p, orient_normals(p, prep.normals[idx]), orient_normals=False))
+    place = placement_features(prep.points, prep.segment_ids)
+    if len(parts) == 1:
+        adj = np.zeros((1, 1), bool)
+    else:
+        tol = parts_lib.contact_tolerance(prep.points, settings.contact_factor)
+        adj = contact_adjacency(prep.points, prep.segment_ids, tolerance=tol)
+    return np.concatenate([np.asarray(vfh, np.float32), place], axis=1), adj
+
+
+def merge_small_segments(points: np.ndarray, segment_ids: np.ndarray, min_points: int):
+    """Contiguous ids ``[N]`` where every segment holds at least ``min_points`` points (or only
+    one segment is left): the smallest segment merged into its nearest, one at a time
+    (:func:`repair_jax.parts.merge_smallest_parts`)."""
+    ids = np.unique(np.asarray(segment_ids), return_inverse=True)[1]
+    while ids.max() > 0 and np.bincount(ids).min() < min_points:
+        ids = parts_lib.merge_smallest_parts(points, ids, int(ids.max()))
+    return ids
+
+
+def _checked_cloud(points, ids, what: str) -> tuple[np.ndarray, np.ndarray]:
+    points, ids = np.asarray(points), np.asarray(ids)
+    if points.ndim != 2 or points.shape[-1] != 3 or ids.shape != points.shape[:1]:
+        raise ValueError(
+            f"{what}: a cloud must be (points [N, 3], part_ids [N]); got {points.shape} and "
+            f"{ids.shape}"
+        )
+    if len(points) < 3:
+        raise ValueError(f"{what}: the cloud has {len(points)} point(s); need at least 3")
+    if not np.all(np.isfinite(points)):
+        raise ValueError(f"{what}: the point cloud contains NaN or inf")
+    if not np.issubdtype(ids.dtype, np.integer) or ids.min() < 0:
+        raise ValueError(f"{what}: part_ids must be non-negative integers")
+    return points.astype(np.float32), ids
+
+
+def _checked_meshes(meshes, what: str) -> None:
+    if not meshes:
+        raise ValueError(f"{what}: no meshes")
+    for k, m in enumerate(meshes):
+        if len(m.faces) == 0:
+            raise ValueError(f"{what}: mesh {k} is empty (no faces)")
+        if not np.all(np.isfinite(m.vertices)):
+            raise ValueError(f"{what}: mesh {k} has NaN or inf vertices")
+        if not m.area > 0:
+            raise ValueError(f"{what}: mesh {k} has zero surface area")
+
+
+def _as_parted(obj, what: str):
+    """A PartedObject, or a ``(points, part_ids)`` pair checked; TypeError for anything else."""
+    if isinstance(obj, objects_lib.PartedObject):
+        _checked_meshes(obj.meshes, what)
+        return obj
+    if isinstance(obj, trimesh.Trimesh):
+        _checked_meshes([obj], what)
+        return objects_lib.PartedObject("object", ("object",), (obj,), name="mesh")
+    if isinstance(obj, tuple | list) and len(obj) == 2:
+        return _checked_cloud(*obj, what)
+    raise TypeError(
+        f"{what}: expected a trimesh.Trimesh, a PartedObject or (points, part_ids), got "
+        f"{type(obj).__name__}"
+    )
+
+
+def _segment_mesh(obj, points, gt, segmentation: str) -> np.ndarray:
+    """Segment ids of the points of a PartedObject under ``segmentation``."""
+    if segmentation == "given" or (segmentation == "auto" and obj.num_parts >= 2):
+        return segment(obj, points, method="gt", gt_part_ids=gt)
+    method = recommended_method(None) if segmentation == "auto" else segmentation
+    unlabelled = dataclasses.replace(obj, label=None)  # the class is what we predict
+    config = CreaseConfig() if method == "crease" else None
+    return segment(unlabelled, points, method=method, config=config)
+
+
+def standard_frame(points: np.ndarray) -> tuple[float, np.ndarray]:
+    """``(scale, shift [3])`` taking ``points: [N, 3]`` (float64, z up) to height 1, standing on
+    ``z = 0`` with the bounding box centred on x/y: ``(p - shift) / scale``. Done in float64
+    before sampling, so that a moved input gives the same float32 points up to rounding of the
+    vertices (the features are invariant anyway; this keeps float32 sampling error from depending
+    on the input's offset and scale)."""
+    lo, hi = points.min(0), points.max(0)
+    shift = np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), lo[2]])
+    scale = float(hi[2] - lo[2])
+    if not scale > 0:
+        scale = max(float(np.max(hi - lo)), 1e-12)  # a flat object: its largest extent
+    return scale, shift
+
+
+def _scaled(obj, scale: float, shift: np.ndarray):
+    """A PartedObject with every mesh mapped by ``(p - shift) / scale`` (float64 vertices)."""
+    transform = np.eye(4) / scale
+    transform[3, 3] = 1.0
+    transform[:3, 3] = -shift / scale
+    return dataclasses.replace(
+        obj, meshes=tuple(m.copy().apply_transform(transform) for m in obj.meshes)
+    )
+
+
+def prepare_input(
+    obj,
+    settings: FeatureSettings,
+    seed: int,
+    *,
+    segmentation: str = "auto",
+    rotation: np.ndarray | None = None,
+    what: str = "object",
+) -> PreparedInput:
+    """Sample (meshes) or take (clouds) the points of one input and segment them.
+
+    Args:
+      obj: a ``trimesh.Trimesh``, a ``PartedObject`` or ``(points [N, 3], part_ids [N])``.
+      seed: the sampling seed (meshes) or subsampling seed (clouds over ``num_points``).
+      segmentation: ``"auto"`` (the object's parts when it has two or more, else the recommended
+        backend), ``"given"`` (the object's parts, even one), ``"crease"`` or ``"coacd"`` (mesh
+        backends, whatever parts it has). Clouds take their ids under ``"auto"``/``"given"``.
+      rotation: ``[3, 3]`` turning the input z-up first (None: it is z-up).
+
+    Raises:
+      ValueError: an unknown ``segmentation``, a mesh backend asked for a cloud, an empty, NaN or
+        malformed input (naming ``what``); TypeError: an input of another type.
+    """
+    if segmentation not in SEGMENTATIONS:
+        raise ValueError(f"segmentation must be one of {SEGMENTATIONS}, got {segmentation!r}")
+    item = _as_parted(obj, what)
+    if isinstance(item, tuple):
+        points, ids = item
+        if segmentation in ("crease", "coacd"):
+            raise ValueError(
+                f"{what}: a (points, part_ids) cloud has no mesh for segmentation="
+                f"{segmentation!r}; use 'auto' or 'given'"
+            )
+        points = points.astype(np.float64) if rotation is None else points @ rotation.T
+        if len(points) > settings.num_points:
+            keep = np.sort(
+                np.random.default_rng(seed).choice(len(points), settings.num_points, False)
+            )
+            points, ids = points[keep], ids[keep]
+        scale, shift = standard_frame(points)
+        points = ((points - shift) / scale).astype(np.float32)
+        ids = np.unique(ids, return_inverse=True)[1]
+        normals = None
+    else:
+        if rotation is not None:
+            item = objects_lib.rotated(item, rotation)
+        scale, shift = standard_frame(np.concatenate([m.vertices for m in item.meshes]))
+        item = _scaled(item, scale, shift)
+        points, normals, gt = sample_surface_points(
+            item, settings.num_points, seed, with_normals=True
+        )
+        ids = _segment_mesh(item, points, gt, segmentation)
+    ids = parts_lib.fit_part_budget(points, ids, max_parts=settings.max_parts, merge_excess=True)
+    ids = merge_small_segments(points, ids, settings.min_segment_points)
+    if normals is None:
+        normals = estimate_normals(points, ids, settings.normal_neighbours)
+    back = points.astype(np.float64) * scale + shift
+    if rotation is not None:
+        back = back @ rotation  # R^T p: the input's frame
+    return PreparedInput(points, normals, ids.astype(np.int32), back.astype(np.float32))
+
+
+def moved_object(obj, yaw: float, scale: float, offset):
+    """``obj`` (a PartedObject, a mesh or a ``(points, part_ids)`` cloud) turned by ``yaw`` about
+    z, scaled by ``scale`` about the origin and shifted by ``offset: [3]``: the "any frame" of
+    the evaluations and of the training augmentation."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    transform = np.eye(4)
+    transform[:3, :3] = scale * np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    transform[:3, 3] = np.asarray(offset, np.float64)
+    if isinstance(obj, objects_lib.PartedObject):
+        meshes = tuple(m.copy().apply_transform(transform) for m in obj.meshes)
+        return dataclasses.replace(obj, meshes=meshes)
+    if isinstance(obj, trimesh.Trimesh):
+        return obj.copy().apply_transform(transform)
+    points, ids = obj
+    moved = np.asarray(points, np.float64) @ transform[:3, :3].T + transform[:3, 3]
+    return moved.astype(np.float32), ids
