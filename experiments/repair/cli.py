@@ -74,6 +74,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--variety", choices=("base", "real"), default=None)
     p.add_argument("--train-objects", type=positive_int, default=None)
+    p.add_argument("--coacd-test-objects", type=non_negative_int, default=None)
+    p.add_argument("--crease-test-objects", type=non_negative_int, default=None)
     p.add_argument(
         "--ood-train-objects",
         type=non_negative_int,
@@ -139,6 +141,8 @@ def main(argv=None) -> dict:
         variety=args.variety,
         train_objects=args.train_objects,
         ood_train_objects=args.ood_train_objects,
+        coacd_test_objects=args.coacd_test_objects,
+        crease_test_objects=args.crease_test_objects,
     )
     config = dataclasses.replace(PRESETS[args.preset], **overrides)
     out = args.out
