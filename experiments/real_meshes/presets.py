@@ -57,12 +57,13 @@ def default() -> RealMeshConfig:
 
         python -m experiments.real_meshes --data ../shared/real_meshes --out docs/real_meshes
 
-    355 s on 2 cores at load 4-6 for the 14 development meshes (15 min is the limit; CoACD, the
+    139 s on 2 cores at load 3-5 for the 14 development meshes (15 min is the limit; CoACD, the
     any-frame checkpoints' 16 yaw hypotheses and the first jit of each checkpoint dominate).
     Expect: no failure; mean ARI over the 8 meshes with known parts crease 0.996, auto 0.996,
     CoACD 0.949 (the backends see each object as one mesh); moved part placed with the shipped
-    any-frame checkpoints, as loaded / moved (yaw, scale, offset) / identity: chairs 70% / 75% /
-    15%, tables 67% / 73% / 20%, mugs (one mesh) 20% / 20% / 20%; untouched parts kept 99-100%.
+    checkpoints (any-frame chairs and tables, generator-frame mugs), as loaded / moved (yaw, scale,
+    offset) / identity: chairs 70% / 75% / 15%, tables 67% / 73% / 20%, mugs (one mesh) 20% / 0%
+    / 20%; untouched parts kept 99-100% (chairs, tables), 80% (the mug).
     """
     return RealMeshConfig()
 
