@@ -1,8 +1,9 @@
 """Procedural mugs: a revolved body and one or more handles.
 
 A mug's first handle points along +x. Part names: ``body, handle_*``; ``real_mug`` (the
-"real" variety) adds D, angular and ring handles, bottomless tube bodies and ``bottom``. The OOD variant adds
-handles at other azimuths and heights (``extra_handles``), clear of the other handles.
+"real" variety) adds D, angular and ring handles, bottomless tube bodies and ``bottom``. The
+OOD variant adds handles at other azimuths and heights (``extra_handles``), clear of the other
+handles.
 """
 
 from __future__ import annotations

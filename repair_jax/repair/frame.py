@@ -18,8 +18,8 @@ plus *second-pass motion* (:func:`second_pass_motion`: what it still asks once t
 applied). In its own facing a model moves the damaged part and leaves the rest, and the repaired
 object then looks whole to it; turned away from it, it "repairs" intact parts into the facing
 it knows, or carries a part across (a chair's back to the other side) into an object that still
-looks wrong. The selection uses the observed cloud and the model only, never a label. Poses come back in the input's frame
-(:func:`poses_from_frame`).
+looks wrong. The selection uses the observed cloud and the model only, never a label. Poses
+come back in the input's frame (:func:`poses_from_frame`).
 """
 
 from __future__ import annotations
