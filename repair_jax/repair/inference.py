@@ -241,6 +241,10 @@ class Repairer:
             hypotheses=self.yaw_hypotheses,
         )
         t, q = pred.translations, pred.quaternions
+        # Held segments keep the exact identity (mapped back, it rounds to 1 - 6e-8).
+        held = held_segments(stacked.point_mask, stacked.part_mask)[..., None]
+        t = np.where(held, 0.0, t).astype(np.float32)
+        q = np.where(held, np.asarray([1.0, 0.0, 0.0, 0.0], np.float32), q).astype(np.float32)
         if self.moved_parts == "one":
             t, q = keep_one_motion(
                 jnp.asarray(stacked.points),
