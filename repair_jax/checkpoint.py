@@ -164,15 +164,24 @@ def save_checkpoint(
 
 def resolve_checkpoint(name_or_path: str | os.PathLike) -> Path:
     """A shipped checkpoint's folder by name, or the given folder."""
+    return resolve_folder(
+        name_or_path, SHIPPED_DIR, available_checkpoints, ("repair checkpoint", "checkpoint")
+    )
+
+
+def resolve_folder(name_or_path, shipped_dir: Path, available, what: tuple[str, str]) -> Path:
+    """``name_or_path`` if it is a folder with ``config.json``, else ``shipped_dir / name`` if
+    that is one; else :class:`CheckpointError` naming ``what`` (``(kind, shipped kind)``) and
+    ``available()``, the shipped names."""
     p = Path(name_or_path)
     if (p / "config.json").is_file():
         return p.absolute()
-    shipped = SHIPPED_DIR / str(name_or_path)
+    shipped = shipped_dir / str(name_or_path)
     if (shipped / "config.json").is_file():
         return shipped
     raise CheckpointError(
-        f"no repair checkpoint at {str(name_or_path)!r} (a folder with config.json) and no shipped "
-        f"checkpoint of that name; shipped: {available_checkpoints()}"
+        f"no {what[0]} at {str(name_or_path)!r} (a folder with config.json) and no shipped "
+        f"{what[1]} of that name; shipped: {available()}"
     )
 
 

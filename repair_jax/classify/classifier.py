@@ -45,7 +45,13 @@ import trimesh
 
 from repair_jax import objects as objects_lib
 from repair_jax import parts as parts_lib
-from repair_jax.checkpoint import CheckpointError, _sha256, params_checksums, verify_params
+from repair_jax.checkpoint import (
+    CheckpointError,
+    _sha256,
+    params_checksums,
+    resolve_folder,
+    verify_params,
+)
 from repair_jax.classify import descriptors
 from repair_jax.classify.graph_network import GraphNetConfig, pad_graphs, train_graph_ensemble
 from repair_jax.classify.part_features import FeatureSettings, object_graph, prepare_input
@@ -385,15 +391,8 @@ def available_classifiers() -> list[str]:
 
 def resolve_classifier(name_or_path) -> Path:
     """A shipped classifier's folder by name, or the given folder."""
-    p = Path(name_or_path)
-    if (p / "config.json").is_file():
-        return p.absolute()
-    shipped = SHIPPED_DIR / str(name_or_path)
-    if (shipped / "config.json").is_file():
-        return shipped
-    raise CheckpointError(
-        f"no classifier checkpoint at {str(name_or_path)!r} (a folder with config.json) and no "
-        f"shipped classifier of that name; shipped: {available_classifiers()}"
+    return resolve_folder(
+        name_or_path, SHIPPED_DIR, available_classifiers, ("classifier checkpoint", "classifier")
     )
 
 

@@ -320,6 +320,8 @@ def predict_any_frame(
     Returns:
       :class:`AnyFramePrediction`.
     """
+    if passes not in (1, 2):
+        raise ValueError(f"predict_any_frame: passes must be 1 or 2, got {passes!r}")
     yaws = yaw_hypotheses(hypotheses)
     examples, frames = canonical_batches(batch, yaws, budgets, up=up)
     stacked = type(batch)(*(np.stack(f) for f in zip(*examples, strict=True)))
@@ -336,8 +338,6 @@ def predict_any_frame(
     )
     if passes == 2:
         scores = scores + second_pass_motion(predict, stacked, t, q, budgets)
-    elif passes != 1:
-        raise ValueError(f"predict_any_frame: passes must be 1 or 2, got {passes!r}")
     scores = scores.reshape(np.asarray(batch.points).shape[0], -1)
     best = np.argmin(scores, axis=1)
     ts, qs, chosen = [], [], []

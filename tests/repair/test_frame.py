@@ -184,3 +184,31 @@ def test_sampler_frame_jitter_puts_examples_in_the_bbox_frame(example):
 def _masked_mean(x, mask):
     w = mask[..., None].astype(np.float64)
     return (np.sum(x * w, -2) / np.maximum(w.sum(-2), 1.0)).astype(np.float32)
+
+
+def test_residual_motion_padded_equals_unpadded_and_jit_equals_eager(example):
+    """An extra padded part slot changes nothing, and the jitted score is the eager one."""
+    rng = np.random.default_rng(5)
+    p = BUDGETS.max_parts
+    t = rng.normal(scale=0.1, size=(p, 3)).astype(np.float32)
+    q = np.asarray(geometry.quat_normalize(jnp.asarray(rng.normal(size=(p, 4)))), np.float32)
+    args = (example.points, example.point_mask, example.part_mask, example.centers, t, q)
+    eager = F.residual_motion(*map(jnp.asarray, args))
+    jitted = F._residual(*map(jnp.asarray, args))
+    # the same float32 ops, fused or not: a few ulps of a mean displacement of size <= 1
+    np.testing.assert_allclose(np.asarray(jitted), np.asarray(eager), rtol=1e-5, atol=1e-7)
+
+    def pad(x, value=0.0):
+        extra = np.full((1, *x.shape[1:]), value, x.dtype)
+        return np.concatenate([x, extra])
+
+    padded = (
+        pad(example.points, 9.0),  # garbage under a False mask
+        pad(example.point_mask, True),
+        pad(example.part_mask, False),
+        pad(example.centers, 9.0),
+        pad(t, 5.0),
+        pad(q, 0.5),
+    )
+    got = F.residual_motion(*map(jnp.asarray, padded))
+    np.testing.assert_allclose(np.asarray(got), np.asarray(eager), rtol=1e-5, atol=1e-7)
