@@ -447,12 +447,15 @@ SO3_OBJECTS = 32
 
 
 def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
-    """The main model's ``*_anyframe`` rows (every test object at a random yaw, scale and
-    offset) and ``gt_so3`` (also tilted uniformly in SO(3), six up hypotheses), for its rows
-    ``kind`` and ``kind_one`` from one prediction each."""
+    """The main model's ``*_facing`` rows (the generator's facing known, position and scale
+    from the observed cloud: ``Repairer(frame="facing")``), ``*_anyframe`` rows (every test
+    object at a random yaw, scale and offset) and ``gt_so3`` (also tilted uniformly in SO(3),
+    six up hypotheses), for its rows ``kind`` and ``kind_one`` from one prediction each."""
     modes = {"all": kind, "one": f"{kind}_one"}
-    jobs = [(f"{name}_anyframe", name, False) for name in tests] + [("gt_so3", "gt", True)]
-    for row, test_name, so3 in jobs:
+    jobs = [(f"{name}_facing", name, "facing") for name in tests]
+    jobs += [(f"{name}_anyframe", name, "any") for name in tests] + [("gt_so3", "gt", "so3")]
+    for row, test_name, how in jobs:
+        so3 = how == "so3"
         batch = tests[test_name]
         if so3:  # 6 x K hypotheses, two passes each: the first SO3_OBJECTS objects only
             batch = repair.RepairBatch(*(f[:SO3_OBJECTS] for f in batch))
@@ -461,9 +464,10 @@ def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
             batch,
             config.budgets,
             config.batch_size,
-            hypotheses=config.yaw_hypotheses,
+            hypotheses=1 if how == "facing" else config.yaw_hypotheses,
             seed=_test_seed(config, test_name.startswith("ood")),
             so3=so3,
+            moved=how != "facing",
             modes=tuple(m for m, name in modes.items() if name in models),
         )
         for mode, metrics in got.items():

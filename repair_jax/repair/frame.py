@@ -315,7 +315,7 @@ def predict_any_frame(
       passes: 1: a hypothesis scores its :func:`residual_motion`; 2 (default): plus the
         :func:`second_pass_motion` of its repair (twice the model calls; on held-out chairs
         with 16 hypotheses it chose a placing hypothesis 92% of the time against 88%,
-        ``docs/any_frame/``).
+        ``docs/any_frame/``). Skipped with one hypothesis (nothing to choose).
 
     Returns:
       :class:`AnyFramePrediction`.
@@ -336,7 +336,7 @@ def predict_any_frame(
             jnp.asarray(q),
         )
     )
-    if passes == 2:
+    if passes == 2 and len(frames) > np.asarray(batch.points).shape[0]:  # else: no choice
         scores = scores + second_pass_motion(predict, stacked, t, q, budgets)
     scores = scores.reshape(np.asarray(batch.points).shape[0], -1)
     best = np.argmin(scores, axis=1)
@@ -387,6 +387,7 @@ def evaluate_any_frame(
     so3: bool = False,
     modes: tuple[str, ...] = ("all",),
     passes: int = 2,
+    moved: bool = True,
 ) -> dict[str, dict[str, float]]:
     """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
     generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
@@ -400,6 +401,9 @@ def evaluate_any_frame(
         ``up="pca"``.
       modes: ``"all"`` (the chosen hypothesis' poses) and/or ``"one"``
         (:func:`~repair_jax.repair.evaluate.keep_one_motion` of them), from one prediction.
+      moved: False keeps every object in the generator's frame (its facing known; position
+        and scale still come from the observed cloud, as ``Repairer(frame="facing")``): with
+        ``hypotheses=1``, the ``*_facing`` rows.
 
     Returns:
       ``{mode: {metric: mean, "count": B}}``.
@@ -411,14 +415,17 @@ def evaluate_any_frame(
     count = int(np.asarray(batch.points).shape[0])
     for start in range(0, count, size):
         chunk = RepairBatch(*(np.asarray(f)[start : start + size] for f in batch))
-        frames = [random_frame(seed + start + i, so3=so3) for i in range(chunk.points.shape[0])]
-        moved = [
+        frames = [
+            random_frame(seed + start + i, so3=so3) if moved else Frame(0.0, 1.0, np.zeros(3))
+            for i in range(chunk.points.shape[0])
+        ]
+        framed = [
             to_frame(RepairBatch(*(f[i] for f in chunk)), fr, budgets)
             for i, fr in enumerate(frames)
         ]
-        moved = RepairBatch(*(np.stack(f) for f in zip(*moved, strict=True)))
+        framed = RepairBatch(*(np.stack(f) for f in zip(*framed, strict=True)))
         pred = predict_any_frame(
-            predict, moved, budgets, hypotheses=hypotheses, up="pca" if so3 else "z", passes=passes
+            predict, framed, budgets, hypotheses=hypotheses, up="pca" if so3 else "z", passes=passes
         )
         back = [
             poses_from_frame(pred.translations[i], pred.quaternions[i], fr)

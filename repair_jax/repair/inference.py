@@ -128,6 +128,14 @@ class Repairer:
         task's prior that one part was moved or turned. It leaves intact parts exactly where
         they are, which matters most on automatic segments and unfamiliar objects (see
         ``docs/repair/``).
+      frame: where the inputs sit. ``"any"``: any position, scale and turn about z (the
+        bounding-box frame of each observed cloud at ``yaw_hypotheses`` yaws, the best kept:
+        :func:`repair_jax.repair.frame.predict_any_frame`); ``"facing"``: any position and
+        scale, facing the model's way (one hypothesis, the input's own facing); ``"given"``:
+        the model's frame as is. ``"auto"``: ``"any"`` for a checkpoint trained with
+        ``frame_jitter_deg``, else ``"given"``. Results always come back in the inputs' frame.
+      yaw_hypotheses: ``K`` for ``"any"`` (None: the checkpoint's ``inference.yaw_hypotheses``,
+        else :data:`DEFAULT_YAW_HYPOTHESES`).
     """
 
     def __init__(
@@ -223,7 +231,8 @@ class Repairer:
         """Poses for padded objects at any position, scale and turn about z, in their frame.
 
         :func:`repair_jax.repair.frame.predict_any_frame` with this repairer's
-        ``yaw_hypotheses`` over the model's poses (segments of :func:`held_segments` held),
+        ``yaw_hypotheses`` (one, the input's facing, when ``frame="facing"``) over the model's
+        poses (segments of :func:`held_segments` held),
         then this repairer's ``moved_parts`` prior. ``batch`` as for :meth:`predict_poses`;
         returns ``translations [B, P, 3]``, ``quaternions [B, P, 4]`` about ``batch.centers``.
         """
@@ -238,7 +247,7 @@ class Repairer:
             lambda b: self._predict(b, self._apply_holding_all),
             stacked,
             self.budgets,
-            hypotheses=self.yaw_hypotheses,
+            hypotheses=1 if self.frame == "facing" else self.yaw_hypotheses,
         )
         t, q = pred.translations, pred.quaternions
         # Held segments keep the exact identity (mapped back, it rounds to 1 - 6e-8).
@@ -310,7 +319,7 @@ class Repairer:
             parted.append(mesh_source)
         stacked = parts_lib.stack_batches([p.parts for _, p in prepared])
         _warn_held(held_segments(stacked.point_mask, stacked.part_mask))
-        if self.frame == "any":
+        if self.frame in ("any", "facing"):
             t_all, q_all = self._predict_any_frame(stacked)
         else:
             t_all, q_all = self._predict(stacked, self._apply_holding)
@@ -325,7 +334,7 @@ class Repairer:
 DEFAULT_YAW_HYPOTHESES = 16
 
 #: ``Repairer(frame=...)`` choices.
-FRAMES = ("auto", "any", "given")
+FRAMES = ("auto", "any", "facing", "given")
 
 
 def _checked_frame(frame: str, hypotheses, config: dict) -> tuple[str, int]:

@@ -60,3 +60,24 @@ def test_moved_input_gets_the_same_repair_moved_along(checkpoint_path):
     np.testing.assert_allclose(got.points_after, fr.apply(ref.points_after), atol=1e-3)
     np.testing.assert_allclose(got.centers, fr.apply(ref.centers), atol=1e-3)
     assert np.abs(ref.points_after - ref.points_before).max() > 1e-2  # something moved
+
+
+def test_facing_frame_is_any_frame_with_one_hypothesis_and_ignores_position(checkpoint_path):
+    """``frame="facing"``: the input's own facing, position and scale from the observed cloud.
+    A shifted and scaled (not turned) input gets the same repair moved along, and it equals
+    ``frame="any"`` with one yaw hypothesis; ``"given"`` (the model's frame as is) differs on
+    the moved input."""
+    facing = inference.Repairer.from_pretrained(checkpoint_path, batch_size=2, frame="facing")
+    one = inference.Repairer.from_pretrained(
+        checkpoint_path, batch_size=2, frame="any", yaw_hypotheses=1
+    )
+    given = inference.Repairer.from_pretrained(checkpoint_path, batch_size=2, frame="given")
+    points, ids = sampling.sample_surface_points(shapes.generate("chair", 3), 256, 0)
+    fr = F.Frame(0.0, 0.4, np.array([-6.0, 2.0, 9.0]))
+    moved = fr.apply(points).astype(np.float32)
+    ref, got = (facing.repair([cloud])[0] for cloud in ((points, ids), (moved, ids)))
+    # As in the test above (coordinates <= 10, scale 0.4): 1e-3 separates a map from none.
+    np.testing.assert_allclose(got.points_after, fr.apply(ref.points_after), atol=1e-3)
+    np.testing.assert_array_equal(one.repair([(points, ids)])[0].points_after, ref.points_after)
+    raw = given.repair([(moved, ids)])[0]  # the model's frame as is: another repair
+    assert np.abs(raw.points_after - got.points_after).max() > 1e-1

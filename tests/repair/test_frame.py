@@ -212,3 +212,23 @@ def test_residual_motion_padded_equals_unpadded_and_jit_equals_eager(example):
     )
     got = F.residual_motion(*map(jnp.asarray, padded))
     np.testing.assert_allclose(np.asarray(got), np.asarray(eager), rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("size", [1, 3])
+def test_evaluate_facing_rows_keep_the_generator_frame_in_every_chunk(example, size):
+    """``evaluate_any_frame(moved=False, hypotheses=1)`` (the ``*_facing`` rows): every chunk
+    stays in the generator's frame, so an oracle that is right in that facing places every
+    moved part whatever the chunk size (a random frame in a later chunk would fail it)."""
+    canon = F.bbox_frame(F.observed_points(example), 0.0)
+    ref = np.where(
+        example.part_mask[:, None],
+        canon.apply(_masked_mean(example.target, example.point_mask)),
+        0.0,
+    )
+    holder = type("Ref", (), {"centers_ref": ref.astype(np.float32)})
+    batch = repair.stack([example] * 3)
+    got = F.evaluate_any_frame(
+        oracle_predict(holder), batch, BUDGETS, size, hypotheses=1, moved=False, modes=("all",)
+    )["all"]
+    assert got["count"] == 3
+    assert got["moved_success"] == 1.0 and got["untouched_success"] == 1.0
