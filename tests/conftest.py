@@ -14,6 +14,13 @@ Compilation is most of the fast suite's time on CPU, so:
   cores. Tests that only need a model's initial parameters ask ``init_params`` (one jitted
   init per setting and input shapes, for the session); tests that only need its outputs ask
   ``jit_apply``. Tests that compare jit with no jit keep calling the model eagerly.
+- XLA's persistent compilation cache is on, in ``.pytest_cache/jax-compilation-cache`` (git
+  ignored): a rerun of the suite loads the programs an earlier run compiled instead of
+  compiling them again (the same executables, so the same floats). ``REPAIR_JAX_TEST_CACHE=0``
+  turns it off, e.g. to time a cold run.
+- ``pytest-xdist`` (the ``dev`` extra) runs the suite in ``-n 2`` processes by default
+  (``pyproject.toml``), grouped by module (``--dist loadscope``) so module fixtures are built
+  once; ``-n 0`` runs it in one process.
 """
 
 import os
@@ -25,6 +32,16 @@ import pytest
 _PARAMS: dict = {}
 _APPLY: dict = {}
 _OPTIMIZE_ALL = os.environ.get("REPAIR_JAX_TEST_OPTIMIZED", "") not in ("", "0")
+
+if os.environ.get("REPAIR_JAX_TEST_CACHE", "1") != "0":
+    _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    jax.config.update(
+        "jax_compilation_cache_dir",
+        os.path.join(_ROOT, ".pytest_cache", "jax-compilation-cache"),
+    )
+    # Most of the suite's programs compile in 0.1-2 s: cache them all.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 @pytest.fixture(autouse=True)

@@ -19,16 +19,16 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from experiments.ood_classification.presets import CLASSES, OODPreset
-from experiments.ood_classification.run import (
+from experiments.ood_classification.methods import (
     SegmentationPool,
     make_pool,
     node_features,
-    prepare_run,
     seed_network_predictions,
     split_indices,
     standardize_nodes,
 )
+from experiments.ood_classification.presets import CLASSES, OODPreset
+from experiments.ood_classification.run import prepare_run
 from experiments.ood_gnn_ablation.presets import REFERENCE, VARIANTS
 from repair_jax.classify import UNCLASSIFIED, GraphNetConfig
 

@@ -9,6 +9,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from experiments.ood_classification import cli as ood_classification
+from experiments.ood_classification import methods as ood_methods
 from experiments.ood_classification import presets
 from experiments.ood_classification import run as ood_experiment
 from repair_jax import classify
@@ -181,11 +182,11 @@ def test_standardize_nodes_dim_and_global():
     scales = np.array([1.0, 10.0, 0.01])
     train = [rng.normal(size=(5, 3)) * scales + 4.0 for _ in range(40)]
     test = [rng.normal(size=(3, 3)) * scales for _ in range(4)]
-    (tr_d, te_d) = ood_experiment.standardize_nodes(train, test, mode="dim")
+    (tr_d, te_d) = ood_methods.standardize_nodes(train, test, mode="dim")
     x = np.concatenate(tr_d)
     np.testing.assert_allclose(x.mean(0), 0.0, atol=1e-9)
     np.testing.assert_allclose(x.std(0), 1.0, atol=1e-9)  # every dimension weighs the same
-    (tr_g, te_g) = ood_experiment.standardize_nodes(train, test, mode="global")
+    (tr_g, te_g) = ood_methods.standardize_nodes(train, test, mode="global")
     x = np.concatenate(tr_g)
     assert np.mean(x.var(0)) == pytest.approx(1.0)
     # one scale: the dimensions keep their relative spread, distances keep their ratios
@@ -195,7 +196,7 @@ def test_standardize_nodes_dim_and_global():
     d_new = np.linalg.norm(te_g[0][0] - te_g[1][0]) / np.linalg.norm(te_g[0][1] - te_g[2][2])
     assert d_new == pytest.approx(d_raw)
     with pytest.raises(ValueError, match="mode"):
-        ood_experiment.standardize_nodes(train, mode="minmax")
+        ood_methods.standardize_nodes(train, mode="minmax")
 
 
 @pytest.mark.slow
@@ -212,10 +213,10 @@ def test_node_distances_smoke(smoke_run, smoke_cache, tmp_path):
     data = ood_experiment.make_datasets(preset)
     recs = ood_experiment.prepare_records(preset, data, cache_dir=smoke_cache, log=lambda s: None)
     ids, ood = recs["id"], recs["ood"]
-    tr, te = ood_experiment.split_indices([r.label for r in ids], preset.train_per_class, 0)
+    tr, te = ood_methods.split_indices([r.label for r in ids], preset.train_per_class, 0)
     vfh = [r.segmentations["gt"].vfh for r in ids + ood]
     for mode in ("dim", "global"):
-        train, test_id, test_ood = ood_experiment.standardize_nodes(
+        train, test_id, test_ood = ood_methods.standardize_nodes(
             [vfh[i] for i in tr], [vfh[i] for i in te], vfh[len(ids) :], mode=mode
         )
         tree = cKDTree(np.concatenate(train))
