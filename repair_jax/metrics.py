@@ -72,7 +72,12 @@ def repair_metrics(
       * ``untouched_displacement``: mean distance the model moved points of undamaged segments;
       * ``rotation_error_deg`` / ``translation_error``: geodesic rotation error and centre
         translation error of the damaged segments against their true (Kabsch) repair pose;
-      * ``detected``: 1 when the segment the model moves most is a damaged one.
+      * ``detected``: 1 when the segment the model moves most is a damaged one;
+      * ``shape_success_rigid``: 1 when every part is within ``threshold`` once the whole
+        repaired object is rigidly aligned onto the undamaged one (least squares over all its
+        points, :func:`repair_jax.geometry.kabsch`): the repair up to a motion of the whole
+        object, what an input in an unknown frame determines (of a two-part object only the
+        parts' relative pose is observed, not which of them moved).
 
       The rates and errors over damaged (untouched) segments are NaN for an object without
       damaged (untouched) segments, e.g. when an automatic segmentation leaves no segment free
@@ -98,6 +103,14 @@ def repair_metrics(
     trans_err = jnp.linalg.norm(translation - t_true, axis=-1)
     most_moved = jnp.argmax(jnp.where(part_mask, pred_disp_part, -jnp.inf))
 
+    w = fmask.astype(repaired.dtype)[:, None]
+    centroid = jnp.sum(flat(repaired) * w, 0) / jnp.maximum(jnp.sum(w), 1.0)
+    t_all, q_all = geometry.kabsch(flat(repaired), flat(target), fmask)
+    aligned = geometry.apply_pose_about(flat(repaired), centroid, t_all, q_all)
+    rigid_cd = losses.chamfer_distance_batched(
+        aligned.reshape(repaired.shape), target, point_mask, point_mask
+    )
+
     return {
         "cd_before": cd_before,
         "cd_after": cd_after,
@@ -109,6 +122,7 @@ def repair_metrics(
         "rotation_error_deg": _mean_or_nan(rot_err, moved),
         "translation_error": _mean_or_nan(trans_err, moved),
         "detected": moved[most_moved].astype(jnp.float32),
+        "shape_success_rigid": jnp.all((rigid_cd < threshold) | ~part_mask).astype(jnp.float32),
     }
 
 

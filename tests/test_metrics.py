@@ -116,3 +116,26 @@ def test_a_rate_an_object_lacks_is_nan_and_skipped_in_the_mean(example):
     full = _call(example, t, q)
     assert _nanmean([float(m["untouched_success"]), float(full["untouched_success"])]) == 1.0
     assert np.isnan(_nanmean([np.nan]))
+
+
+def test_shape_success_rigid_is_the_repair_up_to_a_motion_of_the_whole(example):
+    """Moving the untouched parts by the damage instead of undoing it on the damaged part gives
+    the undamaged object moved as a whole: not placed, but ``shape_success_rigid``; no repair
+    is neither; the true repair is both."""
+    pts, tgt, pm = (jnp.asarray(example[k]) for k in ("points", "target", "point_mask"))
+    # The damage as one rigid map D (undamaged part 1 -> damaged part 1), about its centroid.
+    c1 = jnp.sum(tgt[1] * pm[1][:, None], 0) / pm[1].sum()
+    t_d, q_d = _kabsch(tgt[1], pts[1], pm[1])
+    t = np.zeros((P, 3), np.float32)
+    q = np.tile(np.array([1.0, 0, 0, 0], np.float32), (P, 1))
+    for k in (0, 2):  # every untouched part moved to D(its undamaged points)
+        dest = geometry.apply_pose_about(tgt[k], c1, t_d, q_d)
+        t_k, q_k = _kabsch(pts[k], dest, pm[k])
+        t[k], q[k] = np.asarray(t_k), np.asarray(q_k)
+    m = _call(example, jnp.asarray(t), jnp.asarray(q))
+    assert float(m["shape_success"]) == 0.0 and float(m["moved_success"]) == 0.0
+    assert float(m["shape_success_rigid"]) == 1.0
+    ident = _call(example, jnp.zeros((P, 3)), jnp.tile(jnp.array([1.0, 0, 0, 0]), (P, 1)))
+    assert float(ident["shape_success_rigid"]) == 0.0
+    m = _call(example, *_true_pose(example))
+    assert float(m["shape_success"]) == 1.0 and float(m["shape_success_rigid"]) == 1.0

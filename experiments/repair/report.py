@@ -17,6 +17,7 @@ _METRIC_COLUMNS = [
     ("rotation_error_deg", "rot. err (deg)", "{:.1f}"),
     ("translation_error", "trans. err", "{:.4f}"),
     ("detected", "moved part detected", "{:.1%}"),
+    ("shape_success_rigid", "shape succ. up to a rigid motion", "{:.1%}"),
 ]
 
 
