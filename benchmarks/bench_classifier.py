@@ -14,6 +14,11 @@ Inputs (a mix of procedural chairs, tables and mugs, 1-6 extra parts):
 ``Classifier.predict(objects)`` with ``batch_size`` = objects per call (one jitted chunk); the
 first call (compilation) is left out, the figure is the best of ``--repeats`` calls. Host-side
 preparation is numpy in this process (one core); the network is one XLA call per chunk.
+
+``cpu ms/object``: the process's CPU time (all its threads, ``time.process_time``) per object of
+the fastest call: on a machine shared with other jobs, the wall-clock rate is the share of the
+cores this process got, and the CPU time is what the work costs (``2 cores x 1000 / cpu ms``
+objects/s bounds what two cores could do with the preparation spread over them).
 """
 
 from __future__ import annotations
@@ -55,7 +60,7 @@ def main(argv=None) -> None:
     inputs = make_inputs(max(sizes))
     print(
         f"{'input':>9} {'objects/call':>12} {'first call s':>13} {'best s/call':>12} "
-        f"{'objects/s':>10}"
+        f"{'objects/s':>10} {'cpu ms/object':>14}"
     )
     for kind, objs in inputs.items():
         for n in sizes:
@@ -63,12 +68,18 @@ def main(argv=None) -> None:
             t = time.perf_counter()
             clf.predict(objs[:n])
             first = time.perf_counter() - t
-            best = np.inf
+            best, cpu = np.inf, np.inf
             for r in range(args.repeats):
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 clf.predict(objs[:n], seed=r + 1)
-                best = min(best, time.perf_counter() - t)
-            print(f"{kind:>9} {n:>12} {first:>13.2f} {best:>12.3f} {n / best:>10.1f}")
+                wall = time.perf_counter() - t
+                if wall < best:
+                    best, cpu = wall, time.process_time() - c
+            print(
+                f"{kind:>9} {n:>12} {first:>13.2f} {best:>12.3f} {n / best:>10.1f} "
+                f"{1e3 * cpu / n:>14.1f}"
+            )
+    print(f"load average after (1, 5, 15 min): {os.getloadavg()}")
 
 
 if __name__ == "__main__":

@@ -16,6 +16,12 @@ shipped classifier (:mod:`repair_jax.classify.classifier`), for training, evalua
    along +z, normals oriented by :func:`orient_normals`) beside :func:`placement_features`;
    edges: the contact graph (:func:`repair_jax.classify.contact_adjacency`).
 
+Speed: the descriptors of all segments are computed at once
+(:mod:`repair_jax.classify.segment_features`) and meshes are sampled from their arrays
+(:func:`_scaled_faces`, no trimesh copies), with bitwise the numbers of the one-segment,
+copy-the-mesh path (``tests/classify/test_classifier_speed_equivalence.py`` keeps that path as
+its reference), so the shipped checkpoint's features and predictions are unchanged.
+
 Frames: every feature is invariant to a translation, a uniform scale and a turn about the up axis:
 VFH is centred on the part's centroid, its distances are over the part's largest centroid
 distance, its viewpoint (+z) and :func:`orient_normals` are kept by a turn about z;
@@ -36,9 +42,9 @@ from scipy.spatial import cKDTree
 
 from repair_jax import objects as objects_lib
 from repair_jax import parts as parts_lib
-from repair_jax.classify import descriptors
-from repair_jax.classify.graphs import contact_adjacency, split_parts
-from repair_jax.data.sampling import sample_surface_points
+from repair_jax.classify import descriptors, segment_features
+from repair_jax.classify.segment_features import sort_segments
+from repair_jax.data import sampling
 from repair_jax.segment import CreaseConfig, recommended_method, segment
 
 PLACEMENT_DIM = 6
@@ -87,97 +93,81 @@ class PreparedInput(NamedTuple):
 
 
 def placement_features(points: np.ndarray, segment_ids: np.ndarray) -> np.ndarray:
-    """Where each segment sits in the object and how big it is, in any frame: ``[K, 6]``.
+    """Where each segment sits in the object and how big it is, in any frame: ``[K, 6]``
+    (:func:`repair_jax.classify.segment_features.segment_placement`). ``points: [N, 3]`` (z up),
+    ``segment_ids: [N]`` contiguous."""
+    return segment_features.segment_placement(points, sort_segments(segment_ids))
 
-    Columns, lengths over the object's height ``H`` (z extent): centroid height above the lowest
-    point; distance of the centroid from the object's vertical centroid axis; z extent; the
-    extents along the two horizontal principal axes of the segment (large, small); the segment's
-    share of the points. Invariant to translation, uniform scale and turns about z.
-    ``points: [N, 3]`` (z up), ``segment_ids: [N]`` contiguous.
-    """
-    pts = np.asarray(points, np.float64)
-    lo_z = pts[:, 2].min()
-    height = max(float(np.ptp(pts[:, 2])), 1e-9)
-    axis = pts[:, :2].mean(0)
-    out = []
-    for idx in split_parts(segment_ids):
-        q = pts[idx]
-        c = q.mean(0)
-        xy = q[:, :2] - q[:, :2].mean(0)
-        _, vecs = np.linalg.eigh(xy.T @ xy)
-        proj = xy @ vecs
-        ext = np.sort(np.ptp(proj, axis=0))[::-1]
-        out.append(
-            [
-                (c[2] - lo_z) / height,
-                np.linalg.norm(c[:2] - axis) / height,
-                np.ptp(q[:, 2]) / height,
-                ext[0] / height,
-                ext[1] / height,
-                len(idx) / len(pts),
-            ]
-        )
-    return np.asarray(out, np.float32)
+
+def orient_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """One part's normals ``[n, 3]`` oriented the same way in any frame
+    (:func:`repair_jax.classify.segment_features.orient_segment_normals` of one segment)."""
+    one = sort_segments(np.zeros(len(points), np.int64))
+    return segment_features.orient_segment_normals(np.asarray(points, np.float64), normals, one)
 
 
 def estimate_normals(points: np.ndarray, segment_ids: np.ndarray, neighbours: int) -> np.ndarray:
     """Unit normals ``[N, 3] float32`` of a cloud: the smallest principal axis of each point's
     ``neighbours`` nearest points of its own segment (sign arbitrary: VFH orients normals to its
-    viewpoint). A segment of fewer than 3 points gets +z."""
+    viewpoint). A segment of fewer than 3 points gets +z.
+
+    One k-d tree query per segment; the scatter matrices (:func:`_scatter_lower`) and their
+    eigenvectors of all the segments with as many neighbours at once (each matrix is computed
+    alone either way, so the normals do not depend on the other segments)."""
     pts = np.asarray(points, np.float64)
+    segs = sort_segments(segment_ids)
+    by_k: dict[int, list] = {}
+    for s in segs.slices():
+        n = s.stop - s.start
+        if n >= 3:
+            k = min(int(neighbours), n)
+            _, nb = cKDTree(pts[segs.order[s]]).query(pts[segs.order[s]], k=k)
+            by_k.setdefault(k, []).append((s, nb.reshape(n, k) + s.start))
+    grouped = pts[segs.order]
     normals = np.tile(np.array([0.0, 0.0, 1.0]), (len(pts), 1))
-    for idx in split_parts(segment_ids):
-        if len(idx) < 3:
-            continue
-        k = min(int(neighbours), len(idx))
-        _, nb = cKDTree(pts[idx]).query(pts[idx], k=k)
-        q = pts[idx][nb]
-        q = q - q.mean(1, keepdims=True)
-        _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", q, q))
-        normals[idx] = vecs[:, :, 0]
+    for k, found in by_k.items():
+        q = grouped[np.concatenate([nb for _, nb in found])]
+        q = q - np.add.reduce(q, axis=1, keepdims=True) / k  # q.mean(1, keepdims=True)
+        _, vecs = np.linalg.eigh(_scatter_lower(q))
+        normals[np.concatenate([segs.order[s] for s, _ in found])] = vecs[:, :, 0]
     return normals.astype(np.float32)
 
 
-#: Normals with ``|n_z|`` below this are horizontal for :func:`orient_normals`: float32 sampling
-#: of a vertical face gives ``|n_z|`` of order 1e-7, and a yaw changes its sign at random.
-HORIZONTAL_NZ = 1e-4
-
-
-def orient_normals(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
-    """One part's normals ``[n, 3]`` oriented the same way in any frame: towards the viewpoint
-    (+z, VFH's own rule) unless horizontal (:data:`HORIZONTAL_NZ`), then away from the part's
-    vertical centroid axis, their z set to exactly 0. VFH's own orientation flips horizontal
-    normals by the sign of a rounding error, which a turn about z changes (measured: VFH bins
-    moved by up to 60 of 100), and ``n_z = 0`` lies on the edge of two viewpoint bins."""
-    n = np.asarray(normals, np.float64)
-    flat = np.abs(n[:, 2]) < HORIZONTAL_NZ
-    n = np.where(flat[:, None], n * [1.0, 1.0, 0.0], n)  # exactly horizontal: the viewpoint
-    outward = np.sum((points[:, :2] - points[:, :2].mean(0)) * n[:, :2], axis=1)  # bin edge
-    key = np.where(flat, outward, n[:, 2])
-    return np.where((key < 0)[:, None], -n, n)
+def _scatter_lower(q: np.ndarray) -> np.ndarray:
+    """``[n, 3, 3]``: the lower triangle of ``np.einsum("nki,nkj->nij", q, q)`` for
+    ``q: [n, k, 3]``, its sum over ``k`` taken in the same order (element by element, first to
+    last), and zeros above the diagonal (``np.linalg.eigh`` reads the lower triangle only). Six
+    sums instead of nine, on contiguous columns: a quarter of einsum's time."""
+    columns = np.ascontiguousarray(q.transpose(2, 1, 0))  # [3, k, n]
+    out = np.zeros((q.shape[0], 3, 3))
+    for i in range(3):
+        for j in range(i + 1):
+            total = columns[i, 0] * columns[j, 0]
+            for k in range(1, q.shape[1]):
+                total += columns[i, k] * columns[j, k]
+            out[:, i, j] = total
+    return out
 
 
 def object_graph(prep: PreparedInput, settings: FeatureSettings) -> tuple[np.ndarray, np.ndarray]:
     """``(nodes [K, 314] float32, adjacency [K, K] bool)``: VFH beside
-    :func:`placement_features` per segment, and the contact graph.
+    :func:`placement_features` per segment
+    (:mod:`repair_jax.classify.segment_features`, all segments at once), and the contact graph.
 
     Raises:
       ValueError: a segment with fewer than 3 points (VFH needs them).
     """
-    parts = split_parts(prep.segment_ids)
-    vfh = []
-    for i, idx in enumerate(parts):
-        if len(idx) < 3:
-            raise ValueError(f"segment {i} has {len(idx)} point(s); the features need at least 3")
-        p = prep.points[idx].astype(np.float64)
-        vfh.append(descriptors.vfh(p, orient_normals(p, prep.normals[idx]), orient_normals=False))
-    place = placement_features(prep.points, prep.segment_ids)
-    if len(parts) == 1:
+    segs = sort_segments(prep.segment_ids)
+    vfh = segment_features.segment_vfh(prep.points, prep.normals, segs)
+    place = segment_features.segment_placement(prep.points, segs)
+    if segs.num_segments == 1:
         adj = np.zeros((1, 1), bool)
     else:
         tol = parts_lib.contact_tolerance(prep.points, settings.contact_factor)
-        adj = contact_adjacency(prep.points, prep.segment_ids, tolerance=tol)
-    return np.concatenate([np.asarray(vfh, np.float32), place], axis=1), adj
+        adj = parts_lib.part_adjacency(
+            prep.points, prep.segment_ids, contact_tol=tol, num_parts=segs.num_segments
+        )
+    return np.concatenate([vfh, place], axis=1), adj
 
 
 def merge_small_segments(points: np.ndarray, segment_ids: np.ndarray, min_points: int):
@@ -214,8 +204,7 @@ def _checked_meshes(meshes, what: str) -> None:
             raise ValueError(f"{what}: mesh {k} is empty (no faces)")
         if not np.all(np.isfinite(m.vertices)):
             raise ValueError(f"{what}: mesh {k} has NaN or inf vertices")
-        if not m.area > 0:
-            raise ValueError(f"{what}: mesh {k} has zero surface area")
+    # zero area: checked on the moved triangles (_scaled_faces), without trimesh's cache checks
 
 
 def _as_parted(obj, what: str):
@@ -258,14 +247,80 @@ def standard_frame(points: np.ndarray) -> tuple[float, np.ndarray]:
     return scale, shift
 
 
-def _scaled(obj, scale: float, shift: np.ndarray):
-    """A PartedObject with every mesh mapped by ``(p - shift) / scale`` (float64 vertices)."""
+def _standard_transform(scale: float, shift: np.ndarray) -> np.ndarray:
+    """``[4, 4]`` the map ``p -> (p - shift) / scale`` of :func:`standard_frame`."""
     transform = np.eye(4) / scale
     transform[3, 3] = 1.0
     transform[:3, 3] = -shift / scale
+    return transform
+
+
+def _scaled(obj, scale: float, shift: np.ndarray):
+    """A PartedObject with every mesh mapped by ``(p - shift) / scale`` (float64 vertices)."""
+    transform = _standard_transform(scale, shift)
     return dataclasses.replace(
         obj, meshes=tuple(m.copy().apply_transform(transform) for m in obj.meshes)
     )
+
+
+def _scaled_faces(obj, scale: float, shift: np.ndarray, what: str = "object"):
+    """``(triangles [F, 3, 3], face normals [F, 3], part of every face [F] int32)``, float64, of
+    :func:`_scaled` ``(obj, scale, shift)`` as ``sample_surface_points`` reads them (trimesh's
+    ``apply_transform`` of a copy, its ``triangles``, its ``face_normals`` recomputed from the
+    moved triangles), computed on the arrays without building the meshes: the same numbers.
+
+    Raises:
+      ValueError: a part of zero area (at most 1e-12 of the object's height squared), naming
+        ``what`` and the part."""
+    transform = _standard_transform(scale, shift)
+    identity = trimesh.util.allclose(transform, np.eye(4), 1e-8)  # apply_transform's early exit
+    triangles = []
+    for mesh in obj.meshes:  # a product per mesh, as apply_transform takes it
+        vertices = np.asarray(mesh.vertices, np.float64)
+        if not identity:
+            vertices = trimesh.transformations.transform_points(vertices, transform)
+        triangles.append(vertices[np.asarray(mesh.faces)])
+    tri = np.concatenate(triangles)
+    crosses = trimesh.triangles.cross(tri)  # elementwise: all faces at once
+    starts = np.cumsum([0] + [len(t) for t in triangles])
+    area = np.add.reduceat(trimesh.triangles.area(crosses=crosses), starts[:-1])
+    if not np.all(area > 1e-12):
+        raise ValueError(f"{what}: mesh {int(np.argmin(area > 1e-12))} has zero surface area")
+    normals = np.zeros((len(tri), 3))
+    for a, b in zip(starts[:-1], starts[1:], strict=True):  # trimesh unitizes mesh by mesh
+        unit, valid = trimesh.triangles.normals(triangles=tri[a:b], crosses=crosses[a:b])
+        normals[a:b][valid] = unit  # zeros for degenerate faces, as face_normals
+    face_part = np.repeat(np.arange(len(triangles), dtype=np.int32), np.diff(starts))
+    return tri, normals, face_part
+
+
+def _sampled_mesh_points(item, settings: FeatureSettings, seed: int, segmentation: str, what):
+    """``(points [N, 3] float32, normals [N, 3] float32, segment ids [N], scale, shift)`` of a
+    PartedObject: mapped to :func:`standard_frame`, sampled by area (the draws of
+    :func:`repair_jax.data.sampling.sample_surface_points`) and segmented
+    (:func:`_segment_mesh`; a mesh backend gets the moved meshes)."""
+    scale, shift = standard_frame(np.concatenate([m.vertices for m in item.meshes]))
+    tri, face_normals, face_part = _scaled_faces(item, scale, shift, what)
+    face, points = sampling._area_uniform(tri, settings.num_points, seed)
+    points, normals, gt = points.astype(np.float32), face_normals[face], face_part[face]
+    normals = normals.astype(np.float32)
+    if segmentation == "given" or (segmentation == "auto" and item.num_parts >= 2):
+        ids = _segment_mesh(item, points, gt, segmentation)  # "gt": the meshes are not read
+    else:
+        ids = _segment_mesh(_scaled(item, scale, shift), points, gt, segmentation)
+    return points, normals, ids, scale, shift
+
+
+def _cloud_points(points, ids, settings: FeatureSettings, seed: int, rotation):
+    """``(points [N, 3] float32 in the standard frame, contiguous ids [N], scale, shift)`` of a
+    checked cloud: turned z-up, subsampled to ``num_points`` when larger."""
+    points = points.astype(np.float64) if rotation is None else points @ rotation.T
+    if len(points) > settings.num_points:
+        keep = np.sort(np.random.default_rng(seed).choice(len(points), settings.num_points, False))
+        points, ids = points[keep], ids[keep]
+    scale, shift = standard_frame(points)
+    points = ((points - shift) / scale).astype(np.float32)
+    return points, np.unique(ids, return_inverse=True)[1], scale, shift
 
 
 def prepare_input(
@@ -295,31 +350,19 @@ def prepare_input(
         raise ValueError(f"segmentation must be one of {SEGMENTATIONS}, got {segmentation!r}")
     item = _as_parted(obj, what)
     if isinstance(item, tuple):
-        points, ids = item
         if segmentation in ("crease", "coacd"):
             raise ValueError(
                 f"{what}: a (points, part_ids) cloud has no mesh for segmentation="
                 f"{segmentation!r}; use 'auto' or 'given'"
             )
-        points = points.astype(np.float64) if rotation is None else points @ rotation.T
-        if len(points) > settings.num_points:
-            keep = np.sort(
-                np.random.default_rng(seed).choice(len(points), settings.num_points, False)
-            )
-            points, ids = points[keep], ids[keep]
-        scale, shift = standard_frame(points)
-        points = ((points - shift) / scale).astype(np.float32)
-        ids = np.unique(ids, return_inverse=True)[1]
+        points, ids, scale, shift = _cloud_points(*item, settings, seed, rotation)
         normals = None
     else:
         if rotation is not None:
             item = objects_lib.rotated(item, rotation)
-        scale, shift = standard_frame(np.concatenate([m.vertices for m in item.meshes]))
-        item = _scaled(item, scale, shift)
-        points, normals, gt = sample_surface_points(
-            item, settings.num_points, seed, with_normals=True
+        points, normals, ids, scale, shift = _sampled_mesh_points(
+            item, settings, seed, segmentation, what
         )
-        ids = _segment_mesh(item, points, gt, segmentation)
     ids = parts_lib.fit_part_budget(points, ids, max_parts=settings.max_parts, merge_excess=True)
     ids = merge_small_segments(points, ids, settings.min_segment_points)
     if normals is None:
