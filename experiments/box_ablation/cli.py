@@ -2,6 +2,7 @@
 
     python -m experiments.box_ablation                      # default preset (CPU)
     python -m experiments.box_ablation --preset smoke --out /tmp/box
+    python -m experiments.box_ablation --preset seed        # the seed's row, CPU budgets
     python -m experiments.box_ablation --preset paper       # 50,000 iterations, for a GPU
 
 Writes ``results.json``, ``results.md``, ``curves.png`` (Fig. 6.4) and ``reconstructions.png``
@@ -78,6 +79,14 @@ def _choices(args: argparse.Namespace, preset: Preset):
     return losses, variants, settings
 
 
+def _run_settings(args, preset: Preset, settings: dict, loss: str, config: str):
+    """The ``(loss, config)`` run's settings: the preset's per-configuration steps, unless
+    ``--iterations`` sets them for every run."""
+    if args.iterations is not None:
+        return settings[loss]
+    return dataclasses.replace(settings[loss], iterations=preset.iterations(loss, config))
+
+
 def _write(out: str, report: dict, results: list[dict]) -> None:
     with open(os.path.join(out, "results.json"), "w") as f:
         json.dump(report, f, indent=1)
@@ -88,13 +97,16 @@ def _write(out: str, report: dict, results: list[dict]) -> None:
 
 
 def _print_run(r: dict) -> None:
-    s = r["summary"]
-    print(
-        f"    CD input {s['cd_input']:.4f}  CD recon {s['cd_recon']:.5f}  ratio "
-        f"{100 * s['ratio']:.2f}%  rot {s['rot_err_deg_median']:.2f} deg  "
-        f"({r['train_seconds']:.0f} s)",
-        flush=True,
-    )
+    rows = [("final", r["summary"])]
+    if "selected" in r:
+        rows.append((f"val-selected step {r['selected']['step']}", r["selected"]["summary"]))
+    for name, s in rows:
+        print(
+            f"    {name}: CD input {s['cd_input']:.4f}  CD recon {s['cd_recon']:.5f}  ratio "
+            f"{100 * s['ratio']:.2f}%  rot {s['rot_err_deg_median']:.2f} deg",
+            flush=True,
+        )
+    print(f"    ({r['train_seconds']:.0f} s of training)", flush=True)
 
 
 def main(argv=None) -> dict:
@@ -113,6 +125,7 @@ def main(argv=None) -> dict:
         "preset": args.preset,
         "argv": argv,
         "settings": {k: dataclasses.asdict(v) for k, v in settings.items() if k in losses},
+        "config_iterations": dict(preset.config_iterations) if args.iterations is None else {},
         "variants": [dataclasses.asdict(v) for v in variants],
         "seed": args.seed,
         "seed_table_6_7": box.SEED_TABLE_6_7,
@@ -130,7 +143,7 @@ def main(argv=None) -> dict:
             config,
             loss,
             variant,
-            settings[loss],
+            _run_settings(args, preset, settings, loss, config),
             seed=args.seed,
             workdir=workdir,
             progress=not args.no_progress,
@@ -145,7 +158,8 @@ def main(argv=None) -> dict:
         _write(args.out, report, results)
     print(
         f"wrote {args.out}/results.md, results.json, curves.png, reconstructions.png "
-        f"({report['total_seconds']:.0f} s)"
+        f"({report['total_seconds']:.0f} s = {report['total_seconds'] / 60:.1f} min, load "
+        f"average at start / end {report.get('load_average')}, {report['machine']})"
     )
     return report
 

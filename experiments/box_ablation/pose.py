@@ -3,6 +3,8 @@
 * :class:`PoseBatch`: the manipulated clouds and the reference clouds the pose moves.
 * :func:`pose_loss`: one pose per example (the seed's loss, Chamfer or Sinkhorn EMD by name).
 * :func:`multi_hypothesis_loss`: ``K`` pose hypotheses trained winner-takes-all.
+* :func:`predict_eval`: the poses of an eval set at inference (best-fitting hypothesis and
+  test-time rotation, :func:`cube_rotations`).
 
 Both return ``loss_fn(model, params, batch, rng) -> (loss, metrics)`` for
 :func:`repair_jax.train.make_train_step`, work for any leading dims (``[B]`` clouds or
@@ -12,13 +14,22 @@ Both return ``loss_fn(model, params, batch, rng) -> (loss, metrics)`` for
 
 from __future__ import annotations
 
+import functools
+
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from repair_jax import losses
-from repair_jax.geometry import apply_pose
-from repair_jax.nn.pointnet import masked_centroid
+from repair_jax.geometry import (
+    apply_pose,
+    box_symmetries,
+    quat_conjugate,
+    quat_multiply,
+    rotate_points,
+)
+from repair_jax.nn.pointnet import HYPOTHESIS_ROTATIONS, masked_centroid
 
 
 @flax.struct.dataclass
@@ -146,3 +157,76 @@ def multi_hypothesis_loss(
         return jnp.sum(per * valid) / count, {"l2": _centroid_l2(recon, batch, count)}
 
     return loss_fn
+
+
+# --------------------------------------------------------------------------------------------
+# Inference: the model's poses for an eval set, with hypotheses and test-time rotations
+# --------------------------------------------------------------------------------------------
+
+
+def cube_rotations() -> np.ndarray:
+    """The 24 rotations of the cube group, ``[24, 4]`` quaternions, identity first.
+
+    Each of the 6 axis assignments (:data:`repair_jax.nn.pointnet.HYPOTHESIS_ROTATIONS`) composed
+    with each of the box's 4 symmetries (:func:`repair_jax.geometry.box_symmetries`), ordered
+    so that the first 6 are the axis assignments themselves.
+    """
+    a = jnp.asarray(HYPOTHESIS_ROTATIONS)[None, :, :]
+    return np.asarray(quat_multiply(a, box_symmetries()[:, None, :])).reshape(-1, 4)
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _predict_chunk(model, params, ref, t, q, idx, aug_q):
+    # params are an argument (not a closure constant): one compile per model and chunk shape.
+    sub = ref[idx]
+    pts = apply_pose(sub, t, q)  # [B, N, 3], the input the model sees
+    b = pts.shape[0]
+    pts_a = rotate_points(pts[:, None], aug_q[None])  # [B, A, N, 3]
+    # The full reference's centroid (a constant of the experiment), never the subset's.
+    tp, qp = model.apply(params, pts_a, jnp.ones(pts_a.shape[:-1], bool), jnp.mean(ref, 0))
+    if getattr(model, "hypotheses", 1) == 1:
+        tp, qp = tp[..., None, :], qp[..., None, :]  # [B, A, K, 3/4]
+    # Undo the input rotation: A x = R' ref + t'  =>  x = A^-1 R' ref + A^-1 t'.
+    inv = quat_conjugate(aug_q)[None, :, None, :]
+    qp = quat_multiply(inv, qp).reshape(b, -1, 4)
+    tp = rotate_points(tp[..., None, :], inv)[..., 0, :].reshape(b, -1, 3)
+    if tp.shape[1] == 1:
+        return tp[:, 0], qp[:, 0]
+    full = jnp.broadcast_to(ref, (b, *ref.shape))
+    d = hypothesis_distances(
+        losses.chamfer_distance_batched,
+        tp,
+        qp,
+        pts,
+        jnp.ones(pts.shape[:-1], bool),
+        full,
+        jnp.ones(full.shape[:-1], bool),
+    )
+    return select_hypothesis(tp, qp, d)
+
+
+def predict_eval(model, params, reference, t, q, idx, chunk: int = 64, test_rotations: int = 1):
+    """Predicted poses for an eval set (model fed the ``idx`` subsets). -> ``(t, q)`` numpy.
+
+    The model's reference centroid is that of the full ``reference`` (the subset's would leak
+    which reference points the input was drawn from). With several candidate poses, per
+    example the candidate whose posed *full* reference cloud has the smallest Chamfer distance
+    to the input is returned: a function of the input (and the fixed reference) only, never of
+    the true pose. Candidates: the ``K = model.hypotheses`` outputs for each of the first
+    ``test_rotations`` input rotations of :func:`cube_rotations` (test-time augmentation: the
+    model sees ``A x`` and its poses are mapped back by ``A^-1``).
+    """
+    if not 1 <= test_rotations <= 24:
+        raise ValueError(f"test_rotations must be in [1, 24], got {test_rotations}")
+    ref = jnp.asarray(reference, jnp.float32)
+    aug = jnp.asarray(cube_rotations()[:test_rotations])
+    outs = [
+        _predict_chunk(
+            model, params, ref, t[i : i + chunk], q[i : i + chunk], idx[i : i + chunk], aug
+        )
+        for i in range(0, len(t), chunk)
+    ]
+    return (
+        np.concatenate([np.asarray(o[0]) for o in outs]),
+        np.concatenate([np.asarray(o[1]) for o in outs]),
+    )

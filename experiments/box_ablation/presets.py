@@ -29,6 +29,12 @@ class Preset:
     variants: tuple[str, ...] = ("faithful", "improved")
     losses: tuple[str, ...] = ("chamfer", "emd")
     protocol_examples: int = 64
+    config_iterations: tuple[tuple[str, int], ...] = ()
+
+    def iterations(self, loss: str, config: str) -> int:
+        """Steps of the ``(loss, config)`` run: ``config_iterations`` if it names the
+        configuration (both losses), else the loss's ``RunSettings.iterations``."""
+        return dict(self.config_iterations).get(config, getattr(self, loss).iterations)
 
 
 def smoke() -> Preset:
@@ -125,7 +131,57 @@ def paper() -> Preset:
     )
 
 
+def seed() -> Preset:
+    """The seed's own row (``faithful``) at CPU budgets chosen from its learning curves.
+
+        python -m experiments.box_ablation --preset seed --out docs/box_ablation_seed
+
+    The seed's architecture, learning rate and schedule (PointNet 1024-d, quaternion head,
+    absolute translation, Adam at a constant 1e-3, one pose), 4 configurations x 2 losses = 8
+    runs of 32 clouds (Chamfer) or 16 (EMD) of 128 points, for 500 / 500 / 4500 / 2000 steps
+    (none / translation / rotation / translation+rotation). Every 250 steps the run is scored
+    on a validation set of 128 manipulations (keys ``seed + 1``); the test set (256, keys
+    ``seed``) scores the final params and the params of the best of the last 5 validation
+    evaluations (``select_last``; never chosen on the test set).
+
+    Budgets, from the 10k-step learning curves (``docs/box_ablation_seed/learning_curves.md``):
+    rotation is the slow one: its validation ratio falls below the seed's 8.4% from about
+    2500 (Chamfer) / 3000 (EMD) steps and then swings between about 5% and 13% from one
+    evaluation to the next under the constant learning rate. The best of the last 5
+    evaluations is at or under 6.2% at every budget from 3250 steps for both losses; 4500
+    steps sit well inside that plateau, where the final evaluation of both losses is under
+    8.4% too (at 4500: 5.9% / 4.7%, validation), and more steps buy little for their CPU time
+    (best of 5: Chamfer 5.3% at 5500, EMD 3.8% at 10,000). Translation+rotation reaches its
+    ratio target in a few hundred steps (validation ratio 4-7% from step 250; the rotation
+    error is still about 45 deg at 2000 steps), translation and none in less than 300 (the
+    ``default`` preset).
+
+    Time and result: see ``docs/box_ablation_seed/results.md`` (measured on the project's
+    2-core Xeon, load in the file).
+    """
+    common = dict(
+        model_points=128,
+        emd_eval_examples=32,
+        curve_every=250,
+        curve_examples=128,
+        checkpoint_every=1000,
+        select_last=5,
+    )
+    return Preset(
+        chamfer=RunSettings(iterations=5000, batch_size=32, **common),
+        emd=RunSettings(iterations=5000, batch_size=16, sinkhorn_iters=30, **common),
+        variants=("faithful",),
+        config_iterations=(
+            ("none", 500),
+            ("translation", 500),
+            ("rotation", 4500),
+            ("translation_rotation", 2000),
+        ),
+    )
+
+
 SMOKE = smoke()
 DEFAULT = default()
 PAPER = paper()
-PRESETS = {"smoke": SMOKE, "default": DEFAULT, "paper": PAPER}
+SEED = seed()
+PRESETS = {"smoke": SMOKE, "default": DEFAULT, "paper": PAPER, "seed": SEED}

@@ -2,7 +2,8 @@
 
 * :func:`cd_input_conventions`: which Chamfer convention gives the seed's "mean CD input".
 * :func:`plot_curves`, :func:`plot_reconstructions`: ``curves.png``, ``reconstructions.png``.
-* :func:`results_markdown`: ``results.md`` from the ``results.json`` dict.
+* :func:`results_markdown`: ``results.md`` from the ``results.json`` dict;
+  :func:`table_6_7_lines`: its summary in the seed's Table 6.7 layout.
 """
 
 from __future__ import annotations
@@ -86,32 +87,46 @@ def cd_input_conventions(reference: np.ndarray, examples: int = 64, seed: int = 
 # --------------------------------------------------------------------------------------------
 
 
+CURVE_METRICS = {
+    "cd": "CD",
+    "emd": "EMD",
+    "l2": "l2",
+    "ratio": "ratio (validation)",
+    "rot_err_deg": "rot err (deg, median)",
+}
+"""Curve-row keys plotted by :func:`plot_curves` (those the rows have), with axis labels."""
+
+
 def plot_curves(results: list[dict], path: str) -> None:
-    """Training curves of CD, EMD and l2 (curve set) per configuration; one PNG, rows = metric."""
+    """Curves on the validation (curve) set per configuration; one PNG, rows = metric (CD, EMD,
+    l2, and the validation ratio and median rotation error where the rows have them)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     keys = sorted({(r["loss"], r["variant"]) for r in results})
-    fig, axes = plt.subplots(3, len(keys), figsize=(3.2 * len(keys), 6.6), squeeze=False, dpi=80)
+    rows = [m for m in CURVE_METRICS if any(m in c for r in results for c in r["curves"])]
+    fig, axes = plt.subplots(
+        len(rows), len(keys), figsize=(3.2 * len(keys), 2.2 * len(rows)), squeeze=False, dpi=80
+    )
     for j, (loss, variant) in enumerate(keys):
         for r in results:
             if (r["loss"], r["variant"]) != (loss, variant) or not r["curves"]:
                 continue
-            steps = [c["step"] for c in r["curves"]]
-            for i, metric in enumerate(("cd", "emd", "l2")):
-                values = [max(c[metric], 1e-8) for c in r["curves"]]  # log axis: clip zeros
-                axes[i, j].plot(steps, values, label=r["config"], lw=1.2)
-        for i, metric in enumerate(("CD", "EMD", "l2")):
+            for i, metric in enumerate(rows):
+                points = [(c["step"], max(c[metric], 1e-8)) for c in r["curves"] if metric in c]
+                if points:  # log axis: zeros clipped
+                    axes[i, j].plot(*np.asarray(points).T, label=r["config"], lw=1.2)
+        for i, metric in enumerate(rows):
             ax = axes[i, j]
-            ax.set_yscale("log")
+            ax.set_yscale("linear" if metric == "rot_err_deg" else "log")
             ax.grid(alpha=0.3)
             if j == 0:
-                ax.set_ylabel(metric)
+                ax.set_ylabel(CURVE_METRICS[metric], fontsize=8)
             if i == 0:
                 ax.set_title(f"{loss} loss, {variant}", fontsize=9)
-            if i == 2:
+            if i == len(rows) - 1:
                 ax.set_xlabel("step")
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
@@ -158,6 +173,42 @@ def plot_reconstructions(results: list[dict], path: str, max_points: int = 400) 
 # --------------------------------------------------------------------------------------------
 
 
+def _run_rows(r: dict) -> list[str]:
+    """A run's rows of the results table: its final params and, if the run chose them, the
+    params of its best validation evaluation (``selected``)."""
+    rows = [_run_row(r)]
+    if "selected" in r:
+        label = f"{r['variant']}, val-selected (step {r['selected']['step']})"
+        rows.append(_run_row({**r, "variant": label, "summary": r["selected"]["summary"]}))
+    return rows
+
+
+def _seed_ratio(config: str) -> float:
+    seed = SEED_TABLE_6_7[config]
+    return seed["cd_recon"] / seed["cd_input"] if seed["cd_input"] else float("nan")
+
+
+def table_6_7_lines(report: dict) -> list[str]:
+    """Table 6.7's layout: per loss and row, CD recon of ``none`` and the ratio of each
+    manipulated configuration, the seed's value in the header (runs missing: ``-``)."""
+    configs = CONFIGS[1:]
+    head = ["loss", "row", f"none: CD recon (seed {SEED_TABLE_6_7['none']['cd_recon']})"]
+    head += [f"{c} (seed {100 * _seed_ratio(c):.1f}%)" for c in configs]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    found: dict[tuple[str, str], dict[str, dict]] = {}
+    for r in report["runs"]:
+        found.setdefault((r["loss"], r["variant"]), {})[r["config"]] = r["summary"]
+        if "selected" in r:
+            key = (r["loss"], f"{r['variant']}, val-selected")
+            found.setdefault(key, {})[r["config"]] = r["selected"]["summary"]
+    for (loss, row), by_config in found.items():
+        none = by_config.get("none")
+        cells = [loss, row, f"{none['cd_recon']:.5f}" if none else "-"]
+        cells += [f"{100 * by_config[c]['ratio']:.2f}%" if c in by_config else "-" for c in configs]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
 def _run_row(r: dict) -> str:
     """One run's row of the results table, beside the seed's Table 6.7 values."""
     s = r["summary"]
@@ -194,6 +245,15 @@ def _protocol_check_lines(rows: list[dict]) -> list[str]:
     return [*lines, "", *protocol_explanation(rows)]
 
 
+SELECTION_NOTE = (
+    "**val-selected** rows: the same run scored with the params of its evaluation with the "
+    "lowest mean CD on the validation (curve) set among its last `select_last` evaluations "
+    "(`experiments/box_ablation/select.py`). The validation set is drawn from other keys "
+    "(`seed + 1`) than the test set (`seed`) that every row of this table is scored on; the "
+    "choice never looks at the test set. The step is in the row label."
+)
+
+
 def results_markdown(report: dict) -> str:
     """The Markdown report of an ablation (the ``results.json`` dict written by ``cli``)."""
     lines = [
@@ -221,7 +281,10 @@ def results_markdown(report: dict) -> str:
         "trans err | train s |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    lines += [_run_row(r) for r in report["runs"]]
+    lines += [row for r in report["runs"] for row in _run_rows(r)]
+    lines += ["", "In Table 6.7's layout:", "", *table_6_7_lines(report)]
+    if any("selected" in r for r in report["runs"]):
+        lines += ["", SELECTION_NOTE]
     lines += [
         "",
         "Rows: **faithful** is the seed's plain architecture (PointNet, quaternion head, absolute "
@@ -242,6 +305,10 @@ def results_markdown(report: dict) -> str:
     lines += ["", "Settings per loss:", ""]
     for k, v in report["settings"].items():
         lines.append(f"- {k}: `{v}`")
+    if report.get("config_iterations"):
+        lines.append(
+            f"- iterations per configuration (both losses): `{report['config_iterations']}`"
+        )
     lines.append("- rows: " + "; ".join(f"`{v}`" for v in report["variants"]))
     lines += ["", *_protocol_check_lines(report["protocol_check"])]
     lines += ["", "![curves](curves.png)", "", "![reconstructions](reconstructions.png)", ""]

@@ -28,25 +28,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.box_ablation.pose import (
+from experiments.box_ablation import select
+from experiments.box_ablation.pose import (  # noqa: F401 (cube_rotations: part of this API)
     PoseBatch,
-    hypothesis_distances,
+    cube_rotations,
     multi_hypothesis_loss,
     pose_loss,
-    select_hypothesis,
+    predict_eval,
 )
 from repair_jax import losses
 from repair_jax.geometry import (
     apply_pose,
     box_symmetries,
-    quat_conjugate,
-    quat_multiply,
     quat_to_matrix,
     random_quaternion,
-    rotate_points,
     symmetric_quat_angle,
 )
-from repair_jax.nn.pointnet import HYPOTHESIS_ROTATIONS, PointNetPose
+from repair_jax.nn.pointnet import PointNetPose
 from repair_jax.train import create_train_state, fit, make_optimizer, make_train_step
 
 BOX_EXTENTS = (0.2, 0.4, 1.0)
@@ -140,74 +138,6 @@ def make_eval_set(reference: np.ndarray, config: str, count: int, model_points: 
     """
     key = jax.random.PRNGKey(seed + 10**6)
     return _eval_set(key, config, count, model_points, reference.shape[0])
-
-
-def cube_rotations() -> np.ndarray:
-    """The 24 rotations of the cube group, ``[24, 4]`` quaternions, identity first.
-
-    Each of the 6 axis assignments (:data:`repair_jax.nn.pointnet.HYPOTHESIS_ROTATIONS`) composed
-    with each of the box's 4 symmetries (:func:`repair_jax.geometry.box_symmetries`), ordered
-    so that the first 6 are the axis assignments themselves.
-    """
-    a = jnp.asarray(HYPOTHESIS_ROTATIONS)[None, :, :]
-    return np.asarray(quat_multiply(a, box_symmetries()[:, None, :])).reshape(-1, 4)
-
-
-@functools.partial(jax.jit, static_argnums=(0,))
-def _predict_chunk(model, params, ref, t, q, idx, aug_q):
-    # params are an argument (not a closure constant): one compile per model and chunk shape.
-    sub = ref[idx]
-    pts = apply_pose(sub, t, q)  # [B, N, 3], the input the model sees
-    b = pts.shape[0]
-    pts_a = rotate_points(pts[:, None], aug_q[None])  # [B, A, N, 3]
-    # The full reference's centroid (a constant of the experiment), never the subset's.
-    tp, qp = model.apply(params, pts_a, jnp.ones(pts_a.shape[:-1], bool), jnp.mean(ref, 0))
-    if getattr(model, "hypotheses", 1) == 1:
-        tp, qp = tp[..., None, :], qp[..., None, :]  # [B, A, K, 3/4]
-    # Undo the input rotation: A x = R' ref + t'  =>  x = A^-1 R' ref + A^-1 t'.
-    inv = quat_conjugate(aug_q)[None, :, None, :]
-    qp = quat_multiply(inv, qp).reshape(b, -1, 4)
-    tp = rotate_points(tp[..., None, :], inv)[..., 0, :].reshape(b, -1, 3)
-    if tp.shape[1] == 1:
-        return tp[:, 0], qp[:, 0]
-    full = jnp.broadcast_to(ref, (b, *ref.shape))
-    d = hypothesis_distances(
-        losses.chamfer_distance_batched,
-        tp,
-        qp,
-        pts,
-        jnp.ones(pts.shape[:-1], bool),
-        full,
-        jnp.ones(full.shape[:-1], bool),
-    )
-    return select_hypothesis(tp, qp, d)
-
-
-def predict_eval(model, params, reference, t, q, idx, chunk: int = 64, test_rotations: int = 1):
-    """Predicted poses for an eval set (model fed the ``idx`` subsets). -> ``(t, q)`` numpy.
-
-    The model's reference centroid is that of the full ``reference`` (the subset's would leak
-    which reference points the input was drawn from). With several candidate poses, per
-    example the candidate whose posed *full* reference cloud has the smallest Chamfer distance
-    to the input is returned: a function of the input (and the fixed reference) only, never of
-    the true pose. Candidates: the ``K = model.hypotheses`` outputs for each of the first
-    ``test_rotations`` input rotations of :func:`cube_rotations` (test-time augmentation: the
-    model sees ``A x`` and its poses are mapped back by ``A^-1``).
-    """
-    if not 1 <= test_rotations <= 24:
-        raise ValueError(f"test_rotations must be in [1, 24], got {test_rotations}")
-    ref = jnp.asarray(reference, jnp.float32)
-    aug = jnp.asarray(cube_rotations()[:test_rotations])
-    outs = [
-        _predict_chunk(
-            model, params, ref, t[i : i + chunk], q[i : i + chunk], idx[i : i + chunk], aug
-        )
-        for i in range(0, len(t), chunk)
-    ]
-    return (
-        np.concatenate([np.asarray(o[0]) for o in outs]),
-        np.concatenate([np.asarray(o[1]) for o in outs]),
-    )
 
 
 @jax.jit
@@ -334,6 +264,8 @@ class RunSettings:
       curve_every: evaluate the curve set every this many steps (the Fig. 6.4 curves).
       curve_examples: size of the curve set.
       checkpoint_every: orbax checkpoint interval.
+      select_last: also evaluate the params of the best (lowest mean CD) of the last this many
+        curve-set evaluations (:mod:`experiments.box_ablation.select`; 0: final params only).
     """
 
     iterations: int
@@ -347,6 +279,7 @@ class RunSettings:
     curve_every: int = 50
     curve_examples: int = 16
     checkpoint_every: int = 500
+    select_last: int = 0
 
 
 def _curve_eval_fn(
@@ -357,6 +290,7 @@ def _curve_eval_fn(
     )
     t_np, q_np, idx_np = np.asarray(t), np.asarray(q), np.asarray(idx)
     n_emd = min(settings.curve_examples, 8)
+    cd_input = float(np.mean(_cloud_metrics(reference, t_np, q_np, t_np, q_np)[0]["cd_input"]))
 
     def eval_fn(state):
         tp, qp = predict_eval(
@@ -366,11 +300,15 @@ def _curve_eval_fn(
         inp, rec = np.asarray(inp), np.asarray(rec)
         # EMD curve on the model's subsets (exact assignment of model_points points: cheap).
         emd = [losses.exact_emd(rec[i][idx_np[i]], inp[i][idx_np[i]]) for i in range(n_emd)]
-        return {
+        row = {
             "cd": float(np.mean(m["cd_recon"])),
             "emd": float(np.mean(emd)),
             "l2": float(np.mean(m["l2"])),
+            "rot_err_deg": float(np.median(m["rot_err_deg"])),
         }
+        if cd_input > 0:  # the validation ratio (undefined for "none")
+            row["ratio"] = row["cd"] / cd_input
+        return row
 
     return eval_fn
 
@@ -407,8 +345,10 @@ def _run_config(config: str, loss: str, variant: Variant, settings: RunSettings,
     }
 
 
-def _train(reference, config, loss, variant, settings, *, seed, workdir, progress):
-    """Train (or resume) one run. -> ``(model, state, history, train_seconds)``."""
+def _train(reference, config, loss, variant, settings, *, seed, workdir, progress, selector=None):
+    """Train (or resume) one run. -> ``(model, state, history, train_seconds)``.
+
+    ``selector``: a :class:`select.ValidationSelector` offered every curve evaluation."""
     model = _model(variant, settings)
     batch_fn = make_batch_fn(reference, config, settings.batch_size, settings.model_points, seed)
     first = batch_fn(0)
@@ -420,6 +360,7 @@ def _train(reference, config, loss, variant, settings, *, seed, workdir, progres
         warmup_steps=max(settings.iterations // 20, 1),
     )
     train_step = make_train_step(model, _loss_fn(reference, loss, variant, settings), optimizer)
+    eval_fn = _curve_eval_fn(model, reference, config, settings, seed, variant.test_rotations)
     start = time.perf_counter()
     state, history = fit(
         train_step=train_step,
@@ -430,7 +371,7 @@ def _train(reference, config, loss, variant, settings, *, seed, workdir, progres
         workdir=workdir,
         checkpoint_every=settings.checkpoint_every,
         log_every=min(10, settings.iterations) or 1,
-        eval_fn=_curve_eval_fn(model, reference, config, settings, seed, variant.test_rotations),
+        eval_fn=eval_fn if selector is None else selector.wrap(eval_fn),
         eval_every=settings.curve_every,
         config=_run_config(config, loss, variant, settings, seed),
         progress=progress,
@@ -476,20 +417,37 @@ def run_box(
       config: one of :data:`CONFIGS`.  loss: ``"chamfer"`` or ``"emd"``.
 
     Returns:
-      dict with ``summary`` (:func:`summarize`), ``curves`` (eval rows: step, cd, emd, l2),
-      ``train`` (train rows: step, loss, l2), ``train_seconds``, and ``example``: input and
-      reconstruction ``[N, 3]`` lists of the first held-out example (for Fig. 6.6).
+      dict with ``summary`` (:func:`summarize`, final params), ``curves`` (eval rows on the
+      validation set: step, cd, emd, l2, rot_err_deg (median), ratio), ``train`` (train rows:
+      step, loss, l2), ``train_seconds``, and ``example``: input and reconstruction ``[N, 3]``
+      lists of the first held-out example (for Fig. 6.6). With ``settings.select_last``, also
+      ``selected``: ``{"step", "validation" (its curve row), "summary"}``, the test metrics of
+      the params of the best of the last ``select_last`` validation evaluations
+      (:mod:`experiments.box_ablation.select`).
     """
+    selector = None
+    if settings.select_last:
+        steps = select.window_steps(settings.iterations, settings.curve_every, settings.select_last)
+        selector = select.ValidationSelector(steps, workdir=workdir)
     model, state, history, train_seconds = _train(
-        reference, config, loss, variant, settings, seed=seed, workdir=workdir, progress=progress
+        reference,
+        config,
+        loss,
+        variant,
+        settings,
+        seed=seed,
+        workdir=workdir,
+        progress=progress,
+        selector=selector,
     )
     summary, example = _evaluate(model, state.params, reference, config, variant, settings, seed)
-    return {
+    curves = [r for r in history if r.get("kind") == "eval"]
+    out = {
         "config": config,
         "loss": loss,
         "variant": variant.name,
         "summary": summary,
-        "curves": [r for r in history if r.get("kind") == "eval"],
+        "curves": curves,
         "train": [
             {"step": r["step"], "loss": r["loss"], "l2": r["l2"]}
             for r in history
@@ -498,3 +456,12 @@ def run_box(
         "train_seconds": train_seconds,
         "example": example,
     }
+    if selector is not None:
+        params = selector.params_for(curves)
+        chosen, _ = _evaluate(model, params, reference, config, variant, settings, seed)
+        out["selected"] = {
+            "step": selector.row["step"],
+            "validation": selector.row,
+            "summary": chosen,
+        }
+    return out
