@@ -98,10 +98,20 @@ def run(yaws_fn, name):
     return succ, res, sec
 
 
-mar = [
-    min_area_yaw(F.observed_points(repair.RepairBatch(*(np.asarray(f)[i] for f in moved))))
-    for i in range(n)
-]
+if len(sys.argv) > 5 and sys.argv[5] == "partvote":  # per-part minimum-area vote
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rb", "docs/any_frame/selection2/robust_lib.py")
+    rb = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rb)
+    mar = [rb.robust_yaw(repair.RepairBatch(*(np.asarray(f)[i] for f in moved))) for i in range(n)]
+    e = np.abs([np.degrees(ang(mar[i] + frames[i].yaw)) for i in range(n)])
+    print("per-part vote yaw error > 5 deg:", (e > 5).mean())
+else:
+    mar = [
+        min_area_yaw(F.observed_points(repair.RepairBatch(*(np.asarray(f)[i] for f in moved))))
+        for i in range(n)
+    ]
 a = run(lambda i: mar[i] + np.pi / 2 * np.arange(4), "mar4")
 b = run(lambda i: mar[i] + np.pi / 4 * np.arange(8), "mar8")
 np.savez(f"/tmp/mar_{label}.npz", s4=a[0], r4=a[1], e4=a[2], s8=b[0], r8=b[1], e8=b[2], errs=errs)
