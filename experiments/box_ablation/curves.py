@@ -128,7 +128,8 @@ def plot_learning_curves(runs: dict[str, dict], path: str) -> None:
         for run in (r for r in runs.values() if r["config"] == config):
             steps = np.array([e["step"] for e in run["evals"]])
             values = np.array([e[m] for e in run["evals"]])
-            axes[0, j].plot(steps, 100 * values if m == "ratio" else values, label=run["loss"])
+            values = 100 * values if m == "ratio" else np.maximum(values, 1e-12)  # log: no 0
+            axes[0, j].plot(steps, values, label=run["loss"])
             axes[1, j].plot(steps, [e["rot_err_deg"] for e in run["evals"]], label=run["loss"])
         seed = SEED_TABLE_6_7[config]
         target = 100 * seed["cd_recon"] / seed["cd_input"] if m == "ratio" else seed["cd_recon"]

@@ -156,8 +156,13 @@ def seed() -> Preset:
     error is still about 45 deg at 2000 steps), translation and none in less than 300 (the
     ``default`` preset).
 
-    Time and result: see ``docs/box_ablation_seed/results.md`` (measured on the project's
-    2-core Xeon, load in the file).
+    Time: over 78 min for the first 5 of the 8 runs on the project's 2-core Xeon @ 2.00GHz
+    while other jobs kept its load average at 3.5-8 (``docs/box_ablation_seed/results.md``;
+    an idle machine is not measured: at the issue's 0.12 s per Chamfer step the Chamfer half
+    trains in about 15 min). Expect (seed 0, test set; final step / best of the last 5 on
+    validation), ratio for translation / rotation / translation+rotation: Chamfer 0.37% /
+    4.57% / 4.52%, val-selected 0.37% / 5.58% (step 4250) / 4.19% (step 1500), none CD recon
+    0.00000; EMD: see the results file (the seed's Table 6.7: 2.2% / 8.4% / 6.2%, 0.0024).
     """
     common = dict(
         model_points=128,
