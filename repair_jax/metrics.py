@@ -37,6 +37,24 @@ def _mean_or_nan(values, mask):
     return jnp.where(jnp.any(mask), _masked_mean(values, mask), jnp.nan)
 
 
+def rigid_part_chamfer(repaired: jax.Array, target: jax.Array, point_mask: jax.Array) -> jax.Array:
+    """``[P]`` each part's Chamfer distance to ``target`` once the whole object ``repaired`` is
+    rigidly aligned onto it (least squares over all real points, correspondences known:
+    :func:`repair_jax.geometry.kabsch` about the object's centroid).
+
+    Args:
+      repaired, target: ``[P, N, 3]`` the same points, repaired and undamaged.
+      point_mask: ``[P, N]`` bool, real points of real parts (padding is ignored everywhere).
+    """
+    flat_r, flat_t = repaired.reshape(-1, 3), target.reshape(-1, 3)
+    fmask = point_mask.reshape(-1)
+    w = fmask.astype(repaired.dtype)[:, None]
+    centroid = jnp.sum(flat_r * w, 0) / jnp.maximum(jnp.sum(w), 1.0)
+    t_all, q_all = geometry.kabsch(flat_r, flat_t, fmask)
+    aligned = geometry.apply_pose_about(flat_r, centroid, t_all, q_all).reshape(repaired.shape)
+    return losses.chamfer_distance_batched(aligned, target, point_mask, point_mask)
+
+
 def repair_metrics(
     points: jax.Array,
     target: jax.Array,
@@ -103,13 +121,7 @@ def repair_metrics(
     trans_err = jnp.linalg.norm(translation - t_true, axis=-1)
     most_moved = jnp.argmax(jnp.where(part_mask, pred_disp_part, -jnp.inf))
 
-    w = fmask.astype(repaired.dtype)[:, None]
-    centroid = jnp.sum(flat(repaired) * w, 0) / jnp.maximum(jnp.sum(w), 1.0)
-    t_all, q_all = geometry.kabsch(flat(repaired), flat(target), fmask)
-    aligned = geometry.apply_pose_about(flat(repaired), centroid, t_all, q_all)
-    rigid_cd = losses.chamfer_distance_batched(
-        aligned.reshape(repaired.shape), target, point_mask, point_mask
-    )
+    rigid_cd = rigid_part_chamfer(repaired, target, point_mask)
 
     return {
         "cd_before": cd_before,

@@ -139,3 +139,27 @@ def test_shape_success_rigid_is_the_repair_up_to_a_motion_of_the_whole(example):
     assert float(ident["shape_success_rigid"]) == 0.0
     m = _call(example, *_true_pose(example))
     assert float(m["shape_success"]) == 1.0 and float(m["shape_success_rigid"]) == 1.0
+
+
+def test_rigid_part_chamfer_padded_equals_unpadded_and_jit_equals_eager(example):
+    """Padding (garbage points, a padded part) changes nothing; jit matches eager. Tolerance:
+    float32 (u = 2**-24) sums of at most 96 terms and a 3x3 SVD, reassociated by jit or by the
+    padded length: relative error of order 100 u = 6e-6; rtol 1e-4 leaves room, and the
+    values differ from any wrong alignment by orders of magnitude (checked below)."""
+    pts, tgt, pm = (jnp.asarray(example[k]) for k in ("points", "target", "point_mask"))
+    real = example["part_mask"]
+    padded = np.asarray(metrics.rigid_part_chamfer(pts, tgt, pm & jnp.asarray(real)[:, None]))
+    unpadded = np.asarray(
+        metrics.rigid_part_chamfer(pts[:3, :24], tgt[:3, :24], jnp.ones((3, 24), bool))
+    )
+    np.testing.assert_allclose(padded[:3], unpadded, rtol=1e-4, atol=1e-9)
+    jitted = np.asarray(
+        jax.jit(metrics.rigid_part_chamfer)(pts[:3, :24], tgt[:3, :24], pm[:3, :24])
+    )
+    np.testing.assert_allclose(jitted, unpadded, rtol=1e-4, atol=1e-9)
+    # The damaged part stays off after the best whole-object alignment; aligning the target
+    # onto itself is exact.
+    assert unpadded.max() > 1e-3
+    np.testing.assert_allclose(
+        metrics.rigid_part_chamfer(tgt[:3, :24], tgt[:3, :24], pm[:3, :24]), 0.0, atol=1e-9
+    )

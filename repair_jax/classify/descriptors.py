@@ -279,12 +279,16 @@ def esf(points, *, seed: int = 0, num_samples: int = 20000) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-def _pair_features(p1, n1, p2, n2):
+def _pair_features(p1, n1, p2, n2, dot=None):
     """PCL's ``computePairFeatures`` between one point/normal and many, vectorised.
 
     Args:
-      p1, n1: ``[3]`` the reference point and normal (VFH: centroid and mean normal).
+      p1, n1: ``[3]`` the reference point and normal (VFH: centroid and mean normal), or
+        ``[N, 3]``: each point's own reference (with ``dot``).
       p2, n2: ``[N, 3]`` the other points and their normals.
+      dot: ``dot(dp) -> [N]``, the products ``dp . n1`` (None: ``dp @ n1``, for ``[3]``
+        references); a caller with per-point references passes how it takes them (their
+        rounding depends on the product's shape).
 
     Returns:
       ``(f1, f2, f3, f4, valid)``, each ``[N]``: f1 in ``[-pi, pi]``, f2 and f3 in ``[-1, 1]``,
@@ -294,11 +298,11 @@ def _pair_features(p1, n1, p2, n2):
     dp = p2 - p1
     f4 = np.linalg.norm(dp, axis=1)
     safe = np.where(f4 > 0, f4, 1.0)
-    angle1 = dp @ n1 / safe
+    angle1 = (dp @ n1 if dot is None else dot(dp)) / safe
     angle2 = np.sum(n2 * dp, axis=1) / safe
     swap = np.arccos(np.clip(np.abs(angle1), 0, 1)) > np.arccos(np.clip(np.abs(angle2), 0, 1))
-    u = np.where(swap[:, None], n2, n1[None, :])
-    other = np.where(swap[:, None], n1[None, :], n2)
+    u = np.where(swap[:, None], n2, n1)
+    other = np.where(swap[:, None], n1, n2)
     dp = np.where(swap[:, None], -dp, dp)
     f3 = np.where(swap, -angle2, angle1)
     v = np.cross(dp, u)

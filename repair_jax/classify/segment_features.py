@@ -106,27 +106,11 @@ def orient_segment_normals(points: np.ndarray, normals: np.ndarray, segs: Sorted
 def _pair_features(p1, n1, p2, n2, segs: SortedSegments):
     """:func:`repair_jax.classify.descriptors._pair_features` of every point ``p2, n2: [N, 3]``
     with its segment's ``p1, n1: [N, 3]`` (centroid and mean normal, repeated per point)."""
-    dp = p2 - p1
-    f4 = np.linalg.norm(dp, axis=1)
-    safe = np.where(f4 > 0, f4, 1.0)
-    # a BLAS product per segment, as the one-segment function takes it (its rounding depends on
-    # the product's shape)
-    dot = np.concatenate([dp[s] @ n1[s.start] for s in segs.slices()])
-    angle1 = dot / safe
-    angle2 = np.sum(n2 * dp, axis=1) / safe
-    swap = np.arccos(np.clip(np.abs(angle1), 0, 1)) > np.arccos(np.clip(np.abs(angle2), 0, 1))
-    u = np.where(swap[:, None], n2, n1)
-    other = np.where(swap[:, None], n1, n2)
-    dp = np.where(swap[:, None], -dp, dp)
-    f3 = np.where(swap, -angle2, angle1)
-    v = np.cross(dp, u)
-    v_norm = np.linalg.norm(v, axis=1)
-    valid = (f4 > 0) & (v_norm > 0)
-    v = v / np.where(v_norm > 0, v_norm, 1.0)[:, None]
-    w = np.cross(u, v)
-    f2 = np.sum(v * other, axis=1)
-    f1 = np.arctan2(np.sum(w * other, axis=1), np.sum(u * other, axis=1))
-    return f1, f2, f3, f4, valid
+
+    def dot(dp):  # a BLAS product per segment, as the one-segment function takes it
+        return np.concatenate([dp[s] @ n1[s.start] for s in segs.slices()])
+
+    return descriptors._pair_features(p1, n1, p2, n2, dot=dot)
 
 
 def _histograms(bins: np.ndarray, segment: np.ndarray, width: int, total) -> np.ndarray:

@@ -113,19 +113,23 @@ def oracle_predict(reference: repair.RepairBatch):
     return predict
 
 
-def test_predict_any_frame_picks_the_facing_and_maps_back(example):
-    """An undamaged-target oracle: only the hypothesis of the generator's facing moves nothing
-    but the damaged part, so it is chosen, and its poses restore the object in the input's
-    frame."""
-    # The oracle's reference: centres of the undamaged parts in the canonical frame of the damaged
-    # cloud (which is where the model's frame puts them).
+def _facing_reference(example):
+    """The oracle's reference: centres of the undamaged parts in the canonical frame of the
+    damaged cloud at the generator's facing (which is where the model's frame puts them)."""
     canon = F.bbox_frame(F.observed_points(example), 0.0)
     ref = np.where(
         example.part_mask[:, None],
         canon.apply(_masked_mean(example.target, example.point_mask)),
         0.0,
     )
-    holder = type("Ref", (), {"centers_ref": ref.astype(np.float32)})
+    return type("Ref", (), {"centers_ref": ref.astype(np.float32)})
+
+
+def test_predict_any_frame_picks_the_facing_and_maps_back(example):
+    """An undamaged-target oracle: only the hypothesis of the generator's facing moves nothing
+    but the damaged part, so it is chosen, and its poses restore the object in the input's
+    frame."""
+    holder = _facing_reference(example)
     k = 8
     for turn in [0, 3, 6]:  # exact multiples of the hypotheses' spacing
         fr = F.Frame(2 * np.pi * turn / k, 2.5, np.array([3.0, -7.0, 1.0]))
@@ -219,13 +223,7 @@ def test_evaluate_facing_rows_keep_the_generator_frame_in_every_chunk(example, s
     """``evaluate_any_frame(moved=False, hypotheses=1)`` (the ``*_facing`` rows): every chunk
     stays in the generator's frame, so an oracle that is right in that facing places every
     moved part whatever the chunk size (a random frame in a later chunk would fail it)."""
-    canon = F.bbox_frame(F.observed_points(example), 0.0)
-    ref = np.where(
-        example.part_mask[:, None],
-        canon.apply(_masked_mean(example.target, example.point_mask)),
-        0.0,
-    )
-    holder = type("Ref", (), {"centers_ref": ref.astype(np.float32)})
+    holder = _facing_reference(example)
     batch = repair.stack([example] * 3)
     got = F.evaluate_any_frame(
         oracle_predict(holder), batch, BUDGETS, size, hypotheses=1, moved=False, modes=("all",)

@@ -99,24 +99,14 @@ def test_no_decision_of_the_check_lies_within_the_tolerance(shipped_check):
     real = part_cd[batch.part_mask]
     margin = np.abs(real - metrics.PART_CD_THRESHOLD) / metrics.PART_CD_THRESHOLD
     assert margin.min() > RTOL, margin.min()
+    # 2b. The same after the whole object's rigid alignment (``shape_success_rigid``).
+    rigid_cd = np.asarray(jax.vmap(metrics.rigid_part_chamfer)(repaired, batch.target, pmask))
+    margin = np.abs(rigid_cd[batch.part_mask] - metrics.PART_CD_THRESHOLD)
+    assert (margin / metrics.PART_CD_THRESHOLD).min() > RTOL, margin.min()
     # 3. Moved segments: a segment's true displacement is 0 or far above MOVED_TOLERANCE.
     disp = np.linalg.norm(batch.target - batch.points, axis=-1)
     seg_max = np.where(pmask, disp, 0.0).max(-1)[batch.part_mask]
     assert np.all((seg_max == 0) | (seg_max > (1 + RTOL) * metrics.MOVED_TOLERANCE))
-    # 2b. The same after the whole object's rigid alignment (``shape_success_rigid``).
-    flat_r = np.asarray(repaired).reshape(len(pmask), -1, 3)
-    flat_t, flat_m = batch.target.reshape(len(pmask), -1, 3), pmask.reshape(len(pmask), -1)
-    w = flat_m[..., None].astype(np.float32)
-    centroid = np.sum(flat_r * w, 1) / np.maximum(w.sum(1), 1.0)
-    t_all, q_all = jax.vmap(geometry.kabsch)(flat_r, flat_t, flat_m)
-    aligned = jax.vmap(geometry.apply_pose_about)(flat_r, centroid, t_all, q_all)
-    rigid_cd = np.asarray(
-        jax.vmap(losses.chamfer_distance_batched)(
-            np.asarray(aligned).reshape(repaired.shape), batch.target, pmask, pmask
-        )
-    )[batch.part_mask]
-    margin = np.abs(rigid_cd - metrics.PART_CD_THRESHOLD) / metrics.PART_CD_THRESHOLD
-    assert margin.min() > RTOL, margin.min()
     # 4. "Detected": the most-moved segment wins by more than RTOL (relative).
     pred = np.linalg.norm(np.asarray(repaired) - batch.points, axis=-1)
     per_part = np.sum(pred * pmask, -1) / np.maximum(pmask.sum(-1), 1)
