@@ -156,13 +156,13 @@ def seed() -> Preset:
     error is still about 45 deg at 2000 steps), translation and none in less than 300 (the
     ``default`` preset).
 
-    Time: over 78 min for the first 5 of the 8 runs on the project's 2-core Xeon @ 2.00GHz
-    while other jobs kept its load average at 3.5-8 (``docs/box_ablation_seed/results.md``;
-    an idle machine is not measured: at the issue's 0.12 s per Chamfer step the Chamfer half
-    trains in about 15 min). Expect (seed 0, test set; final step / best of the last 5 on
-    validation), ratio for translation / rotation / translation+rotation: Chamfer 0.37% /
-    4.57% / 4.52%, val-selected 0.37% / 5.58% (step 4250) / 4.19% (step 1500), none CD recon
-    0.00000; EMD: see the results file (the seed's Table 6.7: 2.2% / 8.4% / 6.2%, 0.0024).
+    Time: 30.2 min for all 8 runs on the project's 2-core Xeon @ 2.00GHz (load average 0.7 at
+    the start; two niced jobs beside it; ``docs/box_ablation_seed/results.md``). Expect (seed
+    0, test set; final step / best of the last 5 on validation), ratio for translation /
+    rotation / translation+rotation: Chamfer 0.37% / 4.57% / 4.52%, val-selected 0.37% /
+    5.58% (step 4250) / 4.19% (step 1500); EMD 0.69% / 5.62% / 4.40%, val-selected 0.69% /
+    5.62% (step 4500) / 4.70% (step 1750); none CD recon 0.00000 for both losses (the seed's
+    Table 6.7: 2.2% / 8.4% / 6.2%, 0.0024).
     """
     common = dict(
         model_points=128,
