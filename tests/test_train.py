@@ -100,6 +100,7 @@ def test_resume_after_kill_equals_uninterrupted_run(setup, tmp_path):
     np.testing.assert_allclose([h["loss"] for h in hist], [h["loss"] for h in a_hist], rtol=1e-6)
 
 
+@pytest.mark.slow  # the guard of the kill-and-resume test above: two fits with orbax checkpoints
 def test_resume_differs_from_fresh_start(setup, tmp_path):
     # Guard against a resume test that passes because nothing was restored: a fresh state
     # trained from step 2 (rather than restored) would give different params.

@@ -34,6 +34,7 @@ def test_grid_and_reconstruction_shape(clouds, params):
     assert fn.encode(params, clouds[:3], model=TINY.model()).shape == (3, 8)
 
 
+@pytest.mark.slow  # training to a target (25 steps)
 def test_loss_falls(clouds, params):
     model = TINY.model()
     opt = make_optimizer(3e-3)
@@ -47,6 +48,7 @@ def test_loss_falls(clouds, params):
     assert last < 0.8 * first, (first, last)
 
 
+@pytest.mark.slow  # a whole training run
 def test_train_foldingnet_runs(clouds):
     p, history = fn.train_foldingnet(clouds, config=TINY, seed=1)
     assert np.isfinite(history[-1]["loss"])

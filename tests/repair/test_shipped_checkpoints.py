@@ -42,6 +42,9 @@ RATES = (
     "detected",
 )
 SHIPPED = available_checkpoints()
+# Every shipped model over its frozen check set, as a user loads it: the recorded results
+# reproduced end to end (CI runs them; `pytest -m "not slow"` skips them).
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module", params=SHIPPED)

@@ -88,7 +88,11 @@ def test_loaded_file_segments_into_its_pieces(loaded, name, method):
         assert segment.adjusted_rand_index(gt, ids) == 1.0, (name, method, given.num_parts)
 
 
-@pytest.mark.parametrize("method", BACKENDS)
+@pytest.mark.parametrize(
+    "method",
+    # CoACD takes about 8 s here: slow
+    [pytest.param(m, marks=pytest.mark.slow) if m == "coacd" else m for m in BACKENDS],
+)
 def test_up_axis_gives_the_z_up_segmentation(method):
     """A y-up mug (handle fused, one mesh: the body-of-revolution rule needs the up axis) gives,
     with ``up_axis="y"``, exactly the ids of the same mug z-up. Exact: the quarter turn's matrix
