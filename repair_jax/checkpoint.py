@@ -147,7 +147,11 @@ def save_checkpoint(
     if path.exists():
         raise FileExistsError(f"{path} exists; remove it or choose another path")
     path.mkdir(parents=True)
-    with ocp.StandardCheckpointer() as checkpointer:  # closed: no background threads left
+    # This process alone writes it, also under jax.distributed (orbax's default is a collective
+    # save by every process): the parameters are host values, the same in every process.
+    me = jax.process_index()
+    alone = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    with ocp.StandardCheckpointer(multiprocessing_options=alone) as checkpointer:  # closed after
         checkpointer.save(path / "params", params)
         checkpointer.wait_until_finished()
     config = {

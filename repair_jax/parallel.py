@@ -16,38 +16,53 @@ device. ``tests/test_multiprocess.py`` runs two processes on one machine with CP
 
 On CPU, test several devices with ``XLA_FLAGS=--xla_force_host_platform_device_count=4``
 set before JAX is imported.
+
+JAX is imported by the functions that use it, not by this module: :func:`process_map` (the
+worker pool of dataset builds) must not cost a build process JAX's import (about 3.5 of the
+5 CPU seconds a build process spends starting on the 2-core machine).
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+from typing import TYPE_CHECKING
 
-import jax
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+if TYPE_CHECKING:
+    from jax.sharding import Mesh, NamedSharding
 
 DATA_AXIS = "data"
 
 
 def data_mesh(devices=None) -> Mesh:
     """A 1D mesh named ``data`` over ``devices`` (default: all devices of all processes)."""
+    import jax
+    from jax.sharding import Mesh
+
     devices = jax.devices() if devices is None else list(devices)
     return Mesh(np.asarray(devices), (DATA_AXIS,))
 
 
 def batch_sharding(mesh: Mesh) -> NamedSharding:
     """Split the leading (batch) axis across the mesh; other axes stay whole."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
     return NamedSharding(mesh, PartitionSpec(DATA_AXIS))
 
 
 def replicated(mesh: Mesh) -> NamedSharding:
     """Every device holds the whole array (parameters, optimizer state, step)."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
     return NamedSharding(mesh, PartitionSpec())
 
 
 def _local_positions(mesh: Mesh) -> list[int]:
     """Positions in the flattened mesh of this process's devices."""
+    import jax
+
     return [i for i, d in enumerate(mesh.devices.flat) if d.process_index == jax.process_index()]
 
 
@@ -60,6 +75,8 @@ def process_rows(global_batch_size: int, mesh: Mesh) -> slice:
     devices are not contiguous in the mesh (build the mesh over ``jax.devices()``, which lists
     the devices process by process).
     """
+    import jax
+
     if global_batch_size % mesh.size:
         raise ValueError(
             f"global batch of {global_batch_size} rows does not divide by the {mesh.size} "
@@ -76,6 +93,8 @@ def process_batch_fn(batch_fn, global_batch_size: int, mesh: Mesh):
     """``k -> this process's rows`` (:func:`process_rows`) of ``batch_fn(k)``, a whole global
     batch (every leaf ``[global_batch_size, ...]``): for a ``batch_fn`` that cannot build
     single rows, at the cost of every process building the whole batch."""
+    import jax
+
     rows = process_rows(global_batch_size, mesh)
     return lambda k: jax.tree_util.tree_map(lambda x: np.asarray(x)[rows], batch_fn(k))
 
@@ -90,6 +109,8 @@ def shard_batch(batch, mesh: Mesh):
     Raises ``ValueError`` when a leading axis does not divide by the number of this process's
     devices in the mesh (pad the batch on the host to a multiple of ``mesh.size``).
     """
+    import jax
+
     n = len(_local_positions(mesh))
     sharding = batch_sharding(mesh)
 
@@ -113,6 +134,8 @@ def replicate(tree, mesh: Mesh):
     Several processes: every process must pass the same values (nothing checks it); leaves
     are copied through the host (PRNG keys through their key data).
     """
+    import jax
+
     sharding = replicated(mesh)
     if jax.process_count() == 1:
         return jax.device_put(tree, sharding)
@@ -133,17 +156,48 @@ def _single_threaded_worker() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
+class WorkerPool:
+    """``workers`` spawned single-threaded processes kept between calls (the processes of
+    :func:`process_map`, started once): ``pool.map(fn, items)`` yields ``fn(item)`` in order
+    (``ordered=False``: as each finishes); ``workers <= 1`` or fewer than 2 items: in this
+    process. For callers that map many times (``Classifier.predict(objects, pool=pool)``), where
+    starting processes per call would cost more than the work. Close it (or use ``with``) to end
+    the processes. ``fn`` and the items must be picklable (a module-level function)."""
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self._pool = None
+        if self.workers > 1:
+            ctx = multiprocessing.get_context("spawn")
+            self._pool = ctx.Pool(self.workers, initializer=_single_threaded_worker)
+
+    def map(self, fn, items, *, ordered: bool = True):
+        items = list(items)
+        if self._pool is None or len(items) < 2:
+            return map(fn, items)
+        return (self._pool.imap if ordered else self._pool.imap_unordered)(fn, items)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
 def process_map(fn, items, *, workers: int, ordered: bool = True):
     """``fn`` over ``items`` in ``workers`` spawned processes (in this process when ``workers <= 1``
     or there are fewer than 2 items), yielding results as they come: in order when ``ordered``,
     else as each finishes. The one worker pool of the library (dataset builds, test sets,
-    classification preparation); each worker runs single-threaded native code
-    (``OMP_NUM_THREADS=1``). ``fn`` and the items must be picklable (a module-level function).
+    classification preparation), started for this call (:class:`WorkerPool` keeps one); each
+    worker runs single-threaded native code (``OMP_NUM_THREADS=1``). ``fn`` and the items must be
+    picklable (a module-level function).
     """
     items = list(items)
-    if workers <= 1 or len(items) < 2:
-        yield from map(fn, items)
-        return
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Pool(min(int(workers), len(items)), initializer=_single_threaded_worker) as pool:
-        yield from (pool.imap if ordered else pool.imap_unordered)(fn, items)
+    with WorkerPool(min(int(workers), len(items))) as pool:
+        yield from pool.map(fn, items, ordered=ordered)

@@ -46,12 +46,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start(args: list[str], devices: int, log_path: str) -> subprocess.Popen:
+def start(args: list[str], devices: int, log_path: str, worker: str = WORKER) -> subprocess.Popen:
+    """Start ``worker`` (a script taking ``multiprocess_worker``'s flags) with ``args`` on
+    ``devices`` forced host devices, its output in ``log_path``."""
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     env["JAX_PLATFORMS"] = "cpu"
     with open(log_path, "w") as log:
-        cmd = [sys.executable, WORKER, "--fast-compile", *args]
+        cmd = [sys.executable, worker, "--fast-compile", *args]
         return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
@@ -76,7 +78,7 @@ def wait_all(procs: dict[str, subprocess.Popen], logs: dict[str, str]) -> None:
         pytest.fail(f"worker failure ({failed}):\n{report}")
 
 
-def two_processes(root: str, runs: list[str], tag: str) -> tuple[dict, dict]:
+def two_processes(root: str, runs: list[str], tag: str, worker: str = WORKER) -> tuple[dict, dict]:
     """Start the 2 processes of one ``jax.distributed`` run (a free localhost port)."""
     port = free_port()
     procs, logs = {}, {}
@@ -84,7 +86,7 @@ def two_processes(root: str, runs: list[str], tag: str) -> tuple[dict, dict]:
         logs[f"{tag}{i}"] = os.path.join(root, f"{tag}.p{i}.log")
         args = ["--processes", "2", "--process-id", str(i), "--port", str(port)]
         args += ["--workdir", root, "--out", root] + [f"--run={r}" for r in runs]
-        procs[f"{tag}{i}"] = start(args, 1, logs[f"{tag}{i}"])
+        procs[f"{tag}{i}"] = start(args, 1, logs[f"{tag}{i}"], worker)
     return procs, logs
 
 
@@ -115,6 +117,28 @@ def assert_same_params(a: dict, b: dict) -> None:
         np.testing.assert_array_equal(x, y)
 
 
+def plain_atols(reference: list[np.ndarray], steps: int, rows: int, lr: float) -> list[float]:
+    """Per-leaf absolute tolerances between the parameters of a data-parallel run (a mesh) and
+    of the plain path (``mesh=None``, one device) after ``steps`` Adam steps (learning rate
+    ``lr``, gradients clipped) on batches of ``rows`` = B*P*N point rows; ``reference``: the
+    plain run's final leaves.
+
+    The only difference is the order of the float32 sums over the batch (the loss mean and
+    the weight-gradient contractions over the R rows). Two summation orders of R terms differ
+    by at most 2*R*u*sum|terms| (u = 2^-24): a relative gradient error delta = 2*R*u, times a
+    cancellation margin C = 10 (sum|terms| / |sum| for the gradient elements that matter).
+    Clipping rescales and Adam normalises (|m_hat / sqrt(v_hat)| <= 1 for these first
+    steps), so each step's update changes by at most 2*C*delta*lr relative, plus one rounding
+    of p + update (one spacing of the leaf's largest value) per step. Adam would turn a
+    gradient element within its rounding error of 0 into up to 2*lr; none is here (measured:
+    at most 3e-8).
+    """
+    delta = 2 * rows * 2.0**-24
+    return [
+        steps * np.spacing(np.abs(leaf).max()) + steps * lr * 2 * 10 * delta for leaf in reference
+    ]
+
+
 @pytest.mark.slow  # three launches of worker processes, each compiling the repair step
 def test_two_processes_equal_one_process_with_the_same_global_batch(results):
     runs, _ = results
@@ -128,22 +152,11 @@ def test_two_processes_equal_one_process_with_the_same_global_batch(results):
     assert_same_params(full0, runs["mesh2"][0])
     np.testing.assert_array_equal(full0["losses"], runs["mesh2"][0]["losses"])
 
-    # Against the plain path (mesh=None, one device): the only difference is the order of the
-    # float32 sums over the batch (the loss mean and the weight-gradient contractions over
-    # R = B*P*N rows). Two summation orders of R terms differ by at most 2*R*u*sum|terms|
-    # (u = 2^-24): a relative gradient error delta = 2*R*u, times a cancellation margin
-    # C = 10 (sum|terms| / |sum| for the gradient elements that matter). Clipping rescales
-    # and Adam normalises (|m_hat / sqrt(v_hat)| <= 1 for these first steps), so each step's
-    # update changes by at most 2*C*delta*lr relative, plus one rounding of p + update (one
-    # spacing of the leaf's largest value) per step. Adam would turn a gradient element
-    # within its rounding error of 0 into up to 2*lr; none is here (measured: at most 3e-8).
-    u, rows, lr = 2.0**-24, BATCH * PARTS * POINTS, 1e-3
-    delta = 2 * rows * u
+    # Against the plain path (mesh=None, one device): within a derived bound (plain_atols).
     plain = runs["plain"][0]
-    atols = []
-    for final, reference in zip(leaves(full0), leaves(plain), strict=True):
-        atols.append(STEPS * np.spacing(np.abs(reference).max()) + STEPS * lr * 2 * 10 * delta)
-        np.testing.assert_allclose(final, reference, rtol=0, atol=atols[-1])
+    atols = plain_atols(leaves(plain), STEPS, BATCH * PARTS * POINTS, 1e-3)
+    for final, reference, atol in zip(leaves(full0), leaves(plain), atols, strict=True):
+        np.testing.assert_allclose(final, reference, rtol=0, atol=atol)
     # The tolerance is far below what training moves: a wrong batch split would show.
     moved = [
         np.abs(a - b).max() for a, b in zip(leaves(plain), leaves(plain, "init_"), strict=True)

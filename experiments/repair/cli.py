@@ -12,6 +12,11 @@ out-of-distribution set, and writes ``results.json``, ``results.md``, ``curves.p
 ``--out/checkpoint_graph`` (loadable with ``repair_jax.Repairer.from_pretrained(path)``).
 Presets (command, time, expected result) are in ``experiments/repair/presets.py``; the run is
 ``experiments/repair/run.py``, the report ``experiments/repair/report.py``.
+
+Several processes or hosts train one model data-parallel (``jax.distributed``): run the same
+command in each, with ``--coordinator HOST0:PORT --num-processes N --process-id I`` (or
+``--distributed`` on a cluster that sets them) and ``--out`` and ``--cache`` folders every
+process sees; process 0 writes the outputs.
 """
 
 from __future__ import annotations
@@ -83,7 +88,34 @@ def _parser() -> argparse.ArgumentParser:
         help="also train on this many objects with redundant parts (left in place)",
     )
     p.add_argument("--no-progress", action="store_true")
+    dist = p.add_argument_group(
+        "several processes or hosts (jax.distributed; every process runs the same command)"
+    )
+    dist.add_argument("--coordinator", default=None, help="HOST:PORT of process 0")
+    dist.add_argument("--num-processes", type=positive_int, default=None)
+    dist.add_argument("--process-id", type=non_negative_int, default=None)
+    dist.add_argument(
+        "--distributed",
+        action="store_true",
+        help="join a jax.distributed run whose settings come from the cluster (SLURM, MPI, "
+        "JAX_COORDINATOR_ADDRESS) where the three flags above are not given",
+    )
     return p
+
+
+def _join_distributed(args: argparse.Namespace) -> None:
+    """``jax.distributed.initialize`` with the flags (missing ones from the environment), when
+    any is given; before anything else uses JAX."""
+    flags = (args.coordinator, args.num_processes, args.process_id)
+    if not args.distributed and all(v is None for v in flags):
+        return
+    import jax
+
+    jax.distributed.initialize(
+        coordinator_address=args.coordinator,
+        num_processes=args.num_processes,
+        process_id=args.process_id,
+    )
 
 
 def _check_checkpoint(parser: argparse.ArgumentParser, args: argparse.Namespace, models) -> None:
@@ -126,6 +158,7 @@ def main(argv=None) -> dict:
     from repair_jax.machine import machine_description
 
     args = parse_args(argv)
+    _join_distributed(args)
     overrides = given(
         split=args.split,
         loss=args.loss,
@@ -156,7 +189,10 @@ def main(argv=None) -> dict:
         machine=machine_description(),
         checkpoint=args.checkpoint,
     )
-    print(open(f"{out}/results.md").read())
+    import jax
+
+    if jax.process_index() == 0:  # the process that wrote it
+        print(open(f"{out}/results.md").read())
     return results
 
 

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.repair.report import plot_curves, render_repairs, results_markdown
-from repair_jax import repair, train
+from repair_jax import parallel, repair, train
 from repair_jax import segment as segment_lib
 from repair_jax.cache import cache_key, cached_entry
 from repair_jax.checkpoint import build_model, load_checkpoint, save_checkpoint
@@ -277,8 +277,20 @@ def train_model(
     *,
     eval_batch: repair.RepairBatch | None = None,
     progress: bool = True,
+    mesh: jax.sharding.Mesh | None = None,
 ):
-    """Train one model kind; resumes from ``workdir``. Returns ``(model, params, history)``."""
+    """Train one model kind; resumes from ``workdir``. Returns ``(model, params, history)``.
+
+    ``mesh``: a data mesh (:func:`repair_jax.parallel.data_mesh`) to train on, data-parallel
+    (:func:`repair_jax.train.fit`); each process then builds only its rows
+    (:func:`repair_jax.parallel.process_rows`) of every global batch of ``config.batch_size``,
+    the rows of the one-process batch. Default: the mesh over every device under
+    ``jax.distributed`` with several processes (``workdir`` a folder they share), else None
+    (one device). With a mesh, evaluation runs on this process's device on a host copy of the
+    parameters and ``params`` come back as numpy arrays (the same in every process).
+    """
+    if mesh is None and jax.process_count() > 1:
+        mesh = parallel.data_mesh()
     spec = model_spec(config, kind)
     model = build_model(spec)
     sampler = repair.DamageSampler(
@@ -310,8 +322,9 @@ def train_model(
         apply = jax.jit(model.apply)
 
         def eval_fn(state):
+            params = state.params if mesh is None else jax.device_get(state.params)
             m = repair.evaluate(
-                lambda b: apply(state.params, *repair.model_inputs(b)),
+                lambda b: apply(params, *repair.model_inputs(b)),
                 eval_batch,
                 config.batch_size,
             )
@@ -320,7 +333,7 @@ def train_model(
     state, history = train.fit(
         train_step=step,
         state=state,
-        batch_fn=sampler,
+        batch_fn=sampler if mesh is None else _process_batch_fn(sampler, mesh),
         rng=jax.random.key(config.seed),
         num_steps=config.steps,
         workdir=str(workdir),
@@ -331,8 +344,15 @@ def train_model(
         config={"repair": config.to_json(), "model": spec},
         progress=progress,
         desc=f"{config.split}/{kind}",
+        mesh=mesh,
     )
-    return model, state.params, history
+    return model, (state.params if mesh is None else jax.device_get(state.params)), history
+
+
+def _process_batch_fn(sampler: repair.DamageSampler, mesh: jax.sharding.Mesh):
+    """``k -> `` this process's rows of the sampler's global batch ``k``."""
+    rows = parallel.process_rows(sampler.batch_size, mesh)
+    return lambda step: sampler(step, rows)
 
 
 def _init_params(checkpoint, spec: dict):
@@ -429,7 +449,8 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
                 histories[kind] = history
             if kind == config.models[0] and loaded is None:
                 results["export"] = {"spec": model_spec(config, kind)}
-                _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
+                if jax.process_index() == 0:  # several processes: every one holds the params
+                    _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
             named = _model_predictors(config, kind, model, params)
         predictors.update(named)
         for name, predict_fn in named.items():
@@ -499,6 +520,12 @@ def run(
     ``checkpoint``: a shipped name or a checkpoint folder. The first model of ``config.models``
     (e.g. ``graph``) is then loaded from it and evaluated instead of trained; its budgets must be
     the config's. The training set is only built if some model trains.
+
+    Under ``jax.distributed`` every process calls ``run`` with the same arguments and folders
+    that they all see: the processes build the training set in parts
+    (:func:`repair_jax.data.datasets.build_dataset`), one builds each test set while the others
+    wait for it, every model trains data-parallel over all processes (:func:`train_model`),
+    every process evaluates, and process 0 alone writes the output files and the checkpoint.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -522,7 +549,8 @@ def run(
         results["checkpoint"] = str(checkpoint)
     predictors, histories = _evaluate_models(config, loaded, arrays, tests, out, results, progress)
     results["total_seconds"] = time.perf_counter() - t0
-    _write_outputs(config, out, results, predictors, histories, tests)
+    if jax.process_index() == 0:  # several processes (jax.distributed): the same results
+        _write_outputs(config, out, results, predictors, histories, tests)
     return results
 
 

@@ -13,10 +13,11 @@ the same parameters give byte-identical shards. ``manifest.json`` (written last)
 shards and their sha256.
 
 Several processes or machines: ``build_dataset(..., shard=(i, n))`` (or ``python -m
-repair_jax.data.shards build ... --shard i/n``) builds only the shard files ``j % n == i`` and a
-part manifest, and :func:`repair_jax.data.shards.merge_dataset` writes the ``manifest.json`` of
-a single-process build, byte for byte. Under ``jax.distributed`` every process builds its part
-by itself and process 0 merges (:mod:`repair_jax.data.shards`).
+repair_jax.data.shards build ... --shard i/n``) builds only the shard files ``j % n == i`` (or,
+with ``claim=True`` / ``--claim`` and a shared folder, the next shard files that no other part
+has claimed) and a part manifest, and :func:`repair_jax.data.shards.merge_dataset` writes the
+``manifest.json`` of a single-process build, byte for byte. Under ``jax.distributed`` every
+process builds its part by itself (claimed) and process 0 merges (:mod:`repair_jax.data.shards`).
 
 Reliability: a build holds :func:`repair_jax.cache.entry_lock` on the folder
 (``<folder>.lock`` beside it), so concurrent builders of one dataset wait for each other and
@@ -232,6 +233,7 @@ def build_dataset(
     shard_size: int = 32,
     shard: tuple[int, int] | str | None = None,
     variety: str = "base",
+    claim: bool | None = None,
 ) -> Path:
     """Build (or finish, or reuse) a cached dataset; returns its folder.
 
@@ -256,6 +258,11 @@ def build_dataset(
       variety: the generator variety (``shapes.VARIETIES``): ``"base"`` or ``"real"`` (the part
         granularities of real meshes, :mod:`repair_jax.data.variety`). Part of the key only
         when it is not ``"base"`` (base keys are unchanged).
+      claim: how the parts of ``shard`` share the shard files. True: they share ``cache_dir``
+        and each claims the next shard file that no part has (an ``O_EXCL`` claim file), so
+        the parts finish together; False: part ``i`` takes the files ``j % n == i`` (no shared
+        folder needed). None (default): True for the parts of ``jax.distributed`` processes,
+        False for an explicit ``shard``. The files do not depend on it.
     """
     if split not in SPLITS:
         raise ValueError(f"build_dataset: split must be one of {sorted(SPLITS)}, got {split!r}")
@@ -278,7 +285,7 @@ def build_dataset(
     folder = Path(cache_dir) / f"{split}-{segmentation}-{dataset_key(params)}"
     folder.parent.mkdir(parents=True, exist_ok=True)
     if part is not None:
-        build = dict(workers=workers, progress=progress)
+        build = dict(workers=workers, progress=progress, claim=claim)
         return shards_lib.build_sharded(folder, params, budgets, part, by_process, **build)
     with entry_lock(folder):
         if _verified_manifest(folder, params):
@@ -293,6 +300,7 @@ def build_dataset(
         # Part manifests of sharded builds are now redundant (this build holds the lock).
         for part_manifest in folder.glob(PART_MANIFEST_GLOB):
             part_manifest.unlink()
+        shards_lib.remove_claims(folder)
     return folder
 
 

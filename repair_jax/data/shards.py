@@ -22,6 +22,16 @@ so a relaunched part waits for the first and reuses its files. A part that finds
 an interrupted run keeps those that read back. Concurrent parts must use the same ``n`` (a part
 of another ``n`` may own the same shard file).
 
+Balanced parts (``claim=True``, ``--claim``; the default under ``jax.distributed``): parts that
+share the cache folder take shard files dynamically instead. Each builder claims the next
+unclaimed shard file in index order by creating ``<folder>.claims/shard-<j>.npz`` with
+``O_CREAT | O_EXCL`` (atomic: exactly one part gets each), builds it, and repeats; its part
+manifest lists the shards it claimed. Objects differ in cost (CoACD: 0.3 to 4.3 CPU s each),
+so a static split can leave one part idle while another finishes; claimed parts end within
+about one shard's build of each other (keep shards small against ``count / n``). A relaunched
+part releases its killed run's claims whose file is missing; the merge removes the claims
+folder and names the part of a claim whose shard is missing. The merged folder is the same.
+
 Machines without a shared file system: run ``build --shard i/n`` on each, copy every folder's
 shard files and part manifests into one folder (``rsync``), and run ``merge`` there. Under
 ``jax.distributed`` (several processes, a shared cache folder) ``build_dataset`` does all of it
@@ -33,6 +43,7 @@ Command line (prints the dataset folder)::
     python -m repair_jax.data.shards build --split chairs --count 512 --segmentation coacd \\
         --shard 0/2 --workers 1        # on the first machine; --shard 1/2 on the second
     python -m repair_jax.data.shards merge cache/datasets/chairs-coacd-<key>
+    # one shared folder: add --claim to every part for balanced parts, then merge as above
 
 Give every process its own core: ``--workers 1`` with ``OMP_NUM_THREADS=1`` per process when
 several run on one machine (the worker pool sets ``OMP_NUM_THREADS=1`` in its workers itself).
@@ -45,13 +56,13 @@ import contextlib
 import dataclasses
 import json
 import os
+import shutil
 import sys
 from pathlib import Path
 
-import jax
-
 from repair_jax.cache import entry_lock, file_sha256, write_bytes_atomic
 from repair_jax.data import datasets
+from repair_jax.parallel import process_map
 
 try:
     import fcntl
@@ -87,7 +98,9 @@ def resolve_shard(shard) -> tuple[tuple[int, int] | None, bool]:
     (``shard`` None under ``jax.distributed`` with several processes).
     """
     if shard is None:
-        if jax.distributed.is_initialized() and jax.process_count() > 1:
+        # Not imported: jax.distributed cannot be initialised (and a build need not import it).
+        jax = sys.modules.get("jax")
+        if jax is not None and jax.distributed.is_initialized() and jax.process_count() > 1:
             return (jax.process_index(), jax.process_count()), True
         return None, False
     part = parse_shard(shard) if isinstance(shard, str) else check_shard(shard)
@@ -124,7 +137,7 @@ def _shared_lock(folder: Path):
         os.close(fd)
 
 
-def _has_complete_manifest(folder: Path, params: dict, indices: list[int]) -> bool:
+def _has_complete_manifest(folder: Path, params: dict, indices) -> bool:
     """Whether ``folder`` already holds a merged dataset of ``params`` whose shards ``indices``
     match its manifest (checked without changing anything: the merge repairs)."""
     try:
@@ -141,22 +154,33 @@ def _has_complete_manifest(folder: Path, params: dict, indices: list[int]) -> bo
     return True
 
 
-def build_part(folder: Path, params: dict, budgets, part, *, workers=None, progress=True) -> Path:
+def build_part(
+    folder: Path, params: dict, budgets, part, *, workers=None, progress=True, claim=False
+) -> Path:
     """Build part ``(i, n)`` of the dataset ``params`` in ``folder``: its shard files and its
     part manifest (nothing, when a merged dataset with these shards is already there).
-    ``workers`` and ``progress`` as in :func:`~repair_jax.data.datasets.build_dataset`."""
+    ``workers`` and ``progress`` as in :func:`~repair_jax.data.datasets.build_dataset`.
+
+    ``claim``: the parts share ``folder`` and each takes the next shard file that no part has
+    claimed (:func:`build_claimed`) instead of the files ``j % n == i``: no part idles while
+    another still has several to build.
+    """
     i, n = check_shard(part)
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     num_shards = len(datasets.shard_bounds(params["count"], params["shard_size"]))
-    mine = part_shards(num_shards, (i, n))
     part_lock = folder.with_name(f"{folder.name}.part-{i}-of-{n}")
     with _shared_lock(folder), entry_lock(part_lock):
-        if _has_complete_manifest(folder, params, mine):
+        static = part_shards(num_shards, (i, n))
+        if _has_complete_manifest(folder, params, range(num_shards) if claim else static):
             return folder
         folder.mkdir(exist_ok=True)
         desc = f"{folder.name} part {i}/{n}" if progress else None
-        datasets.build_shards(folder, mine, params, budgets, workers, desc)
+        if claim:
+            mine = build_claimed(folder, params, budgets, (i, n), workers=workers)
+        else:
+            mine = static
+            datasets.build_shards(folder, mine, params, budgets, workers, desc)
         manifest = {
             "params": params,
             "part": [i, n],
@@ -165,6 +189,77 @@ def build_part(folder: Path, params: dict, budgets, part, *, workers=None, progr
         text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
         write_bytes_atomic(folder / part_manifest_name(i, n), text.encode())
     return folder
+
+
+def claims_folder(folder: Path) -> Path:
+    """Where the parts of a claimed build record who builds which shard file:
+    ``<folder>.claims/shard-<j>.npz`` (an empty-ish file holding ``"i/n"``), beside the
+    dataset folder so that the folder itself only ever holds dataset files."""
+    return folder.with_name(folder.name + ".claims")
+
+
+def _claimant(claim: Path) -> str | None:
+    try:
+        return claim.read_text().strip()
+    except OSError:
+        return None
+
+
+def _try_claim(claims: Path, shard: int, label: str) -> bool:
+    """Create the claim of ``shard`` for ``label`` (``"i/n"``); False when a part holds it.
+    ``O_CREAT | O_EXCL`` makes the creation atomic, also on a shared (NFS v3+) file system."""
+    try:
+        fd = os.open(claims / datasets._shard_name(shard), os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return False
+    with os.fdopen(fd, "w") as f:
+        f.write(label + "\n")
+    return True
+
+
+def _claim_loop(job: tuple) -> list[int]:
+    """One builder of a claimed part: claim the next free shard file in index order, build
+    it, repeat until every shard is claimed; the shards it built."""
+    folder, params, budgets, label = job
+    folder = Path(folder)
+    claims = claims_folder(folder)
+    built = []
+    for j in range(len(datasets.shard_bounds(params["count"], params["shard_size"]))):
+        if (claims / datasets._shard_name(j)).exists() or not _try_claim(claims, j, label):
+            continue
+        datasets.build_shards(folder, [j], params, budgets, 1, None)
+        built.append(j)
+    return built
+
+
+def build_claimed(folder: Path, params: dict, budgets, part, *, workers=None) -> list[int]:
+    """Build the shard files that part ``(i, n)`` claims, dynamically; the indices of its
+    shards (sorted). The caller holds the part's lock (:func:`build_part`).
+
+    Claims of this part left by a killed run whose shard file is missing or does not read back
+    are released first (that run is gone: we hold its lock), so any part may take them. Then
+    ``workers`` builders (``None``: one per core) each claim the next unclaimed shard in index
+    order (an ``O_EXCL`` create in :func:`claims_folder`) and build it, until none is left.
+    Shards of equal size go first and the short last one last, so a part waits at most about
+    one shard's build for the others. A killed part's claims wait for that part to be started
+    again; :func:`merge_dataset` names them.
+    """
+    i, n = check_shard(part)
+    label = f"{i}/{n}"
+    claims = claims_folder(folder)
+    claims.mkdir(exist_ok=True)
+    for claim in sorted(claims.glob("shard-*.npz")):
+        if _claimant(claim) == label and not datasets._unlisted_shard_ok(folder / claim.name):
+            claim.unlink()
+    workers = (os.cpu_count() or 1) if workers is None else max(int(workers), 1)
+    jobs = [(str(folder), params, budgets, label)] * workers
+    for _ in process_map(_claim_loop, jobs, workers=workers, ordered=False):
+        pass
+    return sorted(
+        int(claim.name.split("-")[1].split(".")[0])
+        for claim in claims.glob("shard-*.npz")
+        if _claimant(claim) == label
+    )
 
 
 def _read_part_manifests(folder: Path) -> list[tuple[Path, dict]]:
@@ -199,12 +294,16 @@ def _merged_params(folder: Path, parts: list[tuple[Path, dict]]) -> dict:
     return params
 
 
-def _missing_parts(parts: list[tuple[Path, dict]], missing: list[str]) -> str:
-    """Which ``--shard i/n`` runs would build the ``missing`` shard files."""
+def _missing_parts(folder: Path, parts: list[tuple[Path, dict]], missing: list[str]) -> str:
+    """Which ``--shard i/n`` runs would build the ``missing`` shard files: the part that
+    claimed one (a claimed build), else the static part ``j % n``."""
     counts = sorted({manifest["part"][1] for _, manifest in parts})
-    indices = [int(name.split("-")[1].split(".")[0]) for name in missing]
-    runs = sorted({f"{j % n}/{n}" for n in counts for j in indices})
-    return ", ".join(f"--shard {r}" for r in runs)
+    runs = set()
+    for name in missing:
+        claimant = _claimant(claims_folder(folder) / name)
+        j = int(name.split("-")[1].split(".")[0])
+        runs |= {f"{claimant} --claim"} if claimant else {f"{j % n}/{n}" for n in counts}
+    return ", ".join(f"--shard {r}" for r in sorted(runs))
 
 
 def _listed_entries(folder: Path, parts: list[tuple[Path, dict]], num_shards: int) -> list:
@@ -225,7 +324,7 @@ def _listed_entries(folder: Path, parts: list[tuple[Path, dict]], num_shards: in
     if missing:
         raise ValueError(
             f"{folder}: shards {missing} are in no part manifest; build them with "
-            f"{_missing_parts(parts, missing)}"
+            f"{_missing_parts(folder, parts, missing)}"
         )
     return [listed[name] for name in names]
 
@@ -270,7 +369,16 @@ def merge_dataset(folder: str | os.PathLike) -> Path:
         datasets.write_manifest(folder, params, [entry for entry, _ in entries])
         for path, _ in parts:
             path.unlink()
+        remove_claims(folder)
     return folder
+
+
+def remove_claims(folder: Path) -> None:
+    """Remove the claims of a claimed build (once no part runs: the caller holds
+    :func:`repair_jax.cache.entry_lock` on ``folder``)."""
+    claims = claims_folder(Path(folder))
+    if claims.exists():
+        shutil.rmtree(claims)
 
 
 def _barrier(name: str) -> None:
@@ -279,14 +387,21 @@ def _barrier(name: str) -> None:
     multihost_utils.sync_global_devices(name)
 
 
-def build_sharded(folder, params, budgets, part, by_process, *, workers=None, progress=True):
+def build_sharded(
+    folder, params, budgets, part, by_process, *, workers=None, progress=True, claim=None
+):
     """:func:`build_part`; with ``by_process`` (this process's part under ``jax.distributed``)
     then wait for every process, merge in process 0 and wait again, so that every process
     returns the whole dataset. A part that raises leaves the others waiting at the barrier
-    until ``jax.distributed`` reports the process lost."""
-    folder = build_part(folder, params, budgets, part, workers=workers, progress=progress)
+    until ``jax.distributed`` reports the process lost. ``claim``: :func:`build_part`'s
+    (None: claimed when ``by_process``, whose processes share the folder anyway)."""
+    claim = by_process if claim is None else bool(claim)
+    build = dict(workers=workers, progress=progress, claim=claim)
+    folder = build_part(folder, params, budgets, part, **build)
     if not by_process:
         return folder
+    import jax  # imported already: by_process means jax.distributed runs
+
     _barrier(f"build_dataset {folder.name} parts")
     error = None
     if jax.process_index() == 0:
@@ -329,6 +444,12 @@ def _parser() -> argparse.ArgumentParser:
     build.add_argument("--cache", default="cache/datasets", help="parent of dataset folders")
     build.add_argument("--workers", type=int, default=None, help="default: one per core")
     build.add_argument("--shard", type=_shard_arg, default=None, help="part i of n, as i/n")
+    build.add_argument(
+        "--claim",
+        action="store_true",
+        help="with --shard: the parts share the cache folder and each claims the next free "
+        "shard file (balanced) instead of taking the files j %% n == i",
+    )
     build.add_argument("--no-progress", action="store_true")
     merge = sub.add_parser("merge", help="merge the parts of a sharded build")
     merge.add_argument("folder", help="the dataset folder holding the parts")
@@ -364,6 +485,7 @@ def main(argv=None) -> Path:
                 shard_size=args.shard_size,
                 shard=args.shard,
                 variety=args.variety,
+                claim=args.claim or None,
             )
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)

@@ -13,13 +13,14 @@ Every point keeps its undamaged position as its target, so the loss needs no pos
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 
 from repair_jax import objects
 from repair_jax import parts as parts_lib
 from repair_jax.data import sampling
-from repair_jax.data.damage import DamageConfig, damage_points, sample_damage
+from repair_jax.data.damage import Damage, DamageConfig, damage_points, sample_damage
 from repair_jax.repair import frame as frame_lib
 from repair_jax.repair.prepare import (
     RepairBatch,
@@ -115,6 +116,14 @@ def example_from_cloud(
     return with_target(prepared.parts, np.asarray(cloud, np.float32))
 
 
+class _Draw(NamedTuple):
+    """The random numbers of one training example: its ``damages`` (one per damaged part, in
+    the order drawn) and the frame's ``yaw`` in radians (None: the stored frame)."""
+
+    damages: tuple[Damage, ...]
+    yaw: float | None
+
+
 def _masked_centers(points: np.ndarray, point_mask: np.ndarray) -> np.ndarray:
     w = point_mask[..., None].astype(np.float64)
     return (np.sum(points * w, -2) / np.maximum(w.sum(-2), 1.0)).astype(np.float32)
@@ -124,8 +133,11 @@ class DamageSampler:
     """Training batches: stored segmented objects with a fresh damage at every step.
 
     The batch of step ``k`` depends only on ``(seed, k)``: a killed run resumes with the same
-    data. The damaged part is a ground-truth part; every segment slot holding its points moves
-    (so an automatic segment straddling two true parts moves in part, as after a real damage).
+    data. ``sampler(k, rows)`` builds only rows ``rows`` of it (a process's share of a
+    multi-process batch, :func:`repair_jax.parallel.process_rows`), exactly those of
+    ``sampler(k)``. The damaged part is a ground-truth part; every segment slot holding its
+    points moves (so an automatic segment straddling two true parts moves in part, as after a
+    real damage).
 
     Args:
       arrays: a loaded dataset (:func:`repair_jax.data.datasets.load_dataset` fields plus
@@ -175,9 +187,20 @@ class DamageSampler:
         if self.size < 1:
             raise ValueError("DamageSampler: the dataset is empty")
         self.batch_size, self.seed, self.damage, self.budgets = batch_size, seed, damage, budgets
+        self._parts_cache: dict[int, tuple[np.ndarray, dict[int, np.ndarray]]] = {}
 
-    def _damaged_parts(self, cloud_ids: np.ndarray, rng: np.random.Generator) -> list[int]:
-        present = np.unique(cloud_ids)
+    def _parts_of(self, index: int) -> tuple[np.ndarray, dict[int, np.ndarray]]:
+        """``(parts, centroids)`` of stored object ``index``: the ground-truth parts present in
+        its cloud (sorted) and each one's centroid ``[3] float32`` (computed once per object)."""
+        known = self._parts_cache.get(index)
+        if known is None:
+            cloud, ids = self.arrays["cloud"][index], self.arrays["cloud_gt_ids"][index]
+            present = np.unique(ids)
+            known = present, {int(p): cloud[ids == p].mean(0) for p in present}
+            self._parts_cache[index] = known
+        return known
+
+    def _damaged_parts(self, present: np.ndarray, rng: np.random.Generator) -> list[int]:
         first = int(present[rng.integers(present.size)])
         parts = [first]
         if self.extra_damage:
@@ -185,16 +208,26 @@ class DamageSampler:
             parts += [int(p) for p in others[rng.random(others.size) < self.extra_damage]]
         return parts
 
-    def example(self, index: int, rng: np.random.Generator) -> RepairBatch:
-        """One damaged example of stored object ``index`` (one part, plus each other part with
-        probability ``extra_damage``)."""
+    def _draw(self, index: int, rng: np.random.Generator) -> _Draw:
+        """The random numbers of one example of stored object ``index``, in the order the stream
+        ``rng`` gives them: the damaged parts, each one's damage, then the frame's yaw."""
+        present, centroids = self._parts_of(index)
+        damages = tuple(
+            sample_damage(rng, centroids[part], part, self.damage)
+            for part in self._damaged_parts(present, rng)
+        )
+        yaw = None
+        if self.frame_jitter_deg is not None:
+            yaw = float(np.radians(rng.uniform(-self.frame_jitter_deg, self.frame_jitter_deg)))
+        return _Draw(damages, yaw)
+
+    def _build(self, index: int, draw: _Draw) -> RepairBatch:
+        """The damaged example of stored object ``index`` that ``draw`` describes."""
         a = {k: v[index] for k, v in self.arrays.items()}
-        cloud, cloud_ids = a["cloud"], a["cloud_gt_ids"]
         target = a["points"].astype(np.float32)
         points = target.copy()
-        for part in self._damaged_parts(cloud_ids, rng):
-            dmg = sample_damage(rng, cloud[cloud_ids == part].mean(0), part, self.damage)
-            hit = a["part_gt_ids"] == part
+        for dmg in draw.damages:
+            hit = a["part_gt_ids"] == dmg.part
             points[hit] = dmg.transform(target[hit]).astype(np.float32)
         point_mask, part_mask = a["point_mask"], a["part_mask"]
         centers = np.where(part_mask[:, None], _masked_centers(points, point_mask), 0.0)
@@ -213,13 +246,29 @@ class DamageSampler:
             centers=centers.astype(np.float32),
             adjacency=adjacency,
         )
-        if self.frame_jitter_deg is None:
+        if draw.yaw is None:
             return example
-        yaw = np.radians(rng.uniform(-self.frame_jitter_deg, self.frame_jitter_deg))
         observed = frame_lib.observed_points(example)
-        return frame_lib.to_frame(example, frame_lib.bbox_frame(observed, yaw), self.budgets)
+        return frame_lib.to_frame(example, frame_lib.bbox_frame(observed, draw.yaw), self.budgets)
 
-    def __call__(self, step: int) -> RepairBatch:
+    def example(self, index: int, rng: np.random.Generator) -> RepairBatch:
+        """One damaged example of stored object ``index`` (one part, plus each other part with
+        probability ``extra_damage``), its random numbers drawn from ``rng``."""
+        return self._build(index, self._draw(index, rng))
+
+    def __call__(self, step: int, rows: slice | None = None) -> RepairBatch:
+        """Global batch ``step`` (every field ``[batch_size, ...]``), or only its rows ``rows``
+        (a slice of ``range(batch_size)``, e.g. :func:`repair_jax.parallel.process_rows`):
+        exactly those rows of the whole batch, ``[len(rows), ...]``.
+
+        Every row's random numbers come, in row order, from one stream ``(seed, step)``, so a
+        process that builds rows ``rows`` also draws (but does not build) the rows before them:
+        a few random numbers each (the parts' centroids are computed once per object), against
+        the damage, centres, part graph and frame of a built row."""
         rng = np.random.default_rng([self.seed, int(step)])
         idx = rng.integers(self.size, size=self.batch_size)
-        return stack([self.example(int(i), rng) for i in idx])
+        wanted = range(self.batch_size) if rows is None else range(self.batch_size)[rows]
+        if not wanted:
+            raise ValueError(f"DamageSampler: rows {rows} of a batch of {self.batch_size} is empty")
+        draws = [self._draw(int(i), rng) for i in idx[: max(wanted) + 1]]
+        return stack([self._build(int(idx[r]), draws[r]) for r in wanted])

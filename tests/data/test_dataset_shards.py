@@ -124,6 +124,50 @@ def test_whole_build_over_parts_reuses_their_shards(reference, tmp_path):
     assert _files(folder) == _files(reference)
 
 
+def _shards_listed(folder: Path, i: int, n: int) -> list[str]:
+    part = json.loads((folder / shards.part_manifest_name(i, n)).read_text())
+    return [entry["file"] for entry in part["shards"]]
+
+
+def test_claimed_parts_merged_equal_the_single_process_build(reference, tmp_path):
+    # One at a time, the first part claims every shard file and the second finds none left.
+    for i in (0, 1):
+        folder = datasets.build_dataset(
+            *ARGS, cache_dir=tmp_path, shard=(i, 2), claim=True, **OPTIONS
+        )
+    assert _shards_listed(folder, 0, 2) == [f"shard-0000{j}.npz" for j in range(3)]
+    assert _shards_listed(folder, 1, 2) == []
+    claims = shards.claims_folder(folder)
+    assert sorted(c.name for c in claims.iterdir()) == [f"shard-0000{j}.npz" for j in range(3)]
+    assert {c.read_text() for c in claims.iterdir()} == {"0/2\n"}
+    shards.merge_dataset(folder)
+    assert _files(folder) == _files(reference)
+    assert not claims.exists()  # the merge removes the claims beside the folder
+
+
+def test_a_claimed_part_skips_claimed_shards_and_a_relaunch_builds_its_own(reference, tmp_path):
+    # Part 1 claimed shard 1 and was killed before writing it; part 0 builds the others.
+    folder = tmp_path / reference.name
+    shards.claims_folder(folder).mkdir(parents=True)
+    (shards.claims_folder(folder) / "shard-00001.npz").write_text("1/2\n")
+    datasets.build_dataset(*ARGS, cache_dir=tmp_path, shard=(0, 2), claim=True, **OPTIONS)
+    assert _shards_listed(folder, 0, 2) == ["shard-00000.npz", "shard-00002.npz"]
+    assert not (folder / "shard-00001.npz").exists()
+    with pytest.raises(ValueError, match=r"shard-00001\.npz.*--shard 1/2 --claim"):
+        shards.merge_dataset(folder)
+    # Relaunched, part 1 releases its stale claim, claims shard 1 again and builds it.
+    datasets.build_dataset(*ARGS, cache_dir=tmp_path, shard=(1, 2), claim=True, **OPTIONS)
+    assert _shards_listed(folder, 1, 2) == ["shard-00001.npz"]
+    shards.merge_dataset(folder)
+    assert _files(folder) == _files(reference)
+
+
+def test_claims_are_exclusive(tmp_path):
+    assert shards._try_claim(tmp_path, 3, "0/2")
+    assert not shards._try_claim(tmp_path, 3, "1/2")  # the second claimant loses
+    assert (tmp_path / "shard-00003.npz").read_text() == "0/2\n"
+
+
 def test_shard_arguments():
     assert shards.parse_shard("1/2") == (1, 2)
     assert shards.resolve_shard(None) == (None, False)  # jax.distributed not initialised
@@ -182,17 +226,25 @@ def _run_together(commands: list[list[str]], cwd) -> list[str]:
 
 
 @pytest.mark.slow  # two processes importing the library at once
-def test_two_processes_of_the_command_line(reference, tmp_path):
+@pytest.mark.parametrize("claim", [False, True])
+def test_two_processes_of_the_command_line(reference, tmp_path, claim):
     build = [sys.executable, "-m", "repair_jax.data.shards", "build", "--split", "all"]
     build += ["--count", "5", "--segmentation", "gt", "--num-points", "512"]
-    build += ["--points-per-part", "32", "--adjacency", "contact", "--shard-size", "2"]
+    build += ["--points-per-part", "32", "--adjacency", "contact", "--shard-size", "1"]
     build += ["--cache", str(tmp_path / "cache"), "--workers", "1", "--no-progress"]
+    build += ["--claim"] if claim else []
     outs = _run_together([build + ["--shard", f"{i}/2"] for i in (0, 1)], cwd=tmp_path)
     folders = {Path(tmp_path, out.strip()) for out in outs}
     assert len(folders) == 1
     (folder,) = folders
+    listed = [_shards_listed(folder, i, 2) for i in (0, 1)]
+    # Every shard file built by exactly one part (claimed: whichever got it first).
+    assert sorted(listed[0] + listed[1]) == [f"shard-0000{j}.npz" for j in range(5)]
     shards.merge_dataset(folder)
-    assert _files(folder) == _files(reference)
+    single = datasets.build_dataset(
+        *ARGS, cache_dir=tmp_path / "single", **dict(OPTIONS, shard_size=1)
+    )
+    assert _files(folder) == _files(single)
 
 
 _DISTRIBUTED_SCRIPT = textwrap.dedent(
