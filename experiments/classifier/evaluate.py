@@ -189,7 +189,8 @@ def write_report(report: dict, out: str) -> None:
         "`docs/real_meshes`). Segmentation: "
         "`given` = the generator's parts; `crease` = the object as one mesh, segmented by the "
         "recommended backend; `auto` (real meshes) = the loaded parts when two or more, else the "
-        "recommended backend.",
+        "recommended backend, and CoACD where that leaves one segment "
+        "(`part_features.ONE_SEGMENT_FALLBACK`).",
         "",
         f"Unsure: {UNSURE_RULE} (threshold {report['unsure_below']}).",
         "",

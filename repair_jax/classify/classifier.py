@@ -14,7 +14,11 @@ segment, the contact graph). Prediction: nodes are standardised with the trainin
 stored in the checkpoint, padded to ``max_parts`` and classified by every ensemble member at once
 (the members' params stacked on a leading axis, ``jax.vmap``), in jitted chunks of
 ``batch_size`` objects (the last one padded with empty graphs): one compilation per
-``(max_parts, batch_size)`` budget (``Classifier.compilations`` counts them).
+``(max_parts, batch_size)`` budget (``Classifier.compilations`` counts them). A chunk goes to the
+network as soon as its graphs are ready, and the host prepares the next one meanwhile;
+``predict(objects, pool=...)`` prepares the objects in a pool (a persistent process pool uses
+the second core: :func:`repair_jax.classify.part_features.prepared_graph` per object), with the
+same bits as in this process.
 
 ``unsure`` (:data:`UNSURE_RULE`): the ensemble's mean probability of the predicted class is
 below ``unsure_below`` (0.8 by default), or the members' own argmaxes disagree, or the object has
@@ -54,7 +58,11 @@ from repair_jax.checkpoint import (
 )
 from repair_jax.classify import descriptors
 from repair_jax.classify.graph_network import GraphNetConfig, pad_graphs, train_graph_ensemble
-from repair_jax.classify.part_features import FeatureSettings, object_graph, prepare_input
+from repair_jax.classify.part_features import (
+    FeatureSettings,
+    GraphTask,
+    prepared_graph,
+)
 from repair_jax.nn.classifier import PartGraphClassifier
 
 FORMAT = "repair-jax-classifier-v1"
@@ -167,26 +175,49 @@ class Classifier:
         """Node features ``[K, D]`` standardised by the checkpoint's normaliser."""
         return (np.asarray(nodes, np.float32) - self.normalizer["mean"]) / self.normalizer["scale"]
 
+    def _dispatch(self, node_sets, adjacencies):
+        """``([batch_size, M, C] probabilities, still computing, real)`` of at most
+        ``batch_size`` raw part graphs: standardised, padded and handed to the jitted apply,
+        which returns at once (asynchronous dispatch) while the host goes on."""
+        nodes = [self.standardize(x) for x in node_sets]
+        batch = pad_graphs(
+            nodes, adjacencies, np.zeros(len(nodes), np.int32), max_parts=self.settings.max_parts
+        )
+        fields = [batch.nodes, batch.adjacency, batch.part_mask]
+        (nodes, adj, pm), real = next(parts_lib.chunks(fields, self.batch_size))  # one chunk
+        return self._apply(self.members, nodes, adj, pm), real
+
+    def _probabilities(self, graphs) -> np.ndarray:
+        """``[B, M, C] float32`` of an iterable of ``(nodes [K, D], adjacency [K, K])``: every
+        ``batch_size`` graphs go to the network as soon as they are there, so the network of one
+        chunk runs while the host prepares the next."""
+        pending, nodes, adjs = [], [], []
+        for x, a in graphs:
+            nodes.append(x)
+            adjs.append(a)
+            if len(nodes) == self.batch_size:
+                pending.append(self._dispatch(nodes, adjs))
+                nodes, adjs = [], []
+        if nodes:
+            pending.append(self._dispatch(nodes, adjs))
+        if not pending:
+            raise ValueError("no graphs to classify")
+        return np.concatenate([np.asarray(p).transpose(1, 0, 2)[:real] for p, real in pending])
+
     def predict_graphs(self, node_sets, adjacencies) -> np.ndarray:
         """Members' class probabilities ``[B, M, C] float32`` of raw part graphs
         (``node_sets[i]: [K_i, D]`` from :func:`object_graph`, ``adjacencies[i]: [K_i, K_i]``),
         in jitted chunks of ``batch_size``."""
-        batch = pad_graphs(
-            [self.standardize(x) for x in node_sets],
-            adjacencies,
-            np.zeros(len(node_sets), np.int32),
-            max_parts=self.settings.max_parts,
-        )
-        out = []
-        for (nodes, adj, pm), real in parts_lib.chunks(
-            [batch.nodes, batch.adjacency, batch.part_mask], self.batch_size
-        ):
-            probs = self._apply(self.members, nodes, adj, pm)
-            out.append(np.asarray(probs).transpose(1, 0, 2)[:real])
-        return np.concatenate(out)
+        return self._probabilities(zip(node_sets, adjacencies, strict=True))
 
     def predict(
-        self, objects, *, seed: int = 0, segmentation: str = "auto", up_axis: str = "z"
+        self,
+        objects,
+        *,
+        seed: int = 0,
+        segmentation: str = "auto",
+        up_axis: str = "z",
+        pool=None,
     ) -> list[ClassifierResult]:
         """Classify a list of objects (any position, scale and turn about the up axis).
 
@@ -197,28 +228,32 @@ class Classifier:
           segmentation: see :func:`prepare_input`.
           up_axis: the inputs' up axis (:func:`repair_jax.objects.up_axis_matrix`); results'
             points are in the inputs' frame.
+          pool: None (prepare the objects in this process), or anything with
+            ``map(fn, items)`` that returns ``fn(item)`` in order: a persistent process pool,
+            a ``concurrent.futures`` executor. It runs :func:`prepared_graph` of one
+            :class:`GraphTask` per object; the results are the same bits either way
+            (``tests/classify/test_classifier_speed_equivalence.py``).
 
         Returns:
           One :class:`ClassifierResult` per object, in order.
         """
-        rotation = objects_lib.up_axis_matrix(up_axis)
-        items = _checked_list(objects)
-        preps = [
-            prepare_input(
-                obj,
-                self.settings,
-                seed + i,
-                segmentation=segmentation,
-                rotation=None if up_axis == "z" else rotation,
-                what=_describe(i, obj),
-            )
-            for i, obj in enumerate(items)
+        matrix = objects_lib.up_axis_matrix(up_axis)  # an unknown axis: ValueError, no work
+        rotation = None if up_axis == "z" else matrix
+        tasks = [
+            GraphTask(obj, self.settings, seed + i, segmentation, rotation, _describe(i, obj))
+            for i, obj in enumerate(_checked_list(objects))
         ]
-        graphs = [object_graph(p, self.settings) for p in preps]
-        probs = self.predict_graphs([g[0] for g in graphs], [g[1] for g in graphs])
+        prepared = []
+
+        def graphs():
+            for graph in (pool.map if pool is not None else map)(prepared_graph, tasks):
+                prepared.append(graph)
+                yield graph.nodes, graph.adjacency
+
+        probs = self._probabilities(graphs())
         return [
-            self._result(member_probs, prep.segment_ids, prep.input_points)
-            for prep, member_probs in zip(preps, probs, strict=True)
+            self._result(member_probs, graph.segment_ids, graph.input_points)
+            for graph, member_probs in zip(prepared, probs, strict=True)
         ]
 
     def _result(self, member_probs: np.ndarray, segments, points) -> ClassifierResult:

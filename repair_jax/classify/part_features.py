@@ -9,7 +9,8 @@ shipped classifier (:mod:`repair_jax.classify.classifier`), for training, evalua
 2. segments: the object's own parts when it has two or more (a PartedObject's parts, a cloud's
    ids); a one-part mesh is segmented by the recommended backend
    (:func:`repair_jax.segment.recommended_method` of an unknown class, ``"crease"``, with the
-   default :class:`~repair_jax.segment.CreaseConfig`: the class is what is predicted). More than
+   default :class:`~repair_jax.segment.CreaseConfig`: the class is what is predicted), and by
+   CoACD when that leaves a single segment (:data:`ONE_SEGMENT_FALLBACK`). More than
    ``max_parts`` segments, or segments of fewer than ``min_segment_points`` points: the smallest
    are merged into their nearest (:func:`repair_jax.parts.merge_smallest_parts`).
 3. :func:`object_graph`: per segment VFH (:func:`repair_jax.classify.descriptors.vfh`, viewpoint
@@ -48,6 +49,9 @@ from repair_jax.data import sampling
 from repair_jax.segment import CreaseConfig, recommended_method, segment
 
 PLACEMENT_DIM = 6
+#: ``segmentation="auto"``: a one-part mesh that the recommended backend leaves in one segment (no
+#: part graph: a smooth one-piece sled chair, ``docs/classification``) is segmented by this one.
+ONE_SEGMENT_FALLBACK = "coacd"
 SEGMENTATIONS = ("auto", "given", "crease", "coacd")
 
 
@@ -230,7 +234,10 @@ def _segment_mesh(obj, points, gt, segmentation: str) -> np.ndarray:
     method = recommended_method(None) if segmentation == "auto" else segmentation
     unlabelled = dataclasses.replace(obj, label=None)  # the class is what we predict
     config = CreaseConfig() if method == "crease" else None
-    return segment(unlabelled, points, method=method, config=config)
+    ids = segment(unlabelled, points, method=method, config=config)
+    if segmentation == "auto" and method != ONE_SEGMENT_FALLBACK and ids.max() == 0:
+        ids = segment(unlabelled, points, method=ONE_SEGMENT_FALLBACK)
+    return ids
 
 
 def standard_frame(points: np.ndarray) -> tuple[float, np.ndarray]:
@@ -338,8 +345,9 @@ def prepare_input(
       obj: a ``trimesh.Trimesh``, a ``PartedObject`` or ``(points [N, 3], part_ids [N])``.
       seed: the sampling seed (meshes) or subsampling seed (clouds over ``num_points``).
       segmentation: ``"auto"`` (the object's parts when it has two or more, else the recommended
-        backend), ``"given"`` (the object's parts, even one), ``"crease"`` or ``"coacd"`` (mesh
-        backends, whatever parts it has). Clouds take their ids under ``"auto"``/``"given"``.
+        backend, then :data:`ONE_SEGMENT_FALLBACK` if that gives one segment), ``"given"``
+        (the object's parts, even one), ``"crease"`` or ``"coacd"`` (mesh backends, whatever
+        parts it has). Clouds take their ids under ``"auto"``/``"given"``.
       rotation: ``[3, 3]`` turning the input z-up first (None: it is z-up).
 
     Raises:
@@ -371,6 +379,78 @@ def prepare_input(
     if rotation is not None:
         back = back @ rotation  # R^T p: the input's frame
     return PreparedInput(points, normals, ids.astype(np.int32), back.astype(np.float32))
+
+
+# ---------------------------------------------------------------------------------------------
+# One object's preparation as a task (for a pool)
+# ---------------------------------------------------------------------------------------------
+
+
+class GraphTask(NamedTuple):
+    """One object's way to its part graph (:func:`prepared_graph`), the arguments of
+    :func:`prepare_input`: ``obj``, ``settings``, ``seed``, ``segmentation``, ``rotation``
+    (``[3, 3]`` or None), ``what``.
+
+    Pickled (a process pool's ``map``), a PartedObject whose parts are its segments (``"given"``,
+    or ``"auto"`` with two or more parts) travels as its vertex and face arrays
+    (:func:`_mesh_arrays`): that path reads nothing else of its meshes, and a trimesh object
+    pickles with its caches (measured: 0.56 MB and 4.8 ms per benchmark object, against the
+    3 ms the whole preparation of such an object takes in another process otherwise)."""
+
+    obj: object
+    settings: FeatureSettings
+    seed: int
+    segmentation: str = "auto"
+    rotation: np.ndarray | None = None
+    what: str = "object"
+
+    def __reduce__(self):
+        return (_rebuilt_task, (_mesh_arrays(self.obj, self.segmentation), *self[1:]))
+
+
+def _mesh_arrays(obj, segmentation: str):
+    """``obj``, or ``(PartedObject fields, [(vertices [V, 3], faces [F, 3]), ...])`` when only the
+    arrays of its meshes are read (see :class:`GraphTask`)."""
+    if not isinstance(obj, objects_lib.PartedObject):
+        return obj
+    if not (segmentation == "given" or (segmentation == "auto" and obj.num_parts >= 2)):
+        return obj
+    arrays = [(np.asarray(m.vertices), np.asarray(m.faces)) for m in obj.meshes]
+    return (obj.label, obj.part_names, obj.name), arrays
+
+
+def _rebuilt_task(obj, *rest) -> GraphTask:
+    if isinstance(obj, tuple) and len(obj) == 2 and isinstance(obj[1], list):
+        (label, part_names, name), arrays = obj
+        meshes = tuple(trimesh.Trimesh(v, f, process=False) for v, f in arrays)
+        obj = objects_lib.PartedObject(label, part_names, meshes, name)
+    return GraphTask(obj, *rest)
+
+
+class PreparedGraph(NamedTuple):
+    """What the classifier needs of one prepared object: ``segment_ids: [N] int32`` and
+    ``input_points: [N, 3] float32`` (:class:`PreparedInput`), ``nodes: [K, 314] float32`` and
+    ``adjacency: [K, K] bool`` (:func:`object_graph`)."""
+
+    segment_ids: np.ndarray
+    input_points: np.ndarray
+    nodes: np.ndarray
+    adjacency: np.ndarray
+
+
+def prepared_graph(task: GraphTask) -> PreparedGraph:
+    """:func:`prepare_input` then :func:`object_graph` of one :class:`GraphTask` (a module-level
+    function: a process pool can run it)."""
+    prep = prepare_input(
+        task.obj,
+        task.settings,
+        task.seed,
+        segmentation=task.segmentation,
+        rotation=task.rotation,
+        what=task.what,
+    )
+    nodes, adjacency = object_graph(prep, task.settings)
+    return PreparedGraph(prep.segment_ids, prep.input_points, nodes, adjacency)
 
 
 def moved_object(obj, yaw: float, scale: float, offset):

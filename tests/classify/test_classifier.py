@@ -255,3 +255,32 @@ def test_shipped_checkpoints_stay_small():
     root = clf_lib.SHIPPED_DIR
     size = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
     assert size < 1.5e6, size
+
+
+def test_a_mesh_left_in_one_segment_falls_back_to_coacd(monkeypatch):
+    """``auto`` on a one-part mesh: the recommended backend first; only if that gives a single
+    segment (no part graph), :data:`ONE_SEGMENT_FALLBACK`. Given parts and explicit backends never
+    fall back."""
+    from repair_jax.classify import part_features as pf
+
+    calls = []
+
+    def fake_segment(obj, points, *, method, config=None, gt_part_ids=None):
+        calls.append(method)
+        if method == "gt":
+            return np.asarray(gt_part_ids)
+        two = (np.arange(len(points)) % 2).astype(np.int32)
+        return two if method == "coacd" else np.zeros(len(points), np.int32)
+
+    monkeypatch.setattr(pf, "segment", fake_segment)
+    mesh = trimesh.creation.box()
+    settings = FeatureSettings(num_points=64)
+    prep = prepare_input(mesh, settings, 0)
+    assert calls == ["crease", pf.ONE_SEGMENT_FALLBACK] and prep.segment_ids.max() == 1
+    for segmentation, expected in (("crease", ["crease"]), ("given", ["gt"])):
+        calls.clear()
+        prep = prepare_input(mesh, settings, 0, segmentation=segmentation)
+        assert calls == expected and prep.segment_ids.max() == 0
+    calls.clear()
+    prepare_input(generate("table", 12), settings, 0)  # its own parts: no backend at all
+    assert calls == ["gt"]

@@ -10,6 +10,8 @@ jitted call on the same padded batch).
 """
 
 import dataclasses
+import pickle
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -18,10 +20,13 @@ from scipy.spatial import cKDTree
 
 import repair_jax
 from repair_jax import objects as objects_lib
+from repair_jax import parallel
 from repair_jax import parts as parts_lib
 from repair_jax.classify import descriptors
 from repair_jax.classify import part_features as pf
 from repair_jax.classify import segment_features as sf
+from repair_jax.classify.classifier import DEFAULT_CHECKPOINT, load_check_set
+from repair_jax.classify.graph_network import pad_graphs
 from repair_jax.classify.graphs import contact_adjacency, split_parts
 from repair_jax.data.sampling import _faces, sample_surface_points
 from repair_jax.data.shapes import generate
@@ -283,3 +288,92 @@ def test_zero_area_part_is_named():
     bad = dataclasses.replace(obj, part_names=(*obj.part_names, "x"), meshes=(*obj.meshes, sliver))
     with pytest.raises(ValueError, match=f"object 0: mesh {obj.num_parts} has zero surface area"):
         pf.prepare_input(bad, SETTINGS, 0, what="object 0")
+
+
+# ---------------------------------------------------------------------------------------------
+# Preparation in a pool, the network chunk by chunk as the graphs arrive
+# ---------------------------------------------------------------------------------------------
+
+
+class _ProcessPool:
+    """``map`` through the project's worker pool (spawned processes, so every task and result is
+    pickled): the process-pool case of ``predict(pool=...)``."""
+
+    def map(self, fn, items):
+        return parallel.process_map(fn, items, workers=2)
+
+
+def _assert_same_results(got, ref):
+    assert len(got) == len(ref)
+    for a, b in zip(got, ref, strict=True):
+        assert (a.label, a.unsure, a.member_labels) == (b.label, b.unsure, b.member_labels)
+        assert a.probabilities == b.probabilities  # floats compared exactly
+        np.testing.assert_array_equal(a.segments, b.segments)
+        np.testing.assert_array_equal(a.points, b.points)
+
+
+@pytest.mark.parametrize("pool", ["threads", "processes"])
+def test_predictions_in_a_pool_are_bitwise_the_serial_ones(inputs, pool):
+    """Threads: z-up and y-up inputs. Processes (every task and result pickled; two spawned
+    workers cost about 30 s under load, so one call): z-up."""
+    clf = repair_jax.Classifier.from_pretrained(batch_size=4)  # 7 objects: 2 chunks, 1 padded
+    objs = [*inputs.values(), objects_lib.rotated(inputs["chair"], Y_UP.T)]
+    ups = ("z", "y") if pool == "threads" else ("z",)
+    for up in ups:
+        items = objs if up == "z" else [objects_lib.rotated(o, Y_UP.T) for o in objs[:3]]
+        ref = clf.predict(items, seed=3, up_axis=up)
+        if pool == "threads":
+            with ThreadPoolExecutor(2) as executor:
+                got = clf.predict(items, seed=3, up_axis=up, pool=executor)
+        else:
+            got = clf.predict(items, seed=3, up_axis=up, pool=_ProcessPool())
+        _assert_same_results(got, ref)
+
+
+def test_a_failing_object_is_named_from_a_pool(inputs):
+    clf = repair_jax.Classifier.from_pretrained()
+    bad = (np.full((10, 3), np.nan, np.float32), np.zeros(10, int))
+    with ThreadPoolExecutor(2) as executor, pytest.raises(ValueError, match="object 1: .*NaN"):
+        clf.predict([inputs["mug"], bad], pool=executor)
+
+
+def test_a_pickled_task_is_light_and_gives_the_same_graph(inputs):
+    for name, obj in inputs.items():
+        for segmentation in ("auto", "given"):
+            if isinstance(obj, tuple | trimesh.Trimesh) and segmentation == "given":
+                continue
+            task = pf.GraphTask(obj, SETTINGS, 4, segmentation, None, name)
+            data = pickle.dumps(task)
+            back = pickle.loads(data)
+            assert back[1:] == task[1:]
+            for a, b in zip(pf.prepared_graph(back), pf.prepared_graph(task), strict=True):
+                np.testing.assert_array_equal(a, b, err_msg=f"{name}/{segmentation}")
+            if isinstance(obj, objects_lib.PartedObject):  # arrays only, no trimesh caches
+                arrays = sum(m.vertices.nbytes + m.faces.nbytes for m in obj.meshes)
+                assert len(data) < 1.2 * arrays + 4096 < len(pickle.dumps(obj))
+    one_part = objects_lib.PartedObject("mug", ("body",), (inputs["one mesh"],))
+    back = pickle.loads(pickle.dumps(pf.GraphTask(one_part, SETTINGS, 0)))
+    assert back.obj.meshes[0].__class__ is trimesh.Trimesh  # crease reads the whole mesh
+
+
+def _one_padded_batch_probabilities(clf, nodes, adjs):
+    """The old ``predict_graphs``: every graph padded at once, then cut into chunks."""
+    batch = pad_graphs(
+        [clf.standardize(x) for x in nodes], adjs, np.zeros(len(nodes), np.int32), max_parts=24
+    )
+    out = []
+    fields = [batch.nodes, batch.adjacency, batch.part_mask]
+    for (x, a, pm), real in parts_lib.chunks(fields, clf.batch_size):
+        out.append(np.asarray(clf._apply(clf.members, x, a, pm)).transpose(1, 0, 2)[:real])
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("batch_size", [1, 3, 16])
+def test_chunk_by_chunk_dispatch_equals_one_padded_batch(batch_size):
+    clf = repair_jax.Classifier.from_pretrained(batch_size=batch_size)
+    nodes, adjs = load_check_set(DEFAULT_CHECKPOINT)
+    nodes, adjs = nodes[:7], adjs[:7]
+    got = clf.predict_graphs(nodes, adjs)
+    np.testing.assert_array_equal(got, _one_padded_batch_probabilities(clf, nodes, adjs))
+    assert got.shape == (7, clf.ensemble_size, 3)
+    assert clf.compilations == 1  # every chunk, the padded last one too, has one budget
