@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 import sys
 
-from multiprocess_worker import SEED, parse_args, parse_run, synthetic_dataset
+from multiprocess_worker import SEED, parse_args, parse_run, start_jax, synthetic_dataset
 
 # Run as a script: its folder (tests/) is on the path, the repository root (experiments/) not.
 sys.path.insert(1, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -50,16 +50,7 @@ def tiny_config(args):
 
 def main(argv=None) -> None:
     args = parse_args(argv)
-    import jax
-
-    jax.config.update("jax_disable_most_optimizations", args.fast_compile)
-    if args.processes > 1:
-        jax.distributed.initialize(
-            coordinator_address=f"localhost:{args.port}",
-            num_processes=args.processes,
-            process_id=args.process_id,
-            initialization_timeout=120,
-        )
+    jax = start_jax(args)
     import numpy as np
 
     from experiments.repair.run import model_spec, train_model

@@ -94,8 +94,9 @@ def parse_run(text: str) -> tuple[str, bool, int | None]:
     return name, mesh == "data", None if stop == "-" else int(stop)
 
 
-def main(argv=None) -> None:
-    args = parse_args(argv)
+def start_jax(args):
+    """Compile settings, and ``jax.distributed`` on the localhost coordinator for several
+    processes (the flags of :func:`parse_args`); returns the ``jax`` module."""
     import jax
 
     jax.config.update("jax_disable_most_optimizations", args.fast_compile)
@@ -106,6 +107,12 @@ def main(argv=None) -> None:
             process_id=args.process_id,
             initialization_timeout=120,
         )
+    return jax
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    jax = start_jax(args)
     import numpy as np
 
     from repair_jax import parallel, repair, train

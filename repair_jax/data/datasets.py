@@ -208,6 +208,11 @@ def _shard_name(i: int) -> str:
     return f"shard-{i:05d}.npz"
 
 
+def _shard_index(name: str) -> int:
+    """The inverse of :func:`_shard_name`."""
+    return int(name.split("-")[1].split(".")[0])
+
+
 def _build_shard(job: tuple) -> tuple[int, int]:
     folder, shard, start, stop, split, seed, segmentation, budgets, ood, variety = job
     objects = [

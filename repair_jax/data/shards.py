@@ -256,7 +256,7 @@ def build_claimed(folder: Path, params: dict, budgets, part, *, workers=None) ->
     for _ in process_map(_claim_loop, jobs, workers=workers, ordered=False):
         pass
     return sorted(
-        int(claim.name.split("-")[1].split(".")[0])
+        datasets._shard_index(claim.name)
         for claim in claims.glob("shard-*.npz")
         if _claimant(claim) == label
     )
@@ -301,7 +301,7 @@ def _missing_parts(folder: Path, parts: list[tuple[Path, dict]], missing: list[s
     runs = set()
     for name in missing:
         claimant = _claimant(claims_folder(folder) / name)
-        j = int(name.split("-")[1].split(".")[0])
+        j = datasets._shard_index(name)
         runs |= {f"{claimant} --claim"} if claimant else {f"{j % n}/{n}" for n in counts}
     return ", ".join(f"--shard {r}" for r in sorted(runs))
 
