@@ -21,7 +21,7 @@ objects base, half the part granularities of real meshes, which add the part nam
 the floor), ``column, base`` (office chairs), ``foot_ring`` (stools, which have no back);
 tables ``stretcher_*``, ``top.0, top.1, ...`` (a top of boards); mugs ``bottom`` (the floor of a
 bottomless tube body as its own part); and, anywhere, merged parts ``a+b`` and split parts
-``name.0, name.1``.
+``name.0, name.1``; ``"real2"``, the same plus squat stools and tables on a ``floor_plate``.
 
 Out-of-distribution variants (seed thesis section 5.5.1): ``extra_parts`` redundant legs under
 the seat/top (vertical, at positions clear of every other leg, stretcher and apron) or extra
@@ -67,9 +67,10 @@ def generate(label: str, seed: int, *, extra_parts: int = 0, variety: str = "bas
       seed: a non-negative integer.
       extra_parts: number of redundant legs (chair, table) or handles (mug) pasted where they do
         not change the class (the seed's out-of-distribution variants); 0 for the plain object.
-      variety: ``"base"`` (the original generators, bit for bit) or ``"real"`` (half of the
+      variety: ``"base"`` (the original generators, bit for bit), ``"real"`` (half of the
         objects base, half the part granularities of real meshes, :mod:`~.variety`; drawn from
-        the separate stream ``[seed, class_id, 2]``).
+        the separate stream ``[seed, class_id, 2]``) or ``"real2"`` (``"real"`` plus squat
+        stools and tables on floor plates).
     Returns:
       a PartedObject whose first parts are those of ``generate(label, seed, variety=variety)``.
     """
@@ -87,7 +88,8 @@ def generate(label: str, seed: int, *, extra_parts: int = 0, variety: str = "bas
         parts, support = _BUILDERS[label](rng)
     else:
         variant_rng = np.random.default_rng([int(seed), class_id, 2])
-        parts, support, _ = variety_lib.real(label, rng, variant_rng, _BUILDERS[label])
+        kinds = variety_lib.KINDS_BY_VARIETY[variety]
+        parts, support, _ = variety_lib.real(label, rng, variant_rng, _BUILDERS[label], kinds)
     if extra_parts:
         extra_rng = np.random.default_rng([int(seed), class_id, 1])
         if label == "mug":

@@ -15,6 +15,12 @@ whether the object is the base object (probability 0.5) or a variant:
 * mugs: ``real_mug`` (``mugs.real_mug``: D, angular, ring, square or arc handles; a bottomless
   tube body, alone or with a separate ``bottom``), ``regranulate``.
 
+``variety="real2"`` draws the same way from the longer kind lists of ``KINDS_BY_VARIETY``:
+chairs add ``squat_stool`` (a seat about as wide as the stool is high, on thick legs that mostly
+splay: a real 3-leg stool the shipped classifier had called a table), tables add
+``floor_plate`` (a thin ``floor_plate`` under the feet, as a mesh exported with its base or
+floor plate has). ``"real"`` is kept as it was, for the datasets and checkpoints made with it.
+
 Every variant but ``regranulate`` may then, with probability 0.25 each, get merges and splits
 (``regranulate`` gets at least one): a merge unites two touching parts into one part named
 ``a+b``; a split cuts a long part (``leg_*``, ``stretcher_*``, ``apron_*``, ``back_post_*``,
@@ -45,12 +51,24 @@ from repair_jax.data.primitives import (
 from repair_jax.objects import mesh_problems, solid_bodies
 
 #: The generator varieties (``shapes.generate(..., variety=)``).
-VARIETIES = ("base", "real")
+VARIETIES = ("base", "real", "real2")
 
 KINDS = {
     "chair": ("split_back", "posts_to_floor", "office", "stool", "regranulate"),
     "table": ("stretchers", "boards", "round", "regranulate"),
     "mug": ("real_mug", "regranulate"),
+}
+#: ``"real2"``: the kinds of ``"real"`` (objects of a kind drawn as in ``"real"``) plus squat
+#: stools (a wide seat on thick, splayed legs: a stool, not a side table) and tables on a thin
+#: floor plate. A variety of its own so that ``"real"`` objects, and the datasets and
+#: checkpoints made from them, stay as they were.
+KINDS_BY_VARIETY = {
+    "real": KINDS,
+    "real2": {
+        "chair": KINDS["chair"] + ("squat_stool",),
+        "table": KINDS["table"] + ("floor_plate",),
+        "mug": KINDS["mug"],
+    },
 }
 P_BASE = 0.5
 P_MERGE = 0.25
@@ -61,14 +79,16 @@ _SPLITTABLE = re.compile(
 )
 
 
-def real(label: str, rng, variant_rng, base_builder) -> tuple[list, object, str]:
-    """``(parts, support, kind)`` of a "real" object; ``kind`` is ``"base"`` for the base
-    object ``base_builder(rng)``. Draws from ``variant_rng`` only, plus ``rng`` where the base
-    object is built."""
+def real(
+    label: str, rng, variant_rng, base_builder, kinds: dict = KINDS
+) -> tuple[list, object, str]:
+    """``(parts, support, kind)`` of a "real" object (``kinds``: ``KINDS_BY_VARIETY[variety]``);
+    ``kind`` is ``"base"`` for the base object ``base_builder(rng)``. Draws from
+    ``variant_rng`` only, plus ``rng`` where the base object is built."""
     if variant_rng.random() < P_BASE:
         parts, support = base_builder(rng)
         return parts, support, "base"
-    kind = choice(variant_rng, KINDS[label])
+    kind = choice(variant_rng, kinds[label])
     if kind == "regranulate":
         parts, support = base_builder(rng)
         merges = splits = 0
@@ -206,22 +226,28 @@ _STOOL_LEGS = LegRanges(
 )
 
 
-def _stool(rng):
-    """No back: a round or square seat on 3-4 legs, maybe a ``foot_ring`` or stretchers."""
+_SQUAT_STOOL_LEGS = LegRanges(
+    half=(0.025, 0.055), taper=(0.5, 1.0), splay_p=0.8, splay_deg=(6, 20), inset=0.35
+)
+
+
+def _stool(rng, *, half_size=(0.13, 0.22), height=(0.4, 0.85), legs=_STOOL_LEGS):
+    """No back: a round or square seat on 3-4 legs, maybe a ``foot_ring`` or stretchers.
+    ``half_size``, ``height``: the ranges of the seat's half-size and top height."""
     if rng.random() < 0.55:
-        r = rng.uniform(0.13, 0.22)
+        r = rng.uniform(*half_size)
         fp = Footprint("ellipse", r, r)
     else:
-        h = rng.uniform(0.13, 0.22)
+        h = rng.uniform(*half_size)
         fp = Footprint("rrect", h, h, rng.uniform(0.0, 0.4) * h)
     ts = rng.uniform(0.025, 0.08)
-    seat_top = rng.uniform(0.4, 0.85)
+    seat_top = rng.uniform(*height)
     seat_bottom = seat_top - ts
     bevel = rng.uniform(0, 0.4) * ts if rng.random() < 0.4 else 0.0
     parts = [("seat", slab(fp.outline, seat_bottom, seat_top, bevel))]
     n_legs = int(choice(rng, (3, 4), p=(0.45, 0.55)))
     z_leg_top = seat_bottom + ts / 2
-    legs = draw_legs(rng, fp, n_legs, z_leg_top, ts, _STOOL_LEGS)
+    legs = draw_legs(rng, fp, n_legs, z_leg_top, ts, legs)
     parts += [(f"leg_{i}", m) for i, m in enumerate(legs.meshes)]
     obstacles = list(legs.obstacles)
     ring = rng.random()
@@ -240,6 +266,12 @@ def _stool(rng):
         parts += stretchers
         obstacles += stretcher_obstacles
     return parts, Support(fp, z_leg_top, legs.half, legs.taper, legs.sides, obstacles)
+
+
+def _squat_stool(rng):
+    """A low stool (``"real2"``): a seat about as wide as the stool is high (half-size
+    0.16-0.26 at a height of 0.35-0.6) on thick legs that mostly splay out."""
+    return _stool(rng, half_size=(0.16, 0.26), height=(0.35, 0.6), legs=_SQUAT_STOOL_LEGS)
 
 
 # --------------------------------------------------------------------------- tables
@@ -309,6 +341,25 @@ def _boards_table(rng):
     return boards + parts[1:], support
 
 
+def _floor_plate_table(rng):
+    """A legged table standing on a thin ``floor_plate`` (``"real2"``): a slab of the top's
+    outline (scaled to 0.9-1.1, grown until every foot is on it), 0.002-0.03 thick, from the
+    lowest foot up: the legs stand in it."""
+    top, top_mesh = tables._top(rng)
+    parts, support = _legged_table(rng, top, top_mesh, stretchers=rng.random() < 0.2)
+    fp = top.footprint
+    legs = [m for n, m in parts if n.startswith("leg_")]
+    z0 = min(float(m.bounds[0, 2]) for m in legs)  # a splayed foot's corner dips below 0
+    feet = np.concatenate([m.vertices[m.vertices[:, 2] < 0.02 * top.z_attach, :2] for m in legs])
+    s = rng.uniform(0.9, 1.1)
+    while not np.all(Footprint(fp.kind, s * fp.hx, s * fp.hy, s * fp.rc).contains(feet, 0.005)):
+        s *= 1.05
+    plate = Footprint(fp.kind, s * fp.hx, s * fp.hy, s * fp.rc)
+    t = rng.uniform(0.002, 0.03)
+    parts.append(("floor_plate", slab(lambda inset: plate.outline(inset, n=64), z0, z0 + t)))
+    return parts, support
+
+
 def _clip_y(poly: np.ndarray, y_lo: float, y_hi: float) -> np.ndarray:
     """The convex polygon ``poly [S, 2]`` (counter-clockwise) clipped to ``y_lo <= y <= y_hi``."""
     for sign, bound in ((1.0, y_lo), (-1.0, y_hi)):
@@ -329,9 +380,11 @@ _VARIANTS = {
     "posts_to_floor": _posts_to_floor_chair,
     "office": _office_chair,
     "stool": _stool,
+    "squat_stool": _squat_stool,
     "stretchers": _stretcher_table,
     "boards": _boards_table,
     "round": _round_table,
+    "floor_plate": _floor_plate_table,
     "real_mug": mugs.real_mug,
 }
 

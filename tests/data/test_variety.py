@@ -135,7 +135,7 @@ def test_about_half_of_real_objects_are_base():
 
 
 def test_unknown_variety_is_refused():
-    with pytest.raises(ValueError, match=r"unknown variety 'fancy'.*'base', 'real'"):
+    with pytest.raises(ValueError, match=r"unknown variety .fancy.*.base., .real., .real2."):
         shapes.generate("chair", 0, variety="fancy")
     with pytest.raises(ValueError, match="variety"):
         shapes.generate_many("chair", 1, 0, variety="Real")
@@ -153,3 +153,74 @@ def test_split_part_pieces_overlap_and_cover_the_part():
     assert inter.volume == pytest.approx(0.04 * 0.5 / 0.5 * leg.volume, rel=0.05)
     union = trimesh.boolean.union([a, b], engine="manifold")
     assert union.volume == pytest.approx(leg.volume, rel=1e-6)
+
+
+def _real2_kind(label, seed):
+    """The kind ``shapes.generate(label, seed, variety="real2")`` drew (same draws as there)."""
+    rng = np.random.default_rng([seed, shapes.CLASSES.index(label), 2])
+    if rng.random() < variety.P_BASE:
+        return "base"
+    return variety.choice(rng, variety.KINDS_BY_VARIETY["real2"][label])
+
+
+def test_real2_adds_squat_stools_and_floor_plates_and_keeps_the_other_kinds():
+    """``"real2"`` draws its kinds from a longer list: the new kinds appear and are what they
+    say (a squat stool about as wide as high, with no back; a thin plate on the floor under the
+    feet), and an object of an old kind is the ``"real"`` object of its seed whenever the two
+    varieties drew the same kind with the same draws (so ``"real"`` itself is untouched)."""
+    seen = {"squat_stool": 0, "floor_plate": 0}
+    for label, kind in (("chair", "squat_stool"), ("table", "floor_plate")):
+        seeds = [s for s in range(400) if _real2_kind(label, s) == kind][:4]
+        assert len(seeds) == 4, (label, kind)
+        for s in seeds:
+            obj = shapes.generate(label, s, variety="real2")
+            assert obj.name.endswith("-real2")
+            for name, mesh in zip(obj.part_names, obj.meshes, strict=True):
+                assert objects.mesh_problems(mesh) == [], (obj.name, name)
+            union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
+            assert union.is_watertight and objects.solid_bodies(union) == 1, obj.name
+            lo, hi = obj.combined().bounds
+            names = [p for n in obj.part_names for p in n.split("+")]
+            if kind == "squat_stool":
+                assert not any("back" in n for n in names), obj.name
+                width = max(hi[:2] - lo[:2])
+                assert 0.55 <= width / (hi[2] - lo[2]) <= 2.0, obj.name
+            else:
+                plates = [
+                    m
+                    for n, m in zip(obj.part_names, obj.meshes, strict=True)
+                    if "floor_plate" in n.split("+") and "+" not in n
+                ]
+                for plate in plates:
+                    assert plate.bounds[0, 2] == pytest.approx(0.0, abs=1e-9)
+                    assert plate.bounds[1, 2] < 0.05 * (hi[2] - lo[2])
+                    assert min(plate.extents[:2]) > 0.4 * min(hi[:2] - lo[:2])
+            seen[kind] += 1
+    assert seen == {"squat_stool": 4, "floor_plate": 4}
+    # "real" is untouched: variant objects of "real" as the commit before "real2" made them
+    # (parts, vertices, sum of |vertex coordinates|). The sums are of float64 vertices from a
+    # few dozen float64 operations (rounding ~1e-16 relative each, so a machine's FMA or libm
+    # may move them by ~1e-13): 1e-9 relative is far above that and far below any change of a
+    # draw (a changed draw moves a sum by 1e-3 or more).
+    for label, seed, num_parts, num_vertices, abs_sum in REAL_VARIANTS_BEFORE_REAL2:
+        obj = _real(label, seed)
+        assert obj.num_parts == num_parts and sum(len(m.vertices) for m in obj.meshes) == (
+            num_vertices
+        ), obj.name
+        got = float(sum(np.abs(m.vertices).sum() for m in obj.meshes))
+        assert got == pytest.approx(abs_sum, rel=1e-9), obj.name
+
+
+#: (class, seed, parts, vertices, sum |vertices|) of "real" variant objects (the first three
+#: non-base seeds per class), recorded at commit 93ddff3, before "real2" existed.
+REAL_VARIANTS_BEFORE_REAL2 = (
+    ("chair", 0, 11, 98, 94.85025526755221),
+    ("chair", 2, 2, 223, 132.9682386098035),
+    ("chair", 3, 8, 104, 104.31697941082099),
+    ("table", 0, 5, 224, 276.90315126532465),
+    ("table", 1, 8, 376, 425.78499507465824),
+    ("table", 4, 8, 152, 134.90018478648423),
+    ("mug", 1, 2, 1412, 1175.8902326584787),
+    ("mug", 3, 2, 498, 441.6098688519417),
+    ("mug", 4, 3, 788, 461.95484846273723),
+)
