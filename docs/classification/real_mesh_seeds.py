@@ -24,9 +24,10 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--data", default="../shared/real_meshes")
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--checkpoint", default=None, help="folder (default: the shipped model)")
     args = parser.parse_args()
     print(machine_description(), "load", os.getloadavg())
-    clf = Classifier.from_pretrained()
+    clf = Classifier.from_pretrained(args.checkpoint)
     objs = [load_entry(e)[0] for e in read_manifest(args.data)]
     for frame in ("generator", "moved"):
         accs, wrong = [], {}

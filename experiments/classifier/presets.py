@@ -17,8 +17,12 @@ class ClassifierPreset:
     Attributes:
       per_class: procedural objects per class (generator seeds ``5000 + class index``;
         disjoint from the OOD experiment's 1000-4000 and the check set's 9000).
-      variety: the generator's variety (``"real"``: half base objects, half the part
-        granularities of real meshes, :mod:`repair_jax.data.variety`; ``"base"``).
+      variety: the generator's variety (``"real2"``: half base objects, half the part
+        granularities of real meshes, squat stools and tables on floor plates included,
+        :mod:`repair_jax.data.variety`; ``"real"``, ``"base"``).
+      extra_parts_p: probability that a training object gets 1-3 redundant legs (chairs,
+        tables) or handles (mugs) left in place (:func:`experiments.classifier.run.
+        training_extra_parts`): an unfamiliar extra part is not a reason to change the class.
       segmentations: every training object is described once per entry, each in its own random
         frame (yaw, scale 0.3-5, offset up to 20): ``"given"`` its generator parts, ``"crease"``
         the recommended backend on the object as one mesh (the granularity of a one-piece mesh).
@@ -36,7 +40,8 @@ class ClassifierPreset:
     gnn: GraphNetConfig
     seed: int = 0
     workers: int = 2
-    variety: str = "real"
+    variety: str = "real2"
+    extra_parts_p: float = 0.0
 
 
 def smoke() -> ClassifierPreset:
@@ -59,19 +64,22 @@ def default() -> ClassifierPreset:
         python -m experiments.classifier --preset default \\
             --out repair_jax/classifier_checkpoints/parts_vfh
 
-    Measured (``config.json``): 1202 s on 2 shared CPU cores at load average 4-9 (describe 561 s,
-    5 x 400 training steps 625 s; 470 s for 80 base objects per class on the same machine);
-    training accuracy 100%, check set 11/12. Under the ~15 min aim only on an unloaded machine:
-    ``per_class=80`` halves the describe time. ``docs/classification/results.md``: OOD 98%, real
-    meshes 85.7% in both frames.
+    Measured (``config.json``): 289 s on 2 CPU cores at load average 2-3 (describe 157 s for
+    360 objects per class x 2 segmentations, 5 x 400 training steps 127 s); training accuracy
+    100%, check set 11/12. ``docs/classification/results.md``: OOD 98.0%, 150-object OOD 98.0%
+    (given parts), real meshes 92.9% at sampling seed base 0 (mean 94.3% over 5 seed bases in
+    the generator's frame, 95.7% moved: ``docs/classification/real_mesh_seeds.txt``). The
+    previous default (120 ``"real"`` objects per class, no redundant parts) gave 96.7% and
+    85.7%. Chosen by a probe (``docs/classification/training_probe.md``).
     """
     return ClassifierPreset(
         name="default",
-        per_class=120,
+        per_class=360,
         segmentations=("given", "crease"),
         check_per_class=4,
         features=FeatureSettings(),
         gnn=GraphNetConfig(ensemble=5, num_steps=400, standardize="global", node_dropout=0.1),
+        extra_parts_p=0.1,
     )
 
 

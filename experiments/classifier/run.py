@@ -28,15 +28,25 @@ from repair_jax.machine import machine_description
 from repair_jax.parallel import process_map
 
 
-def training_specs(preset: ClassifierPreset) -> list[tuple[str, int]]:
-    """``(label, generator seed)`` of the training objects: object ``i`` of class ``c`` is
-    ``generate_many(c, per_class, 5000 + class index, variety=preset.variety)[i]`` (generated in
-    the worker processes)."""
+def training_specs(preset: ClassifierPreset) -> list[tuple[str, int, int]]:
+    """``(label, generator seed, extra parts)`` of the training objects: object ``i`` of class
+    ``c`` is ``generate_many(c, per_class, 5000 + class index, variety=preset.variety)[i]``
+    (generated in the worker processes), with 1-3 redundant legs or handles
+    (:func:`training_extra_parts`) with probability ``preset.extra_parts_p``."""
     return [
-        (c, object_seed(5000 + ci, i))
+        (c, s, training_extra_parts(s, preset.extra_parts_p))
         for ci, c in enumerate(CLASSES)
-        for i in range(preset.per_class)
+        for s in (object_seed(5000 + ci, i) for i in range(preset.per_class))
     ]
+
+
+def training_extra_parts(seed: int, p: float) -> int:
+    """Redundant parts of the training object of generator seed ``seed``: 1-3 with probability
+    ``p`` (stream ``default_rng([seed, 77])``), else 0."""
+    if p <= 0:
+        return 0
+    rng = np.random.default_rng([int(seed), 77])
+    return int(rng.integers(1, 4)) if rng.random() < p else 0
 
 
 def check_objects(per_class: int) -> list:
@@ -47,8 +57,8 @@ def check_objects(per_class: int) -> list:
 
 
 def _describe_task(task):
-    (label, seed, variety), segmentation, frame_seed, settings = task
-    obj = generate(label, seed, variety=variety)
+    (label, seed, extra, variety), segmentation, frame_seed, settings = task
+    obj = generate(label, seed, extra_parts=extra, variety=variety)
     yaw, scale, offset = moved_frame(frame_seed, RealMeshConfig())
     prep = prepare_input(
         moved_object(obj, yaw, scale, offset),
@@ -64,9 +74,9 @@ def describe_tasks(preset: ClassifierPreset, specs: list) -> tuple[list, list, l
     """``(node sets, adjacencies, labels)``: every object once per segmentation (task ``j`` in
     random frame ``j + 100000 * seed``)."""
     tasks, labels = [], []
-    for label, seed in specs:
+    for label, seed, extra in specs:
         for seg in preset.segmentations:
-            spec = (label, seed, preset.variety)
+            spec = (label, seed, extra, preset.variety)
             tasks.append((spec, seg, len(tasks) + 100000 * preset.seed, preset.features))
             labels.append(label)
     graphs = list(process_map(_describe_task, tasks, workers=preset.workers))
