@@ -64,20 +64,21 @@ def default() -> ClassifierPreset:
         python -m experiments.classifier --preset default \\
             --out repair_jax/classifier_checkpoints/parts_vfh
 
-    Measured (``config.json``): 289 s on 2 CPU cores at load average 2-3 (describe 157 s for
-    360 objects per class x 2 segmentations, 5 x 400 training steps 127 s); training accuracy
-    100%, check set 11/12. ``docs/classification/results.md``: OOD 98.0%, 150-object OOD 98.0%
-    (given parts), real meshes 92.9% at sampling seed base 0 (mean 94.3% over 5 seed bases in
-    the generator's frame, 95.7% moved: ``docs/classification/real_mesh_seeds.txt``). The
-    previous default (120 ``"real"`` objects per class, no redundant parts) gave 96.7% and
-    85.7%. Chosen by a probe (``docs/classification/training_probe.md``).
+    Measured (``config.json``): 280 s on 2 CPU cores at load average 2 (describe 140 s for
+    360 objects per class x 2 segmentations, 5 x 400 training steps 140 s); training accuracy
+    99.9%, check set 12/12. ``docs/classification/results.md``: OOD 98.0%, 150-object OOD 98.7%
+    (given parts), crease OOD 98.0%, real meshes 100% at sampling seed base 0 (mean 98.6% over
+    5 seed bases in the generator's frame, 100% moved: ``docs/classification/
+    real_mesh_seeds.txt``). The previous default (120 ``"real"`` objects per class, no
+    redundant parts, no VFH blur) gave 96.7% and 85.7%. Chosen by a probe
+    (``docs/classification/training_probe/README.md``).
     """
     return ClassifierPreset(
         name="default",
         per_class=360,
         segmentations=("given", "crease"),
         check_per_class=4,
-        features=FeatureSettings(),
+        features=FeatureSettings(vfh_smoothing=1.0),
         gnn=GraphNetConfig(ensemble=5, num_steps=400, standardize="global", node_dropout=0.1),
         extra_parts_p=0.1,
     )

@@ -417,3 +417,27 @@ def vfh(
     fi = np.clip(np.floor(alpha * VFH_BINS_VP), 0, VFH_BINS_VP - 1).astype(np.int64)
     hist[4 * nf :] = np.bincount(fi, minlength=VFH_BINS_VP) * VFH_HIST_SUM / pts.shape[0]
     return hist.astype(np.float32)
+
+
+def smooth_vfh(hists: np.ndarray, sigma: float) -> np.ndarray:
+    """``hists: [K, VFH_DIM]`` VFH histograms with each sub-histogram blurred by a gaussian of
+    ``sigma`` bins (the viewpoint block by ``sigma * VFH_BINS_VP / VFH_BINS_F`` of its finer
+    bins: the same angular width): ``[K, VFH_DIM] float32``. ``f1`` (an angle in
+    ``[-pi, pi)``) wraps around; the others reflect at their ends, so every sub-histogram keeps
+    its sum. A normal tilted by a few degrees then moves a part's histogram a little instead
+    of to other bins altogether (a real stool's legs, tilted 4-9 degrees, were as far from
+    every procedural leg as a seat from a leg). ``sigma <= 0``: the histograms unchanged."""
+    from scipy.ndimage import gaussian_filter1d
+
+    x = np.asarray(hists, np.float64)
+    if sigma <= 0:
+        return x.astype(np.float32)
+    out = np.empty_like(x)
+    nf = VFH_BINS_F
+    for k in range(4):
+        block = slice(k * nf, (k + 1) * nf)
+        mode = "wrap" if k == 0 else "reflect"
+        out[:, block] = gaussian_filter1d(x[:, block], sigma, axis=1, mode=mode)
+    vp = slice(4 * nf, VFH_DIM)
+    out[:, vp] = gaussian_filter1d(x[:, vp], sigma * VFH_BINS_VP / nf, axis=1, mode="reflect")
+    return out.astype(np.float32)

@@ -66,6 +66,9 @@ class FeatureSettings:
       normal_neighbours: neighbours (within a part) of the PCA normals of a cloud.
       min_segment_points: smaller segments are merged into their nearest
         (:func:`merge_small_segments`): a descriptor of a few points is noise.
+      vfh_smoothing: gaussian blur of each VFH sub-histogram, in bins
+        (:func:`repair_jax.classify.descriptors.smooth_vfh`); 0 (checkpoints saved before it
+        existed): none.
     """
 
     num_points: int = 2048
@@ -73,6 +76,7 @@ class FeatureSettings:
     contact_factor: float = 3.0
     normal_neighbours: int = 12
     min_segment_points: int = 8
+    vfh_smoothing: float = 0.0
 
     @property
     def num_features(self) -> int:
@@ -154,7 +158,8 @@ def _scatter_lower(q: np.ndarray) -> np.ndarray:
 
 
 def object_graph(prep: PreparedInput, settings: FeatureSettings) -> tuple[np.ndarray, np.ndarray]:
-    """``(nodes [K, 314] float32, adjacency [K, K] bool)``: VFH beside
+    """``(nodes [K, 314] float32, adjacency [K, K] bool)``: VFH (smoothed by
+    ``settings.vfh_smoothing``) beside
     :func:`placement_features` per segment
     (:mod:`repair_jax.classify.segment_features`, all segments at once), and the contact graph.
 
@@ -163,6 +168,8 @@ def object_graph(prep: PreparedInput, settings: FeatureSettings) -> tuple[np.nda
     """
     segs = sort_segments(prep.segment_ids)
     vfh = segment_features.segment_vfh(prep.points, prep.normals, segs)
+    if settings.vfh_smoothing > 0:
+        vfh = descriptors.smooth_vfh(vfh, settings.vfh_smoothing)
     place = segment_features.segment_placement(prep.points, segs)
     if segs.num_segments == 1:
         adj = np.zeros((1, 1), bool)

@@ -124,6 +124,8 @@ def ref_prepare(obj, settings, seed, rotation=None):
 
 def ref_graph(prep, settings):
     vfh = ref_vfh(prep.points, prep.normals, prep.segment_ids)
+    if settings.vfh_smoothing > 0:  # a step after the descriptors (its own test: test_descriptors)
+        vfh = descriptors.smooth_vfh(vfh, settings.vfh_smoothing)
     place = ref_placement(prep.points, prep.segment_ids)
     if len(vfh) == 1:
         adj = np.zeros((1, 1), bool)
@@ -200,7 +202,8 @@ def test_predictions_equal_the_reference_path(inputs):
     shipped = repair_jax.Classifier.from_pretrained()
     objs = list(inputs.values())
     results = shipped.predict(objs, seed=7)
-    graphs = [ref_graph(ref_prepare(o, SETTINGS, 7 + i), SETTINGS) for i, o in enumerate(objs)]
+    st = shipped.settings  # the shipped model's (VFH smoothing included)
+    graphs = [ref_graph(ref_prepare(o, st, 7 + i), st) for i, o in enumerate(objs)]
     ref = shipped.predict_graphs([g[0] for g in graphs], [g[1] for g in graphs]).mean(1)
     for result, probs in zip(results, ref, strict=True):
         assert result.label == shipped.classes[int(np.argmax(probs))]

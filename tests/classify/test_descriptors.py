@@ -216,3 +216,35 @@ def test_vfh_bad_input(box):
         vfh(pts[:1], nrm[:1])
     with pytest.raises(ValueError, match="centroid"):
         vfh(pts, nrm, viewpoint=pts.mean(axis=0))
+
+
+def test_smooth_vfh_keeps_sums_blurs_a_spike_by_sigma_and_wraps_f1():
+    nf, vp = descriptors.VFH_BINS_F, descriptors.VFH_BINS_VP
+    rng = np.random.default_rng(0)
+    hists = rng.random((3, descriptors.VFH_DIM)).astype(np.float32)
+    np.testing.assert_array_equal(descriptors.smooth_vfh(hists, 0.0), hists)
+    out = descriptors.smooth_vfh(hists, 1.5)
+    blocks = [slice(k * nf, (k + 1) * nf) for k in range(4)] + [slice(4 * nf, None)]
+    for b in blocks:  # wrap and reflect both keep each sub-histogram's mass
+        np.testing.assert_allclose(out[:, b].sum(1), hists[:, b].sum(1), rtol=1e-5)
+    # A spike in the middle of a block: mean kept, variance sigma^2 (f2) and
+    # (sigma * vp / nf)^2 (viewpoint), as a gaussian of that width has.
+    spike = np.zeros((1, descriptors.VFH_DIM), np.float32)
+    spike[0, nf + 22] = 100.0
+    spike[0, 4 * nf + 64] = 100.0
+    got = descriptors.smooth_vfh(spike, 1.5)[0]
+    for start, n, centre, sigma in ((nf, nf, 22, 1.5), (4 * nf, vp, 64, 1.5 * vp / nf)):
+        w = got[start : start + n] / got[start : start + n].sum()
+        mean = (np.arange(n) * w).sum()
+        assert mean == pytest.approx(centre, abs=1e-4)
+        assert ((np.arange(n) - mean) ** 2 * w).sum() == pytest.approx(sigma**2, rel=0.02)
+    # f1 is an angle: a spike in its last bin spreads into its first bins.
+    edge = np.zeros((1, descriptors.VFH_DIM), np.float32)
+    edge[0, nf - 1] = 100.0
+    got = descriptors.smooth_vfh(edge, 1.5)[0]
+    assert got[0] == pytest.approx(got[nf - 2], rel=1e-5) and got[0] > 10
+    # Two spikes one bin apart are closer after smoothing (the point of it).
+    a, b = np.zeros((2, descriptors.VFH_DIM), np.float32)
+    a[4 * nf + 64], b[4 * nf + 67] = 100.0, 100.0
+    sa, sb = descriptors.smooth_vfh(np.stack([a, b]), 1.0)
+    assert np.linalg.norm(sa - sb) < 0.5 * np.linalg.norm(a - b)

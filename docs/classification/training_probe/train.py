@@ -25,6 +25,7 @@ def main():
     sets = sys.argv[1].split("+")
     kw = json.loads(sys.argv[2]) if len(sys.argv) > 2 else {}
     seed = int(kw.pop("seed", 0))
+    suffix = kw.pop("suffix", "")  # evaluate on ood_large<suffix>, real<suffix> (smooth.py)
     nodes, adjs, labels = [], [], []
     for n in sets:
         d = load(n)
@@ -38,14 +39,14 @@ def main():
     )
     tt = time.time() - t
     out = [f"{sets} {kw} seed={seed} n={len(nodes)} train {tt:.0f}s load {os.getloadavg()[0]:.1f}"]
-    for ev in ("ood_large", "real"):
+    for ev in ("ood_large" + suffix, "real" + suffix):
         d = load(ev)
         p = clf.predict_graphs(d["nodes"], d["adjs"]).mean(1)
         pred = np.array(CLASSES)[p.argmax(-1)]
         ok = pred == np.array(d["labels"])
         named = zip(d["names"], pred, ok, strict=True)
         wrong = sorted({f"{nm}->{pr}" for nm, pr, k in named if not k})
-        if ev == "real":
+        if ev.startswith("real"):
             per = ok.reshape(5, -1).mean(1)
             for nm in ("stool_3leg_cassianokc", "chair_sled_iamaod"):
                 idx = [j for j, x in enumerate(d["names"]) if x == nm]
