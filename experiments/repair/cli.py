@@ -34,6 +34,7 @@ from experiments.args import (
 )
 from experiments.repair.presets import PRESETS
 from experiments.repair.run import run
+from repair_jax.data.variety import VARIETIES
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -77,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="add *_anyframe rows (random yaw/scale/offset, this many yaw hypotheses); 0: none",
     )
-    p.add_argument("--variety", choices=("base", "real"), default=None)
+    p.add_argument("--variety", choices=VARIETIES, default=None, help="generator variety")
     p.add_argument("--train-objects", type=positive_int, default=None)
     p.add_argument("--coacd-test-objects", type=non_negative_int, default=None)
     p.add_argument("--crease-test-objects", type=non_negative_int, default=None)
