@@ -64,7 +64,7 @@ def default() -> ClassifierPreset:
         python -m experiments.classifier --preset default \\
             --out repair_jax/classifier_checkpoints/parts_vfh
 
-    Measured (``config.json``): 280 s on 2 CPU cores at load average 2 (describe 140 s for
+    Measured (``config.json``): 285 s on 2 CPU cores at load average 2 (describe 140 s for
     360 objects per class x 2 segmentations, 5 x 400 training steps 140 s); training accuracy
     99.9%, check set 12/12. ``docs/classification/results.md``: OOD 98.0%, 150-object OOD 98.7%
     (given parts), crease OOD 98.0%, real meshes 100% at sampling seed base 0 (mean 98.6% over
