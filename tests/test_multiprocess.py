@@ -139,6 +139,19 @@ def plain_atols(reference: list[np.ndarray], steps: int, rows: int, lr: float) -
     ]
 
 
+def assert_within_plain_atols(final: dict, plain: dict) -> None:
+    """``final``'s leaves within :func:`plain_atols` of the plain run ``plain`` (the shared
+    ``STEPS``, ``BATCH * PARTS * POINTS`` rows, learning rate 1e-3), and the bound far below what
+    training moved the plain run's leaves (so a wrong batch split would show)."""
+    atols = plain_atols(leaves(plain), STEPS, BATCH * PARTS * POINTS, 1e-3)
+    for got, reference, atol in zip(leaves(final), leaves(plain), atols, strict=True):
+        np.testing.assert_allclose(got, reference, rtol=0, atol=atol)
+    moved = [
+        np.abs(a - b).max() for a, b in zip(leaves(plain), leaves(plain, "init_"), strict=True)
+    ]
+    assert max(moved) > 100 * max(atols), (max(moved), max(atols))
+
+
 @pytest.mark.slow  # three launches of worker processes, each compiling the repair step
 def test_two_processes_equal_one_process_with_the_same_global_batch(results):
     runs, _ = results
@@ -154,14 +167,7 @@ def test_two_processes_equal_one_process_with_the_same_global_batch(results):
 
     # Against the plain path (mesh=None, one device): within a derived bound (plain_atols).
     plain = runs["plain"][0]
-    atols = plain_atols(leaves(plain), STEPS, BATCH * PARTS * POINTS, 1e-3)
-    for final, reference, atol in zip(leaves(full0), leaves(plain), atols, strict=True):
-        np.testing.assert_allclose(final, reference, rtol=0, atol=atol)
-    # The tolerance is far below what training moves: a wrong batch split would show.
-    moved = [
-        np.abs(a - b).max() for a, b in zip(leaves(plain), leaves(plain, "init_"), strict=True)
-    ]
-    assert max(moved) > 100 * max(atols), (max(moved), max(atols))
+    assert_within_plain_atols(full0, plain)  # the bound is far below what training moves
     # Loss: a mean of B*P per-part terms in another order (rtol 2*B*P*u = 1.9e-6 per step;
     # the parameters entering later steps differ by the bound above, far smaller in effect).
     np.testing.assert_allclose(full0["losses"], plain["losses"], rtol=1e-5)

@@ -16,14 +16,9 @@ import numpy as np
 import pytest
 
 from tests.test_multiprocess import (
-    BATCH,
-    PARTS,
-    POINTS,
     ROOT,
-    STEPS,
     assert_same_params,
-    leaves,
-    plain_atols,
+    assert_within_plain_atols,
     start,
     two_processes,
     wait_all,
@@ -64,13 +59,7 @@ def test_two_processes_train_the_repair_model_of_one_process(runs):
     # differs, within the bound derived in tests/test_multiprocess.plain_atols (the same
     # optimizer, learning rate 1e-3 and clipping as train_model's).
     plain = runs["plain"][0]
-    atols = plain_atols(leaves(plain), STEPS, BATCH * PARTS * POINTS, 1e-3)
-    for final, reference, atol in zip(leaves(two0), leaves(plain), atols, strict=True):
-        np.testing.assert_allclose(final, reference, rtol=0, atol=atol)
-    moved = [
-        np.abs(a - b).max() for a, b in zip(leaves(plain), leaves(plain, "init_"), strict=True)
-    ]
-    assert max(moved) > 100 * max(atols), (max(moved), max(atols))  # the bound can fail
+    assert_within_plain_atols(two0, plain)  # and the bound can fail
     # The loss and the evaluation: means over the batch in another order (relative error of
     # order B*P*N*u = 1.5e-5 at most per sum, far below 1e-4), of parameters within the bound.
     np.testing.assert_allclose(two0["losses"], plain["losses"], rtol=1e-4)
