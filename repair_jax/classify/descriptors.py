@@ -427,8 +427,6 @@ def smooth_vfh(hists: np.ndarray, sigma: float) -> np.ndarray:
     its sum. A normal tilted by a few degrees then moves a part's histogram a little instead
     of to other bins altogether (a real stool's legs, tilted 4-9 degrees, were as far from
     every procedural leg as a seat from a leg). ``sigma <= 0``: the histograms unchanged."""
-    from scipy.ndimage import gaussian_filter1d
-
     x = np.asarray(hists, np.float64)
     if sigma <= 0:
         return x.astype(np.float32)
@@ -437,7 +435,9 @@ def smooth_vfh(hists: np.ndarray, sigma: float) -> np.ndarray:
     for k in range(4):
         block = slice(k * nf, (k + 1) * nf)
         mode = "wrap" if k == 0 else "reflect"
-        out[:, block] = gaussian_filter1d(x[:, block], sigma, axis=1, mode=mode)
+        out[:, block] = ndimage.gaussian_filter1d(x[:, block], sigma, axis=1, mode=mode)
     vp = slice(4 * nf, VFH_DIM)
-    out[:, vp] = gaussian_filter1d(x[:, vp], sigma * VFH_BINS_VP / nf, axis=1, mode="reflect")
+    out[:, vp] = ndimage.gaussian_filter1d(
+        x[:, vp], sigma * VFH_BINS_VP / nf, axis=1, mode="reflect"
+    )
     return out.astype(np.float32)

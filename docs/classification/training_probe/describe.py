@@ -2,6 +2,7 @@
 Describe graphs once: training (per_class, variety real, given+crease, random frames, extra legs
 optional) and eval sets (ood_large given generator, real meshes auto x seeds)."""
 
+import dataclasses
 import os
 import pickle
 import sys
@@ -11,27 +12,23 @@ import numpy as np
 
 from experiments.classifier.evaluate import procedural_set, real_objects
 from experiments.classifier.presets import CLASSES, default
-from experiments.real_meshes.presets import RealMeshConfig
-from experiments.real_meshes.run import moved_frame
-from repair_jax.classify.part_features import moved_object, object_graph, prepare_input
-from repair_jax.data.shapes import generate, object_seed
+from experiments.classifier.run import _describe_task
+from repair_jax.classify.part_features import object_graph, prepare_input
+from repair_jax.data.shapes import object_seed
 from repair_jax.parallel import process_map
 
 WORK = os.environ.get("PROBE_DIR", "results/classifier_probe")  # the described graphs
 os.makedirs(WORK, exist_ok=True)
 
 P = default()
-S = P.features
+# The probe describes without the VFH blur (smooth.py adds it afterwards, as it was chosen).
+S = dataclasses.replace(P.features, vfh_smoothing=0.0)
 
 
 def task_graph(t):
+    """The shipped preset's own description of one training object, in frame ``frame_seed``."""
     (label, seed, variety, extra), seg, frame_seed = t
-    obj = generate(label, seed, variety=variety, extra_parts=extra)
-    yaw, scale, offset = moved_frame(frame_seed, RealMeshConfig())
-    prep = prepare_input(
-        moved_object(obj, yaw, scale, offset), S, frame_seed, segmentation=seg, what=obj.name
-    )
-    return object_graph(prep, S)
+    return _describe_task(((label, seed, extra, variety), seg, frame_seed, S))
 
 
 def eval_graph(t):
