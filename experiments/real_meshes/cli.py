@@ -21,7 +21,13 @@ import argparse
 import dataclasses
 import sys
 
-from experiments.args import check_output_folder, check_unique, given, positive_int
+from experiments.args import (
+    check_output_folder,
+    check_unique,
+    given,
+    non_negative_int,
+    positive_int,
+)
 from experiments.real_meshes.manifest import ManifestError, read_manifest
 from experiments.real_meshes.presets import PRESETS
 
@@ -37,6 +43,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", nargs="+", choices=METHODS, default=None)
     p.add_argument("--seeds", type=positive_int, default=None, help="repair seeds per object")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG per object")
+    p.add_argument(
+        "--refine",
+        type=non_negative_int,
+        default=None,
+        help="refinement passes of the repairers (default: the library's)",
+    )
     return p
 
 
@@ -62,6 +74,7 @@ def main(argv=None) -> dict:
         methods=tuple(args.methods) if args.methods else None,
         seeds=args.seeds,
         figures=False if args.no_figures else None,
+        refine=args.refine,
     )
     config = dataclasses.replace(PRESETS[args.preset](), **overrides)
     command = "python -m experiments.real_meshes " + " ".join(

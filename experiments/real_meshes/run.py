@@ -258,10 +258,16 @@ def evaluate_object(entry, config: RealMeshConfig, repairers: dict) -> tuple[dic
 
 
 class _Repairers(dict):
-    """The class checkpoints, loaded on first use (``moved_parts="one"``)."""
+    """The class checkpoints, loaded on first use (``moved_parts="one"``, ``refine``)."""
+
+    def __init__(self, refine: int | None = None):
+        super().__init__()
+        self.refine = refine
 
     def __missing__(self, label: str):
-        self[label] = repair.Repairer.from_pretrained(CHECKPOINTS[label], moved_parts="one")
+        self[label] = repair.Repairer.from_pretrained(
+            CHECKPOINTS[label], moved_parts="one", refine=self.refine
+        )
         return self[label]
 
 
@@ -308,7 +314,7 @@ def run(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    repairers, rows = _Repairers(), []
+    repairers, rows = _Repairers(config.refine), []
     for i, entry in enumerate(entries, 1):
         row, figure = evaluate_object(entry, config, repairers)
         rows.append(row)

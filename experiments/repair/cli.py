@@ -78,6 +78,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="add *_anyframe rows (random yaw/scale/offset, this many yaw hypotheses); 0: none",
     )
+    p.add_argument(
+        "--refine",
+        type=non_negative_int,
+        default=None,
+        help="refinement passes of the main model at evaluation (repair_jax.repair.refine: "
+        "apply, predict again, compose); 0: one model pass",
+    )
     p.add_argument("--variety", choices=VARIETIES, default=None, help="generator variety")
     p.add_argument("--train-objects", type=positive_int, default=None)
     p.add_argument("--coacd-test-objects", type=non_negative_int, default=None)
@@ -172,6 +179,7 @@ def main(argv=None) -> dict:
         init_checkpoint=args.init_checkpoint,
         frame_jitter_deg=args.frame_jitter_deg,
         yaw_hypotheses=args.yaw_hypotheses,
+        refine=args.refine,
         variety=args.variety,
         train_objects=args.train_objects,
         ood_train_objects=args.ood_train_objects,

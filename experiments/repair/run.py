@@ -37,6 +37,7 @@ from repair_jax.parallel import process_map
 from repair_jax.parts import Budgets
 from repair_jax.repair import frame as frame_lib
 from repair_jax.repair.inference import predictor
+from repair_jax.repair.refine import DEFAULT_REFINE_PASSES, refined_predictor
 
 FORMAT = "repair-testset-v1"
 
@@ -85,6 +86,10 @@ class RepairConfig:
     # yaw, scale and offset) and of the "gt_so3" row (also tilted uniformly in SO(3), with six
     # up-axis hypotheses); 0: no such rows.
     yaw_hypotheses: int = 0
+    # Evaluation of the main model: refinement passes (repair_jax.repair.refine.refine_poses:
+    # apply the repair, predict again, compose) in every row, as repair_jax.Repairer does by
+    # default; 0: one model pass (every figure recorded before the refinement existed).
+    refine: int = DEFAULT_REFINE_PASSES
     # Start from this checkpoint's parameters (a shipped name or a folder) instead of a random
     # initialisation: a fine-tune. Its model must be the config's.
     init_checkpoint: str | None = None
@@ -410,8 +415,17 @@ def _predict_fn(apply, params):
 
 def _model_predictors(config, kind, model, params) -> dict:
     """``{name: predict_fn}`` of a trained model: ``kind`` and, for the main (first) model,
-    ``kind_one`` (only the largest predicted motion kept)."""
+    ``kind_one`` (only the largest predicted motion kept), both refined by ``config.refine``
+    passes."""
     modes = ("all", "one") if kind == config.models[0] else ("all",)
+    if kind == config.models[0] and config.refine:
+        raw = _predict_fn(jax.jit(predictor(model, "all")), params)
+        return {
+            kind if mode == "all" else f"{kind}_one": refined_predictor(
+                raw, config.budgets, passes=config.refine, moved_parts=mode
+            )
+            for mode in modes
+        }
     return {
         kind if mode == "all" else f"{kind}_one": _predict_fn(
             jax.jit(predictor(model, mode)), params
@@ -459,7 +473,8 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
                 entry[test_name] = repair.evaluate(predict_fn, batch, config.batch_size)
             results["models"][name] = entry
         if config.yaw_hypotheses and kind == config.models[0]:
-            _any_frame_rows(config, kind, named[kind], tests, results["models"])
+            raw = _predict_fn(jax.jit(predictor(model, "all")), params)  # refined per object
+            _any_frame_rows(config, kind, raw, tests, results["models"])
     return predictors, histories
 
 
@@ -490,6 +505,7 @@ def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
             so3=so3,
             moved=how != "facing",
             modes=tuple(m for m, name in modes.items() if name in models),
+            refine=config.refine,
         )
         for mode, metrics in got.items():
             models[modes[mode]][row] = metrics

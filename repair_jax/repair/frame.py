@@ -33,6 +33,12 @@ import numpy as np
 from repair_jax import geometry
 from repair_jax import parts as parts_lib
 from repair_jax.repair.evaluate import keep_one_motion
+from repair_jax.repair.refine import (
+    DEFAULT_CONTRACTION,
+    keep_refined,
+    refine_poses,
+    repaired_batch,
+)
 
 
 class Frame(NamedTuple):
@@ -221,12 +227,15 @@ class AnyFramePrediction(NamedTuple):
         in the input's frame, about the input's centres.
       frames: the chosen :class:`Frame` of every object.
       scores: ``[B, H]`` the residual motion of every hypothesis (its frame's units).
+      kept: ``[B, P] bool`` the segments the one-motion prior kept of the chosen poses, whose
+        poses were refined (None without ``refine``).
     """
 
     translations: np.ndarray
     quaternions: np.ndarray
     frames: list
     scores: np.ndarray
+    kept: np.ndarray | None = None
 
 
 def canonical_batches(
@@ -259,28 +268,7 @@ def second_pass_motion(predict, stacked, translation, quaternion, budgets: parts
     km, c = jnp.asarray(stacked.part_mask), jnp.asarray(stacked.centers)
     kt, kq = keep_one_motion(pts, pm, km, c, jnp.asarray(translation), jnp.asarray(quaternion))
     w = (pm & km[..., None]).astype(pts.dtype)
-    repaired = jnp.where(pm[..., None], geometry.apply_pose_about(pts, c, kt, kq), 0.0)
-    centers = jnp.sum(repaired * w[..., None], -2) / jnp.maximum(w.sum(-1)[..., None], 1.0)
-    repaired = np.asarray(repaired, np.float32)
-    adjacency = np.asarray(stacked.adjacency)
-    if budgets.adjacency != "full":  # the contact graph of the repaired objects
-        adjacency = np.stack(
-            [
-                parts_lib.padded_part_adjacency(
-                    repaired[i],
-                    stacked.point_mask[i],
-                    stacked.part_mask[i],
-                    adjacency=budgets.adjacency,
-                    contact_tol=budgets.contact_tol,
-                )
-                for i in range(repaired.shape[0])
-            ]
-        )
-    again = stacked._replace(
-        points=repaired,
-        centers=np.where(stacked.part_mask[..., None], np.asarray(centers), 0.0).astype(np.float32),
-        adjacency=adjacency,
-    )
+    again = repaired_batch(stacked, kt, kq, budgets)
     t2, q2 = predict(again)
     moved = geometry.apply_pose_about(
         jnp.asarray(again.points), jnp.asarray(again.centers), jnp.asarray(t2), jnp.asarray(q2)
@@ -297,6 +285,8 @@ def predict_any_frame(
     hypotheses: int = 16,
     up: str = "z",
     passes: int = 2,
+    refine: int = 0,
+    contraction: float | None = DEFAULT_CONTRACTION,
 ) -> AnyFramePrediction:
     """Poses for objects at any position, scale and turn about z, by yaw hypotheses.
 
@@ -316,6 +306,9 @@ def predict_any_frame(
         :func:`second_pass_motion` of its repair (twice the model calls; on held-out chairs
         with 16 hypotheses it chose a placing hypothesis 92% of the time against 88%,
         ``docs/any_frame/``). Skipped with one hypothesis (nothing to choose).
+      refine: :func:`~repair_jax.repair.refine.refine_poses` passes on each object's chosen
+        hypothesis, in its frame (0: none; the segments the one-motion prior keeps are refined,
+        every other keeps its first pose); ``contraction`` as there.
 
     Returns:
       :class:`AnyFramePrediction`.
@@ -340,14 +333,21 @@ def predict_any_frame(
         scores = scores + second_pass_motion(predict, stacked, t, q, budgets)
     scores = scores.reshape(np.asarray(batch.points).shape[0], -1)
     best = np.argmin(scores, axis=1)
+    picked = np.arange(len(best)) * scores.shape[1] + best
+    t, q = np.asarray(t)[picked], np.asarray(q)[picked]
+    kept = None
+    if refine:
+        chosen_batch = type(batch)(*(np.asarray(f)[picked] for f in stacked))
+        t, q, kept = refine_poses(
+            predict, chosen_batch, t, q, budgets, passes=refine, contraction=contraction
+        )
     ts, qs, chosen = [], [], []
-    for i, k in enumerate(best):
-        j = i * scores.shape[1] + int(k)
-        tb, qb = poses_from_frame(t[j], q[j], frames[j])
+    for i, j in enumerate(picked):
+        tb, qb = poses_from_frame(t[i], q[i], frames[j])
         ts.append(tb)
         qs.append(qb)
         chosen.append(frames[j])
-    return AnyFramePrediction(np.stack(ts), np.stack(qs), chosen, scores)
+    return AnyFramePrediction(np.stack(ts), np.stack(qs), chosen, scores, kept)
 
 
 def random_frame(
@@ -388,6 +388,8 @@ def evaluate_any_frame(
     modes: tuple[str, ...] = ("all",),
     passes: int = 2,
     moved: bool = True,
+    refine: int = 0,
+    contraction: float | None = DEFAULT_CONTRACTION,
 ) -> dict[str, dict[str, float]]:
     """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
     generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
@@ -404,6 +406,8 @@ def evaluate_any_frame(
       moved: False keeps every object in the generator's frame (its facing known; position
         and scale still come from the observed cloud, as ``Repairer(frame="facing")``): with
         ``hypotheses=1``, the ``*_facing`` rows.
+      refine: refinement passes on the chosen hypothesis (:func:`predict_any_frame`, with
+        ``contraction``); mode ``"one"`` then keeps the refined segments.
 
     Returns:
       ``{mode: {metric: mean, "count": B}}``.
@@ -425,7 +429,14 @@ def evaluate_any_frame(
         ]
         framed = RepairBatch(*(np.stack(f) for f in zip(*framed, strict=True)))
         pred = predict_any_frame(
-            predict, framed, budgets, hypotheses=hypotheses, up="pca" if so3 else "z", passes=passes
+            predict,
+            framed,
+            budgets,
+            hypotheses=hypotheses,
+            up="pca" if so3 else "z",
+            passes=passes,
+            refine=refine,
+            contraction=contraction,
         )
         back = [
             poses_from_frame(pred.translations[i], pred.quaternions[i], fr)
@@ -435,7 +446,9 @@ def evaluate_any_frame(
         q = np.stack([b[1] for b in back])
         for mode in modes:
             tm, qm = t, q
-            if mode == "one":
+            if mode == "one" and pred.kept is not None:
+                tm, qm = keep_refined(t, q, pred.kept)
+            elif mode == "one":
                 tm, qm = keep_one_motion(
                     chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers, t, q
                 )

@@ -51,6 +51,7 @@ from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint 
 from repair_jax.data import sampling
 from repair_jax.repair.evaluate import keep_one_motion
 from repair_jax.repair.prepare import SampledObject, check_segmentation, prepare_parts
+from repair_jax.repair.refine import checked_passes, keep_refined, refined_predictor
 
 _example_inputs = example_inputs  # the earlier private name
 
@@ -136,6 +137,11 @@ class Repairer:
         ``frame_jitter_deg``, else ``"given"``. Results always come back in the inputs' frame.
       yaw_hypotheses: ``K`` for ``"any"`` (None: the checkpoint's ``inference.yaw_hypotheses``,
         else :data:`DEFAULT_YAW_HYPOTHESES`).
+      refine: passes of :func:`repair_jax.repair.refine.refine_poses` in :meth:`repair` and
+        :meth:`predict_poses_any_frame` (apply the repair, predict again, compose, on the
+        segments the one-motion prior keeps; in the chosen hypothesis' frame for ``"any"``).
+        None: :data:`~repair_jax.repair.refine.DEFAULT_REFINE_PASSES`; 0: one model pass.
+        :meth:`predict_poses` is never refined.
     """
 
     def __init__(
@@ -149,9 +155,11 @@ class Repairer:
         moved_parts: str = "all",
         frame: str = "auto",
         yaw_hypotheses: int | None = None,
+        refine: int | None = None,
     ):
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
+        self.refine = checked_passes(refine)
         self.model, self.params, self.budgets = model, params, budgets
         self.batch_size = _checked_batch_size(batch_size)
         self.config = config or {}
@@ -170,10 +178,12 @@ class Repairer:
         moved_parts: str = "all",
         frame: str = "auto",
         yaw_hypotheses: int | None = None,
+        refine: int | None = None,
     ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
         _checked_batch_size(batch_size)  # before loading
         _checked_frame(frame, yaw_hypotheses, {})
+        checked_passes(refine)
         model, params, budgets, config = load_checkpoint(name_or_path)
         return cls(
             model,
@@ -184,6 +194,7 @@ class Repairer:
             moved_parts=moved_parts,
             frame=frame,
             yaw_hypotheses=yaw_hypotheses,
+            refine=refine,
         )
 
     def predict_poses(self, batch) -> tuple[np.ndarray, np.ndarray]:
@@ -248,13 +259,16 @@ class Repairer:
             stacked,
             self.budgets,
             hypotheses=1 if self.frame == "facing" else self.yaw_hypotheses,
+            refine=self.refine,
         )
         t, q = pred.translations, pred.quaternions
         # Held segments keep the exact identity (mapped back, it rounds to 1 - 6e-8).
         held = held_segments(stacked.point_mask, stacked.part_mask)[..., None]
         t = np.where(held, 0.0, t).astype(np.float32)
         q = np.where(held, np.asarray([1.0, 0.0, 0.0, 0.0], np.float32), q).astype(np.float32)
-        if self.moved_parts == "one":
+        if self.moved_parts == "one" and pred.kept is not None:
+            t, q = keep_refined(t, q, pred.kept)
+        elif self.moved_parts == "one":
             t, q = keep_one_motion(
                 jnp.asarray(stacked.points),
                 jnp.asarray(stacked.point_mask),
@@ -321,6 +335,13 @@ class Repairer:
         _warn_held(held_segments(stacked.point_mask, stacked.part_mask))
         if self.frame in ("any", "facing"):
             t_all, q_all = self._predict_any_frame(stacked)
+        elif self.refine:
+            t_all, q_all = refined_predictor(
+                lambda b: self._predict(b, self._apply_holding_all),
+                self.budgets,
+                passes=self.refine,
+                moved_parts=self.moved_parts,
+            )(stacked)
         else:
             t_all, q_all = self._predict(stacked, self._apply_holding)
         results = [

@@ -31,6 +31,7 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
         coacd_test_objects=1,
         crease_test_objects=1,
         ood_test_objects=1,
+        refine=0,  # one model pass: the reference below predicts once (predict_poses)
     )
     out = tmp_path / "out"
     first = run(config, out, cache_dir=tmp_path / "cache", progress=False)
@@ -194,3 +195,18 @@ def test_anyframe_finetune_starts_from_the_checkpoint_and_adds_rows(tmp_path):
 
 def first_metrics(out):
     return json.loads((out / "results.json").read_text())["models"]["graph"]["gt"]
+
+
+def test_refine_flag_reaches_the_config(monkeypatch, tmp_path):
+    """``--refine N`` sets the evaluation's refinement passes; without it the config keeps the
+    library's default (the experiments' rows are what ``Repairer`` gives)."""
+    from experiments.repair import cli
+    from repair_jax.repair.refine import DEFAULT_REFINE_PASSES
+
+    seen = []
+    monkeypatch.setattr(cli, "run", lambda config, *a, **k: seen.append(config) or {})
+    (tmp_path / "results.md").write_text("")  # main prints it after the run
+    for argv, want in (([], DEFAULT_REFINE_PASSES), (["--refine", "0"], 0), (["--refine", "2"], 2)):
+        cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
+        assert seen[-1].refine == want
+    assert PRESETS["default"].refine == DEFAULT_REFINE_PASSES > 0

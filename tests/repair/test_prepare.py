@@ -10,6 +10,7 @@ from repair_jax.checkpoint import build_model, example_inputs
 from repair_jax.data import shapes
 from repair_jax.data.damage import DamageConfig
 from repair_jax.parts import Budgets
+from repair_jax.repair.refine import refined_predictor
 
 BUDGETS = Budgets(num_points=512, max_parts=16, points_per_part=32)
 SPEC = {
@@ -54,8 +55,13 @@ def test_repairer_and_evaluation_give_the_same_poses(repairer, model_apply, tabl
         seen.append((np.asarray(t), np.asarray(q)))
         return t, q
 
-    repair.evaluate(predict, batch, 1)
-    t_eval, q_eval = seen[0]
+    # Both refine (repair_jax.repair.refine) by the repairer's passes: the first call's poses
+    # are recorded (seen[0]), then the refined ones come back (the refinement asks again).
+    refined = refined_predictor(predict, BUDGETS, passes=repairer.refine, moved_parts="all")
+    got = []
+    repair.evaluate(lambda chunk: got.append(refined(chunk)) or got[-1], batch, 1)
+    assert repairer.refine > 0 and len(seen) == 1 + repairer.refine
+    t_eval, q_eval = got[0]
     # Repairer on the same damaged object (its sampled, damaged cloud and damaged meshes).
     sample, _ = repair.damaged_sample(
         table, seed, num_points=BUDGETS.num_points, damage=DamageConfig()
