@@ -37,7 +37,7 @@ from repair_jax.parallel import process_map
 from repair_jax.parts import Budgets
 from repair_jax.repair import frame as frame_lib
 from repair_jax.repair.inference import predictor
-from repair_jax.repair.refine import DEFAULT_REFINE_PASSES, refined_predictor
+from repair_jax.repair.refine import refined_predictor, resolve_passes
 
 FORMAT = "repair-testset-v1"
 
@@ -87,9 +87,10 @@ class RepairConfig:
     # up-axis hypotheses); 0: no such rows.
     yaw_hypotheses: int = 0
     # Evaluation of the main model: refinement passes (repair_jax.repair.refine.refine_poses:
-    # apply the repair, predict again, compose) in every row, as repair_jax.Repairer does by
-    # default; 0: one model pass (every figure recorded before the refinement existed).
-    refine: int = DEFAULT_REFINE_PASSES
+    # apply the repair, predict again, compose) in every row; None: as repair_jax.Repairer
+    # (an evaluated checkpoint's inference.refine, else DEFAULT_REFINE_PASSES), resolved in
+    # run() and recorded so; 0: one model pass (every figure recorded before refinement).
+    refine: int | None = None
     # Start from this checkpoint's parameters (a shipped name or a folder) instead of a random
     # initialisation: a fine-tune. Its model must be the config's.
     init_checkpoint: str | None = None
@@ -547,6 +548,9 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     loaded = None if checkpoint is None else _load_for_eval(config, checkpoint)
+    config = dataclasses.replace(
+        config, refine=resolve_passes(config.refine, loaded[3] if loaded else None)
+    )
     trains = [
         k for k in config.models if k != "identity" and not (loaded and k == config.models[0])
     ]

@@ -51,7 +51,12 @@ from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint 
 from repair_jax.data import sampling
 from repair_jax.repair.evaluate import keep_one_motion
 from repair_jax.repair.prepare import SampledObject, check_segmentation, prepare_parts
-from repair_jax.repair.refine import checked_passes, keep_refined, refined_predictor
+from repair_jax.repair.refine import (
+    checked_passes,
+    keep_refined,
+    refined_predictor,
+    resolve_passes,
+)
 
 _example_inputs = example_inputs  # the earlier private name
 
@@ -140,7 +145,8 @@ class Repairer:
       refine: passes of :func:`repair_jax.repair.refine.refine_poses` in :meth:`repair` and
         :meth:`predict_poses_any_frame` (apply the repair, predict again, compose, on the
         segments the one-motion prior keeps; in the chosen hypothesis' frame for ``"any"``).
-        None: :data:`~repair_jax.repair.refine.DEFAULT_REFINE_PASSES`; 0: one model pass.
+        None: the checkpoint's ``inference.refine``, else
+        :data:`~repair_jax.repair.refine.DEFAULT_REFINE_PASSES`; 0: one model pass.
         :meth:`predict_poses` is never refined.
     """
 
@@ -159,7 +165,7 @@ class Repairer:
     ):
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
-        self.refine = checked_passes(refine)
+        self.refine = resolve_passes(refine, config)
         self.model, self.params, self.budgets = model, params, budgets
         self.batch_size = _checked_batch_size(batch_size)
         self.config = config or {}

@@ -6,9 +6,11 @@ contact), and for nothing where the first answer was right. :func:`refine_poses`
 segments the one-motion prior (:func:`~repair_jax.repair.evaluate.keep_one_motion`) moves,
 applies their poses, rebuilds the part graph of the repaired object, predicts again and
 composes the second pose with the first on those segments only: a pass cannot start moving a
-part the first answer left in place. On held-out procedural chairs and tables in a random frame
-(``docs/any_frame/refine/``) three passes place 3-5 points more of the moved parts and keep as
-many untouched ones.
+part the first answer left in place. A round whose correction is larger than the motion before
+it ends that object's refinement (``contraction``): on objects with redundant parts, a model
+that "repairs" an intact part keeps pushing it, and unbounded rounds carried such parts away.
+Measured on the held-out procedural test sets, and the defaults chosen there:
+``docs/any_frame/refine/``.
 """
 
 from __future__ import annotations
@@ -20,8 +22,10 @@ from repair_jax import geometry
 from repair_jax import parts as parts_lib
 from repair_jax.repair.evaluate import keep_one_motion
 
-#: ``Repairer(refine=None)`` and the experiments' default number of refinement passes.
-DEFAULT_REFINE_PASSES = 6
+#: Refinement passes of a checkpoint whose config records no ``inference.refine`` (the
+#: shipped ``tables`` records 6; ``chairs``, ``chairs_coacd`` and ``mugs`` record 0, measured:
+#: ``docs/any_frame/refine/``).
+DEFAULT_REFINE_PASSES = 0
 #: :func:`refine_poses`' default ``contraction``: a round whose correction is larger than the
 #: motion before it ends that object's refinement.
 DEFAULT_CONTRACTION = 1.0
@@ -176,6 +180,17 @@ def refined_predictor(
         return keep_refined(t, q, kept) if moved_parts == "one" else (t, q)
 
     return run
+
+
+def resolve_passes(refine, config: dict | None) -> int:
+    """The refinement passes of a model: ``refine`` when given (checked), else its checkpoint
+    ``config``'s ``inference.refine`` (a shipped checkpoint records there the choice its
+    measurements made, ``docs/any_frame/refine/``), else :data:`DEFAULT_REFINE_PASSES`."""
+    if refine is None:
+        recorded = ((config or {}).get("inference") or {}).get("refine")
+        if recorded is not None:
+            return checked_passes(recorded)
+    return checked_passes(refine)
 
 
 def checked_passes(refine) -> int:

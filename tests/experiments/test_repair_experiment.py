@@ -171,6 +171,7 @@ def test_anyframe_finetune_starts_from_the_checkpoint_and_adds_rows(tmp_path):
         crease_test_objects=0,
         ood_test_objects=1,
         steps=2,
+        refine=1,  # every row refined once (the rows' path through refined_predictor)
     )
     first = tmp_path / "first"
     run(base, first, cache_dir=tmp_path / "cache", progress=False)
@@ -198,15 +199,14 @@ def first_metrics(out):
 
 
 def test_refine_flag_reaches_the_config(monkeypatch, tmp_path):
-    """``--refine N`` sets the evaluation's refinement passes; without it the config keeps the
-    library's default (the experiments' rows are what ``Repairer`` gives)."""
+    """``--refine N`` sets the evaluation's refinement passes; without it the config leaves
+    them to ``run``, which resolves them as ``Repairer`` does."""
     from experiments.repair import cli
-    from repair_jax.repair.refine import DEFAULT_REFINE_PASSES
 
     seen = []
     monkeypatch.setattr(cli, "run", lambda config, *a, **k: seen.append(config) or {})
     (tmp_path / "results.md").write_text("")  # main prints it after the run
-    for argv, want in (([], DEFAULT_REFINE_PASSES), (["--refine", "0"], 0), (["--refine", "2"], 2)):
+    for argv, want in (([], None), (["--refine", "0"], 0), (["--refine", "2"], 2)):
         cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
         assert seen[-1].refine == want
-    assert PRESETS["default"].refine == DEFAULT_REFINE_PASSES > 0
+    assert PRESETS["default"].refine is None

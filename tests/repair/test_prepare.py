@@ -27,7 +27,7 @@ def repairer():
     params = jax.tree.map(
         lambda x: x + np.float32(0.05) * rng.standard_normal(x.shape, np.float32), params
     )
-    return repair.Repairer(model, params, BUDGETS, batch_size=2)
+    return repair.Repairer(model, params, BUDGETS, batch_size=2, refine=2)
 
 
 @pytest.fixture(scope="module")

@@ -147,3 +147,28 @@ def test_contraction_stops_an_object_whose_corrections_do_not_shrink(example, co
     moved = kept[0]
     want = (1 - 0.5 ** (applied + 1)) * gap[0][moved]
     np.testing.assert_allclose(t[0][moved], want, atol=1e-5)
+
+
+def test_passes_come_from_the_argument_then_the_checkpoint_then_the_default():
+    recorded = {"inference": {"refine": 0}}
+    assert R.resolve_passes(None, recorded) == 0
+    assert R.resolve_passes(2, recorded) == 2
+    assert R.resolve_passes(None, {}) == R.DEFAULT_REFINE_PASSES
+    assert R.resolve_passes(None, None) == R.DEFAULT_REFINE_PASSES
+    with pytest.raises(ValueError, match="refine must be an integer >= 0"):
+        R.resolve_passes(None, {"inference": {"refine": -3}})  # a corrupt config is named
+
+
+def test_shipped_checkpoints_record_their_measured_passes():
+    """``tables`` refines 6 passes, the others none (``docs/any_frame/refine/``); a Repairer
+    loaded by name takes the recorded value unless told otherwise."""
+    import json
+
+    from repair_jax.checkpoint import SHIPPED_DIR
+
+    want = {"tables": 6, "chairs": 0, "chairs_coacd": 0, "mugs": 0}
+    for name, passes in want.items():
+        config = json.loads((SHIPPED_DIR / name / "config.json").read_text())
+        assert R.resolve_passes(None, config) == passes, name
+    assert repair.Repairer.from_pretrained("tables").refine == 6
+    assert repair.Repairer.from_pretrained("tables", refine=0).refine == 0
