@@ -11,6 +11,9 @@ inference.
   applied to the damaged parts and compared with the undamaged ones);
 * :mod:`~repair_jax.repair.evaluate`: :func:`evaluate`, :func:`keep_one_motion`;
 * :mod:`~repair_jax.repair.inference`: :class:`Repairer`, :class:`RepairResult`;
+* :mod:`~repair_jax.repair.frame`: canonical frames and yaw hypotheses (any position, scale and
+  facing); :mod:`~repair_jax.repair.refine`: iterative refinement (apply, predict again,
+  compose);
 * :mod:`~repair_jax.repair.shipped`: the shipped checkpoints' frozen check sets.
 
 Checkpoint save/load is :mod:`repair_jax.checkpoint`; budgets are
