@@ -47,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
         "--refine",
         type=non_negative_int,
         default=None,
-        help="refinement passes of the repairers (default: the library's)",
+        help="refinement passes of the repairers (default: each checkpoint's recorded choice)",
     )
     return p
 

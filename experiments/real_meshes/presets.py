@@ -26,8 +26,8 @@ class RealMeshConfig:
       max_offset: the moved frame's offset length, uniform in ``[0, max_offset]`` along a uniform
         random direction (object units: the objects are normalised to largest extent 1).
       figures: write one before/after PNG per object.
-      refine: the repairers' refinement passes (``repair_jax.Repairer(refine=...)``; None: the
-        library's default, :data:`repair_jax.repair.refine.DEFAULT_REFINE_PASSES`).
+      refine: the repairers' refinement passes (``repair_jax.Repairer(refine=...)``; None: each
+        checkpoint's recorded ``inference.refine``).
     """
 
     num_points: int = 2048

@@ -21,17 +21,16 @@ _METRIC_COLUMNS = [
 ]
 
 
-def _refine_line(cfg: dict, models: dict) -> str:
+def _refine_line(cfg: dict) -> str:
     """How the main model's rows were predicted (``refine`` is absent from runs made before
     refinement existed: one pass)."""
     passes = cfg.get("refine", 0)
     if not passes:
         return "Every row: one model pass (no refinement)."
-    main = next((k for k in models if k != "identity"), cfg["models"][0])
     return (
-        f"Rows of `{main}`: {passes} refinement passes (`repair_jax.repair.refine`: the repair "
-        "applied, the model asked again, its motion composed on the segments the one-motion "
-        "prior keeps)."
+        f"Rows of `{cfg['models'][0]}`: {passes} refinement passes (`repair_jax.repair.refine`: "
+        "the repair applied, the model asked again, its motion composed on the segments the "
+        "one-motion prior keeps)."
     )
 
 
@@ -60,7 +59,7 @@ def results_markdown(results: dict) -> str:
         "Rows `*_one`: the same model with only its largest predicted rigid motion applied "
         '(`moved_parts="one"`, the prior that one part was damaged); every other segment '
         "is left where it is.",
-        _refine_line(cfg, results["models"]),
+        _refine_line(cfg),
         "",
     ]
     header = "| model | test set | objects | " + " | ".join(c[1] for c in _METRIC_COLUMNS) + " |"

@@ -414,25 +414,20 @@ def _predict_fn(apply, params):
     return lambda batch: apply(params, *repair.model_inputs(batch))
 
 
-def _model_predictors(config, kind, model, params) -> dict:
-    """``{name: predict_fn}`` of a trained model: ``kind`` and, for the main (first) model,
-    ``kind_one`` (only the largest predicted motion kept), both refined by ``config.refine``
-    passes."""
-    modes = ("all", "one") if kind == config.models[0] else ("all",)
-    if kind == config.models[0] and config.refine:
-        raw = _predict_fn(jax.jit(predictor(model, "all")), params)
+def _model_predictors(config, kind, raw, model, params) -> dict:
+    """``{name: predict_fn}`` of a trained model whose raw poses ``raw`` gives: ``kind`` and,
+    for the main (first) model, ``kind_one`` (only the largest predicted motion kept), both
+    refined by ``config.refine`` passes."""
+    if kind != config.models[0]:
+        return {kind: raw}
+    if config.refine:
         return {
             kind if mode == "all" else f"{kind}_one": refined_predictor(
                 raw, config.budgets, passes=config.refine, moved_parts=mode
             )
-            for mode in modes
+            for mode in ("all", "one")
         }
-    return {
-        kind if mode == "all" else f"{kind}_one": _predict_fn(
-            jax.jit(predictor(model, mode)), params
-        )
-        for mode in modes
-    }
+    return {kind: raw, f"{kind}_one": _predict_fn(jax.jit(predictor(model, "one")), params)}
 
 
 def _obtain_model(config, kind, loaded, arrays, tests, out, progress):
@@ -466,7 +461,8 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
                 results["export"] = {"spec": model_spec(config, kind)}
                 if jax.process_index() == 0:  # several processes: every one holds the params
                     _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
-            named = _model_predictors(config, kind, model, params)
+            raw = _predict_fn(jax.jit(predictor(model, "all")), params)
+            named = _model_predictors(config, kind, raw, model, params)
         predictors.update(named)
         for name, predict_fn in named.items():
             entry = {"train_seconds": train_s}
@@ -474,8 +470,7 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
                 entry[test_name] = repair.evaluate(predict_fn, batch, config.batch_size)
             results["models"][name] = entry
         if config.yaw_hypotheses and kind == config.models[0]:
-            raw = _predict_fn(jax.jit(predictor(model, "all")), params)  # refined per object
-            _any_frame_rows(config, kind, raw, tests, results["models"])
+            _any_frame_rows(config, kind, raw, tests, results["models"])  # refined per object
     return predictors, histories
 
 

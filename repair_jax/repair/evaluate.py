@@ -12,6 +12,41 @@ from repair_jax import parts as parts_lib
 from repair_jax.repair.prepare import RepairBatch
 
 
+def one_motion_segments(
+    points: jax.Array,
+    point_mask: jax.Array,
+    part_mask: jax.Array,
+    centers: jax.Array,
+    translation: jax.Array,
+    quaternion: jax.Array,
+    *,
+    tolerance: float = 0.1,
+) -> jax.Array:
+    """``[..., P] bool``: the segments :func:`keep_one_motion` keeps (same arguments): the one
+    the poses move most, and those its motion carries within ``tolerance`` of their own pose."""
+    point_mask = point_mask & part_mask[..., None]
+    w = point_mask.astype(points.dtype)
+    count = jnp.maximum(jnp.sum(w, -1), 1.0)
+    own = geometry.apply_pose_about(points, centers, translation, quaternion)  # [..., P, N, 3]
+    disp = jnp.sum(jnp.linalg.norm(own - points, axis=-1) * w, -1) / count  # [..., P]
+    disp = jnp.where(part_mask, disp, -1.0)
+    top = jnp.argmax(disp, axis=-1)  # [...]
+    pick = lambda a: jnp.take_along_axis(a, top[..., None, None], axis=-2)  # noqa: E731
+    # The top segment's motion as a world-frame map x -> R (x - c_top) + c_top + t_top.
+    t_top, q_top, c_top = pick(translation), pick(quaternion), pick(centers)  # [..., 1, *]
+    theirs = geometry.apply_pose_about(
+        points,
+        jnp.broadcast_to(c_top, centers.shape),
+        jnp.broadcast_to(t_top, translation.shape),
+        jnp.broadcast_to(q_top, quaternion.shape),
+    )
+    mismatch = jnp.sum(jnp.linalg.norm(theirs - own, axis=-1) * w, -1) / count
+    d_top = jnp.take_along_axis(disp, top[..., None], axis=-1)  # [..., 1]
+    return part_mask & (
+        (jnp.arange(disp.shape[-1]) == top[..., None]) | (mismatch <= tolerance * d_top)
+    )
+
+
 def keep_one_motion(
     points: jax.Array,
     point_mask: jax.Array,
@@ -41,26 +76,8 @@ def keep_one_motion(
     Returns:
       ``(translation [..., P, 3], quaternion [..., P, 4])``.
     """
-    point_mask = point_mask & part_mask[..., None]
-    w = point_mask.astype(points.dtype)
-    count = jnp.maximum(jnp.sum(w, -1), 1.0)
-    own = geometry.apply_pose_about(points, centers, translation, quaternion)  # [..., P, N, 3]
-    disp = jnp.sum(jnp.linalg.norm(own - points, axis=-1) * w, -1) / count  # [..., P]
-    disp = jnp.where(part_mask, disp, -1.0)
-    top = jnp.argmax(disp, axis=-1)  # [...]
-    pick = lambda a: jnp.take_along_axis(a, top[..., None, None], axis=-2)  # noqa: E731
-    # The top segment's motion as a world-frame map x -> R (x - c_top) + c_top + t_top.
-    t_top, q_top, c_top = pick(translation), pick(quaternion), pick(centers)  # [..., 1, *]
-    theirs = geometry.apply_pose_about(
-        points,
-        jnp.broadcast_to(c_top, centers.shape),
-        jnp.broadcast_to(t_top, translation.shape),
-        jnp.broadcast_to(q_top, quaternion.shape),
-    )
-    mismatch = jnp.sum(jnp.linalg.norm(theirs - own, axis=-1) * w, -1) / count
-    d_top = jnp.take_along_axis(disp, top[..., None], axis=-1)  # [..., 1]
-    keep = part_mask & (
-        (jnp.arange(disp.shape[-1]) == top[..., None]) | (mismatch <= tolerance * d_top)
+    keep = one_motion_segments(
+        points, point_mask, part_mask, centers, translation, quaternion, tolerance=tolerance
     )
     identity = jnp.asarray((1.0, 0.0, 0.0, 0.0), quaternion.dtype)
     return (

@@ -20,7 +20,7 @@ import numpy as np
 
 from repair_jax import geometry
 from repair_jax import parts as parts_lib
-from repair_jax.repair.evaluate import keep_one_motion
+from repair_jax.repair.evaluate import one_motion_segments
 
 #: Refinement passes of a checkpoint whose config records no ``inference.refine`` (the
 #: shipped ``tables`` records 6; ``chairs``, ``chairs_coacd`` and ``mugs`` record 0, measured:
@@ -120,21 +120,25 @@ def refine_poses(
         raise ValueError(f"refine_poses: passes must be an integer >= 0, got {passes!r}")
     t0 = np.asarray(translation, np.float32)
     q0 = np.asarray(quaternion, np.float32)
-    args = [jnp.asarray(x) for x in (stacked.points, stacked.point_mask)]
+    pts, pm = jnp.asarray(stacked.points), jnp.asarray(stacked.point_mask)
     km, c = jnp.asarray(stacked.part_mask), jnp.asarray(stacked.centers)
-    t, q = keep_one_motion(*args, km, c, jnp.asarray(t0), jnp.asarray(q0))
+    kept = one_motion_segments(pts, pm, km, c, jnp.asarray(t0), jnp.asarray(q0))
     identity = jnp.asarray(_IDENTITY_Q, jnp.float32)
-    kept = km & ~(jnp.all(t == 0.0, -1) & jnp.all(q == identity, -1))
-    pm = args[1] & kept[..., None]
-    before = _mean_motion(args[0], pm, c, t, q)
-    active = jnp.ones(before.shape, bool)
+    t = jnp.where(kept[..., None], t0, 0.0)
+    q = jnp.where(kept[..., None], q0, identity)
+    kept_points = pm & kept[..., None]
+    if contraction is not None:
+        before = _mean_motion(pts, kept_points, c, t, q)
+        active = jnp.ones(before.shape, bool)
     for _ in range(int(passes)):
         again = repaired_batch(stacked, t, q, budgets)
         t2, q2 = predict(again)
         t2 = jnp.where(kept[..., None], jnp.asarray(t2), 0.0)
         q2 = jnp.where(kept[..., None], jnp.asarray(q2), identity)
         if contraction is not None:
-            step = _mean_motion(jnp.asarray(again.points), pm, jnp.asarray(again.centers), t2, q2)
+            step = _mean_motion(
+                jnp.asarray(again.points), kept_points, jnp.asarray(again.centers), t2, q2
+            )
             active = active & (step <= contraction * before)
             before = jnp.where(active, step, before)
             t2 = jnp.where(active[:, None, None], t2, 0.0)

@@ -172,3 +172,62 @@ def test_shipped_checkpoints_record_their_measured_passes():
         assert R.resolve_passes(None, config) == passes, name
     assert repair.Repairer.from_pretrained("tables").refine == 6
     assert repair.Repairer.from_pretrained("tables", refine=0).refine == 0
+
+
+def _padded(batch):
+    """``batch`` with one more part slot: garbage points under a False part mask."""
+
+    def slot(x, value, axis=1):
+        shape = list(x.shape)
+        shape[axis] = 1
+        return np.concatenate([x, np.full(shape, value, x.dtype)], axis=axis)
+
+    return batch._replace(
+        points=slot(batch.points, 9.0),
+        target=slot(batch.target, 9.0),
+        point_mask=slot(batch.point_mask, True),
+        part_mask=slot(batch.part_mask, False),
+        centers=slot(batch.centers, 9.0),
+        adjacency=slot(slot(batch.adjacency, False, 1), False, 2),
+    )
+
+
+def test_a_padded_part_slot_changes_nothing(example):
+    """Refinement of a batch with an extra padded slot gives the unpadded poses on the real
+    slots (the stand-in model sees only the real ones; it answers 5.0 for the padded slot,
+    which the refinement must neither keep nor compose)."""
+    batch = repair.stack([example])
+    predict = damped_model(example)
+    p = BUDGETS.max_parts
+
+    def padded_predict(stacked):
+        t, q = predict(stacked._replace(**{f: getattr(stacked, f)[:, :p] for f in _REAL}))
+        t = np.concatenate([t, np.full((t.shape[0], 1, 3), 5.0, np.float32)], 1)
+        q = np.concatenate([q, np.full((q.shape[0], 1, 4), 0.5, np.float32)], 1)
+        return t, q
+
+    t0, q0 = predict(batch)
+    want = R.refine_poses(predict, batch, t0, q0, BUDGETS, passes=3)
+    pb = _padded(batch)
+    pt0, pq0 = padded_predict(pb)
+    got = R.refine_poses(padded_predict, pb, pt0, pq0, BUDGETS, passes=3)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g[:, :p], w)
+    assert not got[2][0, p]  # the padded slot is never kept
+
+
+_REAL = ("points", "target", "point_mask", "part_mask", "centers")
+
+
+def test_compose_poses_jit_equals_eager():
+    import jax
+
+    rng = np.random.default_rng(3)
+    t1, t2 = (rng.normal(scale=0.3, size=(8, 3)).astype(np.float32) for _ in range(2))
+    q1, q2 = (geometry.quat_normalize(jnp.asarray(rng.normal(size=(8, 4)))) for _ in range(2))
+    c, c2 = (rng.normal(size=(8, 3)).astype(np.float32) for _ in range(2))
+    eager = R.compose_poses((t1, q1), (t2, q2), c, c2)
+    jitted = jax.jit(R.compose_poses)((t1, q1), (t2, q2), c, c2)
+    for e, j in zip(eager, jitted, strict=True):
+        # the same float32 ops, fused or not: a few ulps of values of size <= ~5
+        np.testing.assert_allclose(np.asarray(j), np.asarray(e), rtol=1e-5, atol=1e-6)
