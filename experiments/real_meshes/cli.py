@@ -49,6 +49,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="refinement passes of the repairers (default: each checkpoint's recorded choice)",
     )
+    p.add_argument(
+        "--snap",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="snap the repairers' yaw to minimum-area rectangles (default: each checkpoint's "
+        "recorded choice)",
+    )
     return p
 
 
@@ -75,6 +82,7 @@ def main(argv=None) -> dict:
         seeds=args.seeds,
         figures=False if args.no_figures else None,
         refine=args.refine,
+        snap=args.snap,
     )
     config = dataclasses.replace(PRESETS[args.preset](), **overrides)
     command = "python -m experiments.real_meshes " + " ".join(

@@ -28,6 +28,8 @@ class RealMeshConfig:
       figures: write one before/after PNG per object.
       refine: the repairers' refinement passes (``repair_jax.Repairer(refine=...)``; None: each
         checkpoint's recorded ``inference.refine``).
+      snap: the repairers' snapping (``repair_jax.Repairer(snap=...)``; None: each checkpoint's
+        recorded ``inference.snap``).
     """
 
     num_points: int = 2048
@@ -39,6 +41,7 @@ class RealMeshConfig:
     max_offset: float = 20.0
     figures: bool = True
     refine: int | None = None
+    snap: bool | None = None
 
 
 def smoke() -> RealMeshConfig:

@@ -258,15 +258,16 @@ def evaluate_object(entry, config: RealMeshConfig, repairers: dict) -> tuple[dic
 
 
 class _Repairers(dict):
-    """The class checkpoints, loaded on first use (``moved_parts="one"``, ``refine``)."""
+    """The class checkpoints, loaded on first use (``moved_parts="one"``, ``refine``,
+    ``snap``)."""
 
-    def __init__(self, refine: int | None = None):
+    def __init__(self, refine: int | None = None, snap: bool | None = None):
         super().__init__()
-        self.refine = refine
+        self.refine, self.snap = refine, snap
 
     def __missing__(self, label: str):
         self[label] = repair.Repairer.from_pretrained(
-            CHECKPOINTS[label], moved_parts="one", refine=self.refine
+            CHECKPOINTS[label], moved_parts="one", refine=self.refine, snap=self.snap
         )
         return self[label]
 
@@ -314,7 +315,7 @@ def run(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    repairers, rows = _Repairers(config.refine), []
+    repairers, rows = _Repairers(config.refine, config.snap), []
     for i, entry in enumerate(entries, 1):
         row, figure = evaluate_object(entry, config, repairers)
         rows.append(row)

@@ -85,6 +85,13 @@ def _parser() -> argparse.ArgumentParser:
         help="refinement passes of the main model at evaluation (repair_jax.repair.refine: "
         "apply, predict again, compose); 0: one model pass",
     )
+    p.add_argument(
+        "--snap",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="any-frame rows: also try the yaws of the minimum-area rectangle of what the chosen "
+        "repair leaves in place (default: the checkpoint's inference.snap, else off)",
+    )
     p.add_argument("--variety", choices=VARIETIES, default=None, help="generator variety")
     p.add_argument("--train-objects", type=positive_int, default=None)
     p.add_argument("--coacd-test-objects", type=non_negative_int, default=None)
@@ -180,6 +187,7 @@ def main(argv=None) -> dict:
         frame_jitter_deg=args.frame_jitter_deg,
         yaw_hypotheses=args.yaw_hypotheses,
         refine=args.refine,
+        snap=args.snap,
         variety=args.variety,
         train_objects=args.train_objects,
         ood_train_objects=args.ood_train_objects,

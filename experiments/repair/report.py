@@ -34,6 +34,18 @@ def _refine_line(cfg: dict) -> str:
     )
 
 
+def _snap_line(cfg: dict) -> str:
+    """Whether the any-frame rows snapped (absent from runs made before snapping existed)."""
+    if not cfg.get("yaw_hypotheses"):
+        return ""
+    if cfg.get("snap"):
+        return (
+            "Any-frame rows: the chosen yaw hypothesis against the five yaws of the minimum-area "
+            "rectangles of its repair, the best kept (`predict_any_frame(snap=True)`)."
+        )
+    return "Any-frame rows: the best of the yaw hypotheses (no snapping)."
+
+
 def results_markdown(results: dict) -> str:
     """The Markdown table of a run's results."""
     cfg = results["config"]
@@ -60,6 +72,7 @@ def results_markdown(results: dict) -> str:
         '(`moved_parts="one"`, the prior that one part was damaged); every other segment '
         "is left where it is.",
         _refine_line(cfg),
+        *([_snap_line(cfg)] if _snap_line(cfg) else []),
         "",
     ]
     header = "| model | test set | objects | " + " | ".join(c[1] for c in _METRIC_COLUMNS) + " |"

@@ -36,6 +36,7 @@ from repair_jax.nn.part_graph import identity_poses
 from repair_jax.parallel import process_map
 from repair_jax.parts import Budgets
 from repair_jax.repair import frame as frame_lib
+from repair_jax.repair.facing import resolve_snap
 from repair_jax.repair.inference import predictor
 from repair_jax.repair.refine import refined_predictor, resolve_passes
 
@@ -91,6 +92,11 @@ class RepairConfig:
     # (an evaluated checkpoint's inference.refine, else DEFAULT_REFINE_PASSES), resolved in
     # run() and recorded so; 0: one model pass (every figure recorded before refinement).
     refine: int | None = None
+    # Any-frame rows of the main model: also try the yaws of the minimum-area rectangle of what
+    # the chosen repair leaves in place (repair_jax.repair.frame.predict_any_frame's snap);
+    # None: as repair_jax.Repairer (the checkpoint's inference.snap, else False), resolved in
+    # run() and recorded so.
+    snap: bool | None = None
     # Start from this checkpoint's parameters (a shipped name or a folder) instead of a random
     # initialisation: a fine-tune. Its model must be the config's.
     init_checkpoint: str | None = None
@@ -502,6 +508,7 @@ def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
             moved=how != "facing",
             modes=tuple(m for m, name in modes.items() if name in models),
             refine=config.refine,
+            snap=bool(config.snap),
         )
         for mode, metrics in got.items():
             models[modes[mode]][row] = metrics
@@ -543,8 +550,11 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     loaded = None if checkpoint is None else _load_for_eval(config, checkpoint)
+    recorded = loaded[3] if loaded else None
     config = dataclasses.replace(
-        config, refine=resolve_passes(config.refine, loaded[3] if loaded else None)
+        config,
+        refine=resolve_passes(config.refine, recorded),
+        snap=resolve_snap(config.snap, recorded),
     )
     trains = [
         k for k in config.models if k != "identity" and not (loaded and k == config.models[0])

@@ -32,7 +32,8 @@ import numpy as np
 
 from repair_jax import geometry
 from repair_jax import parts as parts_lib
-from repair_jax.repair.evaluate import keep_one_motion
+from repair_jax.repair.evaluate import keep_one_motion, one_motion_segments
+from repair_jax.repair.facing import SNAPPED_YAWS, snapped_yaws
 from repair_jax.repair.refine import (
     DEFAULT_CONTRACTION,
     keep_refined,
@@ -225,7 +226,8 @@ class AnyFramePrediction(NamedTuple):
     Fields:
       translations: ``[B, P, 3]`` and quaternions: ``[B, P, 4]``: the chosen hypothesis' poses
         in the input's frame, about the input's centres.
-      frames: the chosen :class:`Frame` of every object.
+      frames: the chosen :class:`Frame` of every object (with ``snap``, possibly a snapped
+        yaw rather than one of the hypotheses).
       scores: ``[B, H]`` the residual motion of every hypothesis (its frame's units).
       kept: ``[B, P] bool`` the segments the one-motion prior kept of the chosen poses, whose
         poses were refined (None without ``refine``).
@@ -287,6 +289,7 @@ def predict_any_frame(
     passes: int = 2,
     refine: int = 0,
     contraction: float | None = DEFAULT_CONTRACTION,
+    snap: bool = False,
 ) -> AnyFramePrediction:
     """Poses for objects at any position, scale and turn about z, by yaw hypotheses.
 
@@ -309,45 +312,102 @@ def predict_any_frame(
       refine: :func:`~repair_jax.repair.refine.refine_poses` passes on each object's chosen
         hypothesis, in its frame (0: none; the segments the one-motion prior keeps are refined,
         every other keeps its first pose); ``contraction`` as there.
+      snap: with more than one hypothesis, also try the five yaws of
+        :func:`repair_jax.repair.facing.snapped_yaws` of the chosen repair (the minimum-area
+        rectangle of the segments it leaves in place, and of the repaired cloud), scored the
+        same way, and keep the best of the six; with ``refine``, all six are refined and scored
+        after refinement (:func:`residual_motion` of the first pass plus the
+        :func:`second_pass_motion` of the refined repair). Measured: ``docs/any_frame/snap/``.
 
     Returns:
       :class:`AnyFramePrediction`.
     """
     if passes not in (1, 2):
         raise ValueError(f"predict_any_frame: passes must be 1 or 2, got {passes!r}")
+    count = np.asarray(batch.points).shape[0]
     yaws = yaw_hypotheses(hypotheses)
     examples, frames = canonical_batches(batch, yaws, budgets, up=up)
-    stacked = type(batch)(*(np.stack(f) for f in zip(*examples, strict=True)))
+    stacked = _stack(batch, examples)
     t, q = predict(stacked)
-    scores = np.asarray(
-        _residual(
-            jnp.asarray(stacked.points),
-            jnp.asarray(stacked.point_mask),
-            jnp.asarray(stacked.part_mask),
-            jnp.asarray(stacked.centers),
-            jnp.asarray(t),
-            jnp.asarray(q),
-        )
-    )
-    if passes == 2 and len(frames) > np.asarray(batch.points).shape[0]:  # else: no choice
-        scores = scores + second_pass_motion(predict, stacked, t, q, budgets)
-    scores = scores.reshape(np.asarray(batch.points).shape[0], -1)
-    best = np.argmin(scores, axis=1)
-    picked = np.arange(len(best)) * scores.shape[1] + best
+    scores = _scores(predict, stacked, t, q, budgets, passes if len(frames) > count else 1)
+    scores = scores.reshape(count, -1)
+    picked = np.arange(count) * scores.shape[1] + np.argmin(scores, axis=1)
     t, q = np.asarray(t)[picked], np.asarray(q)[picked]
+    chosen = [frames[j] for j in picked]
+    chosen_batch = type(batch)(*(np.asarray(f)[picked] for f in stacked))
     kept = None
-    if refine:
-        chosen_batch = type(batch)(*(np.asarray(f)[picked] for f in stacked))
+    if snap and len(frames) > count:
+        t, q, kept, chosen = _snapped(
+            predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction
+        )
+    elif refine:
         t, q, kept = refine_poses(
             predict, chosen_batch, t, q, budgets, passes=refine, contraction=contraction
         )
-    ts, qs, chosen = [], [], []
-    for i, j in enumerate(picked):
-        tb, qb = poses_from_frame(t[i], q[i], frames[j])
-        ts.append(tb)
-        qs.append(qb)
-        chosen.append(frames[j])
-    return AnyFramePrediction(np.stack(ts), np.stack(qs), chosen, scores, kept)
+    back = [poses_from_frame(t[i], q[i], fr) for i, fr in enumerate(chosen)]
+    ts = np.stack([b[0] for b in back])
+    qs = np.stack([b[1] for b in back])
+    return AnyFramePrediction(ts, qs, chosen, scores, kept)
+
+
+def _stack(batch, examples):
+    """Padded examples (no leading dim) as one batch of ``batch``'s type."""
+    return type(batch)(*(np.stack(f) for f in zip(*examples, strict=True)))
+
+
+def _scores(predict, stacked, t, q, budgets, passes: int, first=None) -> np.ndarray:
+    """``[B']`` the hypothesis score of poses ``(t, q)`` of ``stacked``: :func:`residual_motion`
+    (``first``: of these first-pass poses instead), plus with ``passes=2`` the
+    :func:`second_pass_motion` of ``(t, q)``."""
+    ft, fq = (t, q) if first is None else first
+    fields = (stacked.points, stacked.point_mask, stacked.part_mask, stacked.centers)
+    args = [jnp.asarray(x) for x in fields]
+    score = np.asarray(_residual(*args, jnp.asarray(ft), jnp.asarray(fq)))
+    if passes == 2:
+        score = score + second_pass_motion(predict, stacked, t, q, budgets)
+    return score
+
+
+def _snapped(predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction):
+    """``(t, q, kept, frames)`` of :func:`predict_any_frame`'s ``snap``: each object's chosen
+    hypothesis (``chosen_batch``, poses ``t, q`` in frames ``chosen``) against the five
+    :func:`~repair_jax.repair.facing.snapped_yaws` of its repair, the best of six kept."""
+    fields = (chosen_batch.points, chosen_batch.point_mask, chosen_batch.part_mask)
+    pts, pm, km = (np.asarray(f) for f in fields)
+    c = np.asarray(chosen_batch.centers)
+    kt, kq = keep_one_motion(*(jnp.asarray(x) for x in (pts, pm, km, c)), t, q)
+    moving = np.asarray(one_motion_segments(*(jnp.asarray(x) for x in (pts, pm, km, c)), t, q))
+    repaired = np.asarray(geometry.apply_pose_about(pts, c, kt, kq))
+    examples, frames = [], []  # object-major: the chosen hypothesis, then its five snaps
+    for i, fr in enumerate(chosen):
+        one = type(batch)(*(np.asarray(f)[i] for f in batch))
+        observed = observed_points(one)
+        real = pm[i] & km[i][:, None]
+        staying = fr.invert(pts[i][real & ~moving[i][:, None]])
+        yaws = snapped_yaws(observed, staying, fr.invert(repaired[i][real]), fr.yaw, fr.tilt)
+        examples.append(type(batch)(*(np.asarray(f)[i] for f in chosen_batch)))
+        frames.append(fr)
+        for yaw in yaws:
+            frames.append(bbox_frame(observed, float(yaw), fr.tilt))
+            examples.append(to_frame(one, frames[-1], budgets))
+    stacked = _stack(batch, examples)
+    per = 1 + SNAPPED_YAWS
+    snaps = np.arange(len(examples)) % per != 0
+    st, sq = predict(type(batch)(*(np.asarray(f)[snaps] for f in stacked)))
+    ct = np.zeros((len(examples), *np.shape(t)[1:]), np.float32)
+    cq = np.zeros((len(examples), *np.shape(q)[1:]), np.float32)
+    ct[~snaps], cq[~snaps], ct[snaps], cq[snaps] = t, q, st, sq
+    first, final, kept = (ct, cq), (ct, cq), None
+    if refine:
+        ct, cq, kept = refine_poses(
+            predict, stacked, ct, cq, budgets, passes=refine, contraction=contraction
+        )
+        final = keep_refined(ct, cq, kept)
+    score = _scores(predict, stacked, *final, budgets, passes, first=first)
+    score = score.reshape(len(chosen), per)
+    best = np.arange(len(chosen)) * per + np.argmin(score, axis=1)
+    kept = None if kept is None else np.asarray(kept)[best]
+    return np.asarray(ct)[best], np.asarray(cq)[best], kept, [frames[j] for j in best]
 
 
 def random_frame(
@@ -390,6 +450,7 @@ def evaluate_any_frame(
     moved: bool = True,
     refine: int = 0,
     contraction: float | None = DEFAULT_CONTRACTION,
+    snap: bool = False,
 ) -> dict[str, dict[str, float]]:
     """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
     generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
@@ -408,6 +469,7 @@ def evaluate_any_frame(
         ``hypotheses=1``, the ``*_facing`` rows.
       refine: refinement passes on the chosen hypothesis (:func:`predict_any_frame`, with
         ``contraction``); mode ``"one"`` then keeps the refined segments.
+      snap: :func:`predict_any_frame`'s ``snap``.
 
     Returns:
       ``{mode: {metric: mean, "count": B}}``.
@@ -437,6 +499,7 @@ def evaluate_any_frame(
             passes=passes,
             refine=refine,
             contraction=contraction,
+            snap=snap,
         )
         back = [
             poses_from_frame(pred.translations[i], pred.quaternions[i], fr)

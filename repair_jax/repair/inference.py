@@ -50,6 +50,7 @@ from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint 
 )
 from repair_jax.data import sampling
 from repair_jax.repair.evaluate import keep_one_motion
+from repair_jax.repair.facing import checked_snap, resolve_snap
 from repair_jax.repair.prepare import SampledObject, check_segmentation, prepare_parts
 from repair_jax.repair.refine import (
     checked_passes,
@@ -148,6 +149,10 @@ class Repairer:
         None: the checkpoint's ``inference.refine``, else
         :data:`~repair_jax.repair.refine.DEFAULT_REFINE_PASSES`; 0: one model pass.
         :meth:`predict_poses` is never refined.
+      snap: for ``"any"``, also try the yaws that align the minimum-area rectangle of what the
+        chosen repair leaves in place (:func:`repair_jax.repair.frame.predict_any_frame`'s
+        ``snap``). None: the checkpoint's ``inference.snap``, else
+        :data:`~repair_jax.repair.facing.DEFAULT_SNAP`.
     """
 
     def __init__(
@@ -162,10 +167,12 @@ class Repairer:
         frame: str = "auto",
         yaw_hypotheses: int | None = None,
         refine: int | None = None,
+        snap: bool | None = None,
     ):
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
         self.refine = resolve_passes(refine, config)
+        self.snap = resolve_snap(snap, config)
         self.model, self.params, self.budgets = model, params, budgets
         self.batch_size = _checked_batch_size(batch_size)
         self.config = config or {}
@@ -185,11 +192,13 @@ class Repairer:
         frame: str = "auto",
         yaw_hypotheses: int | None = None,
         refine: int | None = None,
+        snap: bool | None = None,
     ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
         _checked_batch_size(batch_size)  # before loading
         _checked_frame(frame, yaw_hypotheses, {})
         checked_passes(refine)
+        checked_snap(snap)
         model, params, budgets, config = load_checkpoint(name_or_path)
         return cls(
             model,
@@ -201,6 +210,7 @@ class Repairer:
             frame=frame,
             yaw_hypotheses=yaw_hypotheses,
             refine=refine,
+            snap=snap,
         )
 
     def predict_poses(self, batch) -> tuple[np.ndarray, np.ndarray]:
@@ -266,6 +276,7 @@ class Repairer:
             self.budgets,
             hypotheses=1 if self.frame == "facing" else self.yaw_hypotheses,
             refine=self.refine,
+            snap=self.snap,
         )
         t, q = pred.translations, pred.quaternions
         # Held segments keep the exact identity (mapped back, it rounds to 1 - 6e-8).

@@ -182,11 +182,14 @@ def test_anyframe_finetune_starts_from_the_checkpoint_and_adds_rows(tmp_path):
         yaw_hypotheses=2,
         ood_train_objects=2,
         learning_rate=0.0,  # no update: the fine-tune's model is the checkpoint's
+        snap=True,  # the any-frame rows through predict_any_frame(snap=True)
     )
     res = run(tuned, tmp_path / "tuned", cache_dir=tmp_path / "cache", progress=False)
     graph = res["models"]["graph"]
     assert {"gt_anyframe", "ood_gt_anyframe", "gt_so3"} <= set(graph)
     assert graph["gt_anyframe"]["count"] == 2 and graph["gt_so3"]["count"] == 2
+    assert res["config"]["snap"] is True
+    assert "minimum-area" in (tmp_path / "tuned" / "results.md").read_text()
     # learning rate 0: the fine-tune starts from (and keeps) the first run's parameters
     assert graph["gt"] == first_metrics(first)
     wider = dataclasses.replace(tuned, feature_dim=base.feature_dim * 2)
@@ -210,3 +213,17 @@ def test_refine_flag_reaches_the_config(monkeypatch, tmp_path):
         cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
         assert seen[-1].refine == want
     assert PRESETS["default"].refine is None
+
+
+def test_snap_flag_reaches_the_config(monkeypatch, tmp_path):
+    """``--snap`` / ``--no-snap`` set the any-frame rows' snapping; without either the config
+    leaves it to ``run`` (the checkpoint's ``inference.snap``, as ``Repairer``)."""
+    from experiments.repair import cli
+
+    seen = []
+    monkeypatch.setattr(cli, "run", lambda config, *a, **k: seen.append(config) or {})
+    (tmp_path / "results.md").write_text("")
+    for argv, want in (([], None), (["--snap"], True), (["--no-snap"], False)):
+        cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
+        assert seen[-1].snap is want
+    assert PRESETS["default"].snap is None

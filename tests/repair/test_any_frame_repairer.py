@@ -81,3 +81,25 @@ def test_facing_frame_is_any_frame_with_one_hypothesis_and_ignores_position(chec
     np.testing.assert_array_equal(one.repair([(points, ids)])[0].points_after, ref.points_after)
     raw = given.repair([(moved, ids)])[0]  # the model's frame as is: another repair
     assert np.abs(raw.points_after - got.points_after).max() > 1e-1
+
+
+def test_snap_is_resolved_and_reaches_the_any_frame_path(checkpoint_path):
+    """``snap`` defaults to the checkpoint's (none recorded here: off); ``snap=True`` makes
+    :meth:`Repairer.predict_poses_any_frame` the snapping ``predict_any_frame``."""
+    from repair_jax import repair
+
+    assert inference.Repairer.from_pretrained(checkpoint_path).snap is False
+    r = inference.Repairer.from_pretrained(checkpoint_path, batch_size=2, snap=True)
+    assert r.snap is True
+    example = repair.make_repair_example(shapes.generate("table", 6), 6, budgets=BUDGETS)
+    fr = F.Frame(1.0, 2.0, np.array([3.0, 1.0, -2.0]))
+    batch = repair.stack([F.to_frame(example, fr, BUDGETS)])
+    got = r.predict_poses_any_frame(batch)
+    predict = lambda b: r._predict(b, r._apply_holding_all)  # noqa: E731
+    want = F.predict_any_frame(predict, batch, BUDGETS, hypotheses=4, snap=True)
+    # Equal, but for held segments, which the repairer sets to the exact identity (mapped back,
+    # predict_any_frame's rounds to 1 - 6e-8): one float32 ulp at 1.
+    np.testing.assert_allclose(got[0], want.translations, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(got[1], want.quaternions, rtol=0, atol=1.2e-7)
+    plain = F.predict_any_frame(predict, batch, BUDGETS, hypotheses=4, snap=False)
+    assert len(plain.frames) == len(want.frames) == 1

@@ -1,0 +1,123 @@
+"""Facing from geometry: the yaws that align an object's minimum-area bounding rectangle.
+
+The yaw hypotheses of :func:`repair_jax.repair.frame.predict_any_frame` are ``2 pi / K`` apart,
+so the chosen one is off the object's facing by up to ``pi / K`` (11.25 degrees for 16), and
+the models place parts less precisely the further off they are. Objects made by people are
+mostly rectangular in plan (a seat, a table top, legs at its corners): the minimum-area
+rectangle of the parts a repair leaves in place gives the facing up to a quarter turn, and
+exactly. :func:`snapped_yaws` turns that into candidate yaws for the model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: How many yaws :func:`snapped_yaws` gives.
+SNAPPED_YAWS = 5
+#: ``snapped_yaws`` needs this many points in the cloud it aligns to; with fewer it uses the
+#: whole observed cloud.
+MIN_POINTS = 3
+
+
+def convex_hull_2d(points) -> np.ndarray:
+    """``[H, 2]`` the convex hull of ``points: [M, 2]`` counter-clockwise (Andrew's monotone
+    chain; collinear points dropped). Fewer than 3 distinct points come back as they are."""
+    p = np.unique(np.asarray(points, np.float64).reshape(-1, 2), axis=0)  # sorted by x, then y
+    if len(p) < 3:
+        return p
+
+    def half(seq):
+        out: list = []
+        for x in seq:
+            while len(out) >= 2:
+                (ax, ay), (bx, by) = out[-2], out[-1]
+                if (bx - ax) * (x[1] - ay) - (by - ay) * (x[0] - ax) > 0:
+                    break
+                out.pop()
+            out.append(x)
+        return out
+
+    lower, upper = half(p), half(p[::-1])
+    return np.asarray(lower[:-1] + upper[:-1])
+
+
+def min_area_yaw(points) -> float:
+    """The yaw in ``[0, pi / 2)`` that aligns the minimum-area bounding rectangle of the x/y
+    projection of ``points: [M, 3]`` (or ``[M, 2]``) with the axes: turned by it (``R_z(yaw)
+    p``, the turn :func:`~repair_jax.repair.frame.bbox_frame` applies), its axis-aligned
+    bounding box has the least area. Exact: the rectangle has a side on a hull edge (Freeman and
+    Shapira 1975), so every hull edge's direction is tried. Points on a line give the yaw that
+    lays the line along an axis; fewer than 2 distinct points give 0.0."""
+    p = np.asarray(points, np.float64)
+    if p.ndim != 2 or p.shape[1] not in (2, 3):
+        raise ValueError(f"min_area_yaw: points must be [M, 3] or [M, 2], got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("min_area_yaw: points contain NaN or inf")
+    hull = convex_hull_2d(p[:, :2])
+    if len(hull) < 2:
+        return 0.0
+    edges = np.roll(hull, -1, axis=0) - hull
+    edges = edges[np.linalg.norm(edges, axis=1) > 0]
+    # Turning by -phi lays an edge of direction phi along x.
+    yaws = np.mod(-np.arctan2(edges[:, 1], edges[:, 0]), np.pi / 2)
+    c, s = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
+    x = hull[:, 0][None] * c - hull[:, 1][None] * s
+    y = hull[:, 0][None] * s + hull[:, 1][None] * c
+    area = (x.max(1) - x.min(1)) * (y.max(1) - y.min(1))
+    return float(yaws[int(np.argmin(area))])
+
+
+def snapped_yaws(observed, staying, repaired, chosen_yaw: float, tilt=None) -> np.ndarray:
+    """``[5]`` candidate yaws for an object whose repair was chosen at ``chosen_yaw``.
+
+    Args:
+      observed: ``[M, 3]`` the object's observed (damaged) cloud, in the input's frame.
+      staying: ``[M', 3]`` the points of the segments the chosen repair leaves in place (the
+        one-motion prior drops their poses); ``observed`` is used when it has fewer than
+        :data:`MIN_POINTS`.
+      repaired: ``[M, 3]`` the observed cloud with the chosen repair applied.
+      chosen_yaw: the chosen hypothesis' yaw (radians, as :func:`~repair_jax.repair.frame.
+        bbox_frame` takes it).
+      tilt: ``[3, 3]`` the chosen hypothesis' tilt (None: the input is z-up); the rectangles
+        are taken after it.
+
+    Returns:
+      The four quarter turns of :func:`min_area_yaw` of ``staying`` (the facing is known up to
+      a quarter turn), then the quarter turn of :func:`min_area_yaw` of ``repaired`` nearest
+      ``chosen_yaw``.
+    """
+    staying = np.asarray(staying, np.float64).reshape(-1, 3)
+    if len(staying) < MIN_POINTS:
+        staying = np.asarray(observed, np.float64).reshape(-1, 3)
+    turn = np.eye(3) if tilt is None else np.asarray(tilt, np.float64)
+    quarter = np.pi / 2 * np.arange(4)
+    stay = min_area_yaw(staying @ turn.T) + quarter
+    whole = min_area_yaw(np.asarray(repaired, np.float64).reshape(-1, 3) @ turn.T) + quarter
+    gap = np.abs(np.mod(whole - chosen_yaw + np.pi, 2 * np.pi) - np.pi)
+    return np.concatenate([stay, whole[np.argmin(gap)][None]])
+
+
+#: Snapping of a checkpoint whose config records no ``inference.snap`` (the shipped ``chairs``
+#: and ``tables`` record True, ``mugs`` False: measured, ``docs/any_frame/snap/``).
+DEFAULT_SNAP = False
+
+
+def resolve_snap(snap, config: dict | None) -> bool:
+    """Whether a model's any-frame prediction snaps (``predict_any_frame(snap=...)``): ``snap``
+    when given (checked), else its checkpoint ``config``'s ``inference.snap``, else
+    :data:`DEFAULT_SNAP`."""
+    if snap is None:
+        recorded = ((config or {}).get("inference") or {}).get("snap")
+        if recorded is not None:
+            return checked_snap(recorded)
+    return checked_snap(snap)
+
+
+def checked_snap(snap) -> bool:
+    """``Repairer(snap=...)``: None gives :data:`DEFAULT_SNAP`; True or False is kept; anything
+    else (``"yes"``, 1) is a ``ValueError``."""
+    if snap is None:
+        return DEFAULT_SNAP
+    if not isinstance(snap, (bool, np.bool_)):
+        raise ValueError(f"snap must be True, False or None (the checkpoint's), got {snap!r}")
+    return bool(snap)
