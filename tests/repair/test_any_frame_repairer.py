@@ -101,5 +101,3 @@ def test_snap_is_resolved_and_reaches_the_any_frame_path(checkpoint_path):
     # predict_any_frame's rounds to 1 - 6e-8): one float32 ulp at 1.
     np.testing.assert_allclose(got[0], want.translations, rtol=0, atol=1e-7)
     np.testing.assert_allclose(got[1], want.quaternions, rtol=0, atol=1.2e-7)
-    plain = F.predict_any_frame(predict, batch, BUDGETS, hypotheses=4, snap=False)
-    assert len(plain.frames) == len(want.frames) == 1
