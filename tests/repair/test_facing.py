@@ -62,7 +62,9 @@ def test_min_area_yaw_is_the_least_area_of_a_fine_grid():
     grid = np.linspace(0, np.pi / 2, 9000, endpoint=False)
     for _ in range(5):
         pts = rng.normal(size=(80, 3)) * np.array([2.0, 0.7, 1.0])
-        best = min(_area(pts[:, :2], g) for g in grid)
+        c, s = np.cos(grid)[:, None], np.sin(grid)[:, None]
+        x, y = pts[None, :, 0] * c - pts[None, :, 1] * s, pts[None, :, 0] * s + pts[None, :, 1] * c
+        best = np.min((x.max(1) - x.min(1)) * (y.max(1) - y.min(1)))
         assert _area(pts[:, :2], facing.min_area_yaw(pts)) <= best * (1 + 1e-12)
 
 
@@ -155,7 +157,7 @@ def test_snap_finds_a_facing_between_the_hypotheses(table):
     snapped yaw is the facing of the sampled table's minimum-area rectangle (its 32 points per
     part miss the top's corners by a little: 0.02 rad here), where the oracle's repair is
     several times closer."""
-    k = 8
+    k = 4  # as the next test: the same stacked shapes, compiled once
     fr = F.Frame(2 * np.pi * 3 / k + 0.1, 2.0, np.array([4.0, -1.0, 0.5]))
     moved = repair.stack([F.to_frame(table, fr, BUDGETS)])
     want = _masked_mean(table.target, table.point_mask)[table.part_mask]
