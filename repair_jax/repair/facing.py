@@ -25,6 +25,7 @@ def convex_hull_2d(points) -> np.ndarray:
     p = np.unique(np.asarray(points, np.float64).reshape(-1, 2), axis=0)  # sorted by x, then y
     if len(p) < 3:
         return p
+    p = p[~_inside_support_polygon(p)]  # still sorted; every hull vertex kept
 
     def half(seq):
         out: list = []
@@ -39,6 +40,26 @@ def convex_hull_2d(points) -> np.ndarray:
 
     lower, upper = half(p), half(p[::-1])
     return np.asarray(lower[:-1] + upper[:-1])
+
+
+def _inside_support_polygon(p: np.ndarray, directions: int = 32) -> np.ndarray:
+    """``[M] bool``: the points strictly inside the convex polygon of ``p``'s extreme points in
+    ``directions`` directions (Akl-Toussaint). They cannot be hull vertices, and dropping them
+    (most of a dense cloud) leaves the hull's Python loop a few points."""
+    angles = 2 * np.pi * np.arange(directions) / directions
+    support = np.argmax(p @ np.stack([np.cos(angles), np.sin(angles)]), axis=0)
+    # Counter-clockwise as the direction turns; repeated points dropped.
+    support = support[np.r_[True, support[1:] != support[:-1]]]
+    if len(support) > 1 and support[0] == support[-1]:
+        support = support[:-1]
+    if len(support) < 3:
+        return np.zeros(len(p), bool)
+    a = p[support]
+    e = np.roll(a, -1, axis=0) - a
+    cross = e[:, None, 0] * (p[None, :, 1] - a[:, None, 1]) - e[:, None, 1] * (
+        p[None, :, 0] - a[:, None, 0]
+    )
+    return np.all(cross > 0, axis=0)
 
 
 def min_area_yaw(points) -> float:
