@@ -41,6 +41,39 @@ def test_convex_hull_is_convex_contains_every_point_and_is_made_of_them():
     assert sorted(map(tuple, facing.convex_hull_2d(square))) == [(0, 0), (0, 1), (1, 0), (1, 1)]
 
 
+def _cross(u, v):
+    return u[0] * v[1] - u[1] * v[0]
+
+
+def _reference_hull(points):
+    """Andrew's monotone chain on every point (no prefilter)."""
+    p = np.unique(np.asarray(points, np.float64), axis=0)
+
+    def half(seq):
+        out = []
+        for x in seq:
+            while len(out) >= 2 and _cross(out[-1] - out[-2], x - out[-2]) <= 0:
+                out.pop()
+            out.append(x)
+        return out
+
+    return np.asarray(half(p)[:-1] + half(p[::-1])[:-1])
+
+
+@pytest.mark.parametrize("kind", ["normal", "grid", "line", "thin"])
+def test_hull_prefilter_keeps_the_hull_bit_for_bit(kind):
+    """The points inside the extreme-point polygon are dropped before the chain: the hull is
+    the one of every point, on clouds with duplicates, collinear runs and a line."""
+    rng = np.random.default_rng(4)
+    pts = {
+        "normal": rng.normal(size=(2000, 2)),
+        "grid": rng.uniform(-1, 1, size=(2000, 2)).round(1),
+        "line": np.stack([np.linspace(0, 1, 50), np.linspace(0, 2, 50)], axis=1),
+        "thin": rng.uniform(-1, 1, size=(2000, 2)) * np.array([3.0, 0.01]),
+    }[kind]
+    np.testing.assert_array_equal(facing.convex_hull_2d(pts), _reference_hull(pts))
+
+
 @pytest.mark.parametrize("turn", [0.0, 0.3, 1.0, -2.2, np.pi / 2])
 def test_min_area_yaw_undoes_the_turn_of_a_rectangle(turn):
     """A 2 x 1 rectangle turned by ``turn``: the yaw that aligns it is ``-turn`` modulo a
