@@ -28,3 +28,8 @@ for nm, S in (("pre", sc), ("post", post)):
 o = np.argsort(sc, 1)[:, :2]
 pk = np.where(post[I, o[:, 0]] <= post[I, o[:, 1]], o[:, 0], o[:, 1])
 show("pre top2 -> post", pk)
+err = d["err"]  # facing error mod 90 degrees of each candidate's yaw
+for name, col in (("shipped choice", 0), ("staying rectangle", 1), ("repaired rectangle", 5)):
+    e = err[:, col]
+    print(f"facing error, {name}: median {np.median(e):.1f} deg, p90 {np.percentile(e, 90):.1f}")
+print(f"oracle (best of 6, truth known): moved {np.nanmean(np.nanmax(s[:, :, 0], 1)):.4f}")
