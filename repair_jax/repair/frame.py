@@ -334,9 +334,11 @@ def predict_any_frame(
     picked = np.arange(count) * scores.shape[1] + np.argmin(scores, axis=1)
     t, q = np.asarray(t)[picked], np.asarray(q)[picked]
     chosen = [frames[j] for j in picked]
-    chosen_batch = type(batch)(*(np.asarray(f)[picked] for f in stacked))
+    snap = snap and len(frames) > count  # one hypothesis: nothing was chosen, nothing to snap
+    if snap or refine:
+        chosen_batch = type(batch)(*(np.asarray(f)[picked] for f in stacked))
     kept = None
-    if snap and len(frames) > count:
+    if snap:
         t, q, kept, chosen = _snapped(
             predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction
         )
@@ -375,8 +377,8 @@ def _snapped(predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine
     fields = (chosen_batch.points, chosen_batch.point_mask, chosen_batch.part_mask)
     pts, pm, km = (np.asarray(f) for f in fields)
     c = np.asarray(chosen_batch.centers)
-    kt, kq = keep_one_motion(*(jnp.asarray(x) for x in (pts, pm, km, c)), t, q)
     moving = np.asarray(one_motion_segments(*(jnp.asarray(x) for x in (pts, pm, km, c)), t, q))
+    kt, kq = keep_refined(t, q, moving)  # the one-motion prior, its mask computed once
     repaired = np.asarray(geometry.apply_pose_about(pts, c, kt, kq))
     examples, frames = [], []  # object-major: the chosen hypothesis, then its five snaps
     for i, fr in enumerate(chosen):
