@@ -221,3 +221,27 @@ def test_snap_with_refinement_and_one_hypothesis(table):
     b = F.predict_any_frame(predict, moved, BUDGETS, hypotheses=1, snap=False)
     np.testing.assert_array_equal(a.translations, b.translations)
     assert a.frames[0].yaw == b.frames[0].yaw == 0.0
+
+
+def test_snap_ignores_padding(table):
+    """Garbage under the masks (padded part slots and padded points) changes neither the
+    snapped frame nor a real segment's pose."""
+    assert not table.part_mask.all()  # the fixture has padded part slots
+    rng = np.random.default_rng(5)
+    junk = table._replace(
+        points=np.where(
+            table.point_mask[..., None] & table.part_mask[:, None, None],
+            table.points,
+            rng.uniform(-50, 50, table.points.shape).astype(np.float32),
+        ),
+        centers=np.where(table.part_mask[:, None], table.centers, 99.0).astype(np.float32),
+    )
+    fr = F.Frame(2 * np.pi * 3 / 4 + 0.1, 2.0, np.array([4.0, -1.0, 0.5]))
+    got = {}
+    for name, ex in (("clean", table), ("junk", junk)):
+        moved = repair.stack([F.to_frame(ex, fr, BUDGETS)])
+        got[name] = F.predict_any_frame(_oracle(table), moved, BUDGETS, hypotheses=4, snap=True)
+    m = table.part_mask
+    assert got["clean"].frames[0].yaw == got["junk"].frames[0].yaw
+    np.testing.assert_array_equal(got["clean"].translations[0][m], got["junk"].translations[0][m])
+    np.testing.assert_array_equal(got["clean"].quaternions[0][m], got["junk"].quaternions[0][m])
