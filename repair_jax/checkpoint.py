@@ -33,6 +33,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import orbax.checkpoint as ocp
 
 from repair_jax.nn.part_graph import GlobalPose, PartGraphPose
@@ -236,6 +237,6 @@ def load_checkpoint(name_or_path) -> tuple[Any, Any, Budgets, dict]:
             f"({type(e).__name__}: {first}); the checkpoint is corrupt or does not match the model"
         ) from None
     leaves = jax.tree_util.tree_leaves(params)
-    if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
+    if not all(np.isfinite(np.asarray(x)).all() for x in leaves):  # numpy: nothing to compile
         raise CheckpointError(f"{path / 'params'}: parameters contain NaN or inf")
     return model, params, budgets, config

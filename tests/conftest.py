@@ -14,6 +14,12 @@ Compilation is most of the fast suite's time on CPU, so:
   cores. Tests that only need a model's initial parameters ask ``init_params`` (one jitted
   init per setting and input shapes, for the session); tests that only need its outputs ask
   ``jit_apply``. Tests that compare jit with no jit keep calling the model eagerly.
+- A run that selects no ``slow`` test (``pytest -m "not slow"``, or a file of fast tests) also
+  compiles with XLA's CPU loop emitters instead of its newer fusion emitters
+  (``--xla_cpu_use_fusion_emitters=false``, set before the backend starts): the compile of a
+  small train step falls from 3.4 s to 1.2 s on the 2-core machine. The same programs, lowered
+  to LLVM another way; floats may differ in the last bits, as above. A run with any ``slow``
+  test (CI's ``pytest``) keeps XLA's default for every test, since the flag is process-wide.
 - XLA's persistent compilation cache is on, in ``.pytest_cache/jax-compilation-cache`` (git
   ignored): a rerun of the suite loads the programs an earlier run compiled instead of
   compiling them again (the same executables, so the same floats). ``REPAIR_JAX_TEST_CACHE=0``
@@ -24,6 +30,7 @@ Compilation is most of the fast suite's time on CPU, so:
 """
 
 import os
+import warnings
 
 import jax
 import numpy as np
@@ -42,6 +49,27 @@ if os.environ.get("REPAIR_JAX_TEST_CACHE", "1") != "0":
     # Most of the suite's programs compile in 0.1-2 s: cache them all.
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+_LOOP_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+
+
+def pytest_collection_finish(session):
+    """Loop emitters for a run of fast tests only (see the module docstring). XLA reads
+    ``XLA_FLAGS`` once, when the backend starts, so this is only done while it has not."""
+    from jax._src import xla_bridge
+
+    slow = any(item.get_closest_marker("slow") is not None for item in session.items)
+    if _OPTIMIZE_ALL or slow or not session.items:
+        return
+    if xla_bridge.backends_are_initialized():
+        warnings.warn(
+            "a test module ran jax at import: the fast suite's compile flags are off", stacklevel=1
+        )
+        return
+    flags = os.environ.get("XLA_FLAGS", "")
+    if _LOOP_EMITTERS not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {_LOOP_EMITTERS}".strip()
 
 
 @pytest.fixture(autouse=True)

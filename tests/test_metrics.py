@@ -100,7 +100,13 @@ def test_batched_and_jit_agree(example):
     args = [stack(example[k]) for k in ("points", "target", "point_mask", "part_mask", "centers")]
     batched = jax.jit(metrics.repair_metrics_batched)(*args, stack(t), stack(q))
     for key, value in single.items():
-        np.testing.assert_allclose(batched[key], [value, value], rtol=1e-5, atol=1e-6)
+        # The true rotation error here is 0 (only t is off): what is left is the float32 rounding
+        # of two Kabsch rotations (an SVD each) and of their relative quaternion, a few ulp of 1
+        # (1.2e-7) per component amplified by the cross-covariance's conditioning (under 100
+        # here): under 1e-5 rad, 6e-4 degrees, that eager, jit and XLA's emitters split
+        # differently. Any batching or masking error is degrees.
+        atol = 1e-3 if key == "rotation_error_deg" else 1e-6
+        np.testing.assert_allclose(batched[key], [value, value], rtol=1e-5, atol=atol)
 
 
 def test_a_rate_an_object_lacks_is_nan_and_skipped_in_the_mean(example):

@@ -30,7 +30,7 @@ def _points(shape, seed=0):
 
 # Every init goes through one input shape (the weights do not depend on the batch or point
 # counts), so each model setting compiles its init once for the whole module.
-X0 = np.asarray(_points((2, 9)))
+X0 = np.random.default_rng(0).standard_normal((2, 9, 3), np.float32)  # numpy: no backend at import
 
 
 @pytest.mark.parametrize("rotation", ["quat", "6d"])
