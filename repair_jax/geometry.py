@@ -9,7 +9,10 @@ Conventions (used everywhere in repair-jax):
   It prints as ``(tx, ty, tz, w, x, y, z)``.
 * Points are row vectors in arrays ``[..., N, 3]``; ``rotate_points`` computes ``p @ R.T``.
 
-Every function is pure, jittable and batched by broadcasting over leading dimensions.
+Every function is pure, jittable and batched by broadcasting over leading dimensions. The array
+functions are ``jax.jit``-ed: called eagerly (frames, refinement, metrics on the host side) each
+is one compiled program per input shape instead of one per primitive; inside a jitted caller
+XLA inlines them, so the caller's program is the one it was.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 IDENTITY_6D = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 
 
+@jax.jit
 def quat_normalize(q: jax.Array, eps: float = _EPS) -> jax.Array:
     """Unit quaternion. ``q: [..., 4]`` -> ``[..., 4]``; a zero quaternion gives the identity."""
     norm_sq = jnp.sum(q * q, axis=-1, keepdims=True)
@@ -35,6 +39,7 @@ def quat_normalize(q: jax.Array, eps: float = _EPS) -> jax.Array:
     return jnp.where(safe, q_safe * jax.lax.rsqrt(jnp.where(safe, norm_sq, 1.0)), identity)
 
 
+@jax.jit
 def quat_multiply(a: jax.Array, b: jax.Array) -> jax.Array:
     """Hamilton product ``a * b`` (apply ``b`` first, then ``a``). ``[..., 4]`` each."""
     aw, ax, ay, az = jnp.moveaxis(a, -1, 0)
@@ -50,11 +55,13 @@ def quat_multiply(a: jax.Array, b: jax.Array) -> jax.Array:
     )
 
 
+@jax.jit
 def quat_conjugate(q: jax.Array) -> jax.Array:
     """Conjugate ``(w, -x, -y, -z)``; the inverse rotation of a unit quaternion. ``[..., 4]``."""
     return q * jnp.array([1.0, -1.0, -1.0, -1.0], dtype=q.dtype)
 
 
+@jax.jit
 def quat_to_matrix(q: jax.Array) -> jax.Array:
     """Rotation matrix of a quaternion (normalised first). ``q: [..., 4]`` -> ``[..., 3, 3]``."""
     w, x, y, z = jnp.moveaxis(quat_normalize(q), -1, 0)
@@ -69,6 +76,7 @@ def quat_to_matrix(q: jax.Array) -> jax.Array:
     return jnp.stack([jnp.stack(r, axis=-1) for r in rows], axis=-2)
 
 
+@jax.jit
 def matrix_to_quat(m: jax.Array) -> jax.Array:
     """Unit quaternion (``w >= 0``) of a rotation matrix. ``m: [..., 3, 3]`` -> ``[..., 4]``.
 
@@ -98,6 +106,7 @@ def matrix_to_quat(m: jax.Array) -> jax.Array:
     return jnp.where(q[..., :1] < 0, -q, q)
 
 
+@jax.jit
 def rotate_points(points: jax.Array, q: jax.Array) -> jax.Array:
     """Rotate points by a quaternion.
 
@@ -107,6 +116,7 @@ def rotate_points(points: jax.Array, q: jax.Array) -> jax.Array:
     return jnp.einsum("...nj,...ij->...ni", points, r)
 
 
+@jax.jit
 def apply_pose(points: jax.Array, translation: jax.Array, quaternion: jax.Array) -> jax.Array:
     """``R(q) p + t`` for every point.
 
@@ -121,6 +131,7 @@ def apply_pose(points: jax.Array, translation: jax.Array, quaternion: jax.Array)
     return rotate_points(points, quaternion) + translation[..., None, :]
 
 
+@jax.jit
 def apply_pose_about(
     points: jax.Array, center: jax.Array, translation: jax.Array, quaternion: jax.Array
 ) -> jax.Array:
@@ -142,6 +153,7 @@ def apply_pose_about(
     return rotate_points(points - c, quaternion) + c + translation[..., None, :]
 
 
+@jax.jit
 def kabsch(
     source: jax.Array, target: jax.Array, mask: jax.Array | None = None
 ) -> tuple[jax.Array, jax.Array]:
@@ -184,6 +196,7 @@ def random_quaternion(key: jax.Array, shape: tuple[int, ...] = ()) -> jax.Array:
     return jnp.where(q[..., :1] < 0, -q, q)
 
 
+@jax.jit
 def quat_angle(q1: jax.Array, q2: jax.Array) -> jax.Array:
     """Geodesic angle in radians, in ``[0, pi]``, between two rotations. ``[..., 4]`` -> ``[...]``.
 
@@ -195,6 +208,7 @@ def quat_angle(q1: jax.Array, q2: jax.Array) -> jax.Array:
     return 2.0 * jnp.arctan2(v_norm, jnp.abs(rel[..., 0]))
 
 
+@jax.jit
 def symmetric_quat_angle(q_pred: jax.Array, q_true: jax.Array, symmetries: jax.Array) -> jax.Array:
     """Smallest geodesic angle between ``q_pred`` and ``q_true * s`` over a symmetry group.
 
@@ -221,6 +235,7 @@ def box_symmetries() -> jax.Array:
     )
 
 
+@jax.jit
 def rotation_6d_to_matrix(d6: jax.Array) -> jax.Array:
     """Continuous 6D representation (Zhou et al., CVPR 2019) to a rotation matrix.
 
@@ -236,11 +251,13 @@ def rotation_6d_to_matrix(d6: jax.Array) -> jax.Array:
     return jnp.stack([b1, b2, b3], axis=-1)
 
 
+@jax.jit
 def matrix_to_rotation_6d(m: jax.Array) -> jax.Array:
     """The first two columns of a rotation matrix. ``[..., 3, 3]`` -> ``[..., 6]``."""
     return jnp.concatenate([m[..., :, 0], m[..., :, 1]], axis=-1)
 
 
+@jax.jit
 def rotation_6d_to_quat(d6: jax.Array) -> jax.Array:
     """6D representation to a unit quaternion. ``[..., 6]`` -> ``[..., 4]``."""
     return matrix_to_quat(rotation_6d_to_matrix(d6))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,6 +14,7 @@ from repair_jax import parts as parts_lib
 from repair_jax.repair.prepare import RepairBatch
 
 
+@functools.partial(jax.jit, static_argnames="tolerance")
 def one_motion_segments(
     points: jax.Array,
     point_mask: jax.Array,
@@ -47,6 +50,7 @@ def one_motion_segments(
     )
 
 
+@functools.partial(jax.jit, static_argnames="tolerance")
 def keep_one_motion(
     points: jax.Array,
     point_mask: jax.Array,

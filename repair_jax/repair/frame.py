@@ -37,6 +37,7 @@ from repair_jax.repair.facing import SNAPPED_YAWS, snapped_yaws
 from repair_jax.repair.refine import (
     DEFAULT_CONTRACTION,
     keep_refined,
+    mean_motion,
     refine_poses,
     repaired_batch,
 )
@@ -269,14 +270,9 @@ def second_pass_motion(predict, stacked, translation, quaternion, budgets: parts
     pts, pm = jnp.asarray(stacked.points), jnp.asarray(stacked.point_mask)
     km, c = jnp.asarray(stacked.part_mask), jnp.asarray(stacked.centers)
     kt, kq = keep_one_motion(pts, pm, km, c, jnp.asarray(translation), jnp.asarray(quaternion))
-    w = (pm & km[..., None]).astype(pts.dtype)
     again = repaired_batch(stacked, kt, kq, budgets)
     t2, q2 = predict(again)
-    moved = geometry.apply_pose_about(
-        jnp.asarray(again.points), jnp.asarray(again.centers), jnp.asarray(t2), jnp.asarray(q2)
-    )
-    disp = jnp.linalg.norm(moved - again.points, axis=-1) * w
-    return np.asarray(jnp.sum(disp, (-2, -1)) / jnp.maximum(jnp.sum(w, (-2, -1)), 1.0))
+    return np.asarray(mean_motion(again.points, pm & km[..., None], again.centers, t2, q2))
 
 
 def predict_any_frame(

@@ -15,6 +15,7 @@ Measured on the held-out procedural test sets, and the defaults chosen there:
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -38,12 +39,14 @@ def repaired_batch(stacked, translation, quaternion, budgets: parts_lib.Budgets)
     ``translation [B, P, 3]``, ``quaternion [B, P, 4]`` (about ``stacked.centers``) applied:
     points moved, padding kept at 0, centres the moved segments' means, and the part graph of
     the repaired objects (``budgets.adjacency``; a ``"full"`` graph is kept)."""
-    pts, pm = jnp.asarray(stacked.points), jnp.asarray(stacked.point_mask)
-    km, c = jnp.asarray(stacked.part_mask), jnp.asarray(stacked.centers)
-    w = (pm & km[..., None]).astype(pts.dtype)
-    moved = geometry.apply_pose_about(pts, c, jnp.asarray(translation), jnp.asarray(quaternion))
-    repaired = jnp.where(pm[..., None], moved, 0.0)
-    centers = jnp.sum(repaired * w[..., None], -2) / jnp.maximum(w.sum(-1)[..., None], 1.0)
+    repaired, centers = _moved_points_and_centers(
+        stacked.points,
+        stacked.point_mask,
+        stacked.part_mask,
+        stacked.centers,
+        translation,
+        quaternion,
+    )
     repaired = np.asarray(repaired, np.float32)
     adjacency = np.asarray(stacked.adjacency)
     if budgets.adjacency != "full":
@@ -65,6 +68,18 @@ def repaired_batch(stacked, translation, quaternion, budgets: parts_lib.Budgets)
     )
 
 
+@jax.jit
+def _moved_points_and_centers(points, point_mask, part_mask, centers, translation, quaternion):
+    """``points [B, P, N, 3]`` moved by the poses about ``centers`` (padding 0) and the moved
+    segments' means ``[B, P, 3]``: one program per shape, not one per primitive."""
+    w = (point_mask & part_mask[..., None]).astype(points.dtype)
+    moved = geometry.apply_pose_about(points, centers, translation, quaternion)
+    repaired = jnp.where(point_mask[..., None], moved, 0.0)
+    means = jnp.sum(repaired * w[..., None], -2) / jnp.maximum(w.sum(-1)[..., None], 1.0)
+    return repaired, means
+
+
+@jax.jit
 def compose_poses(first, second, centers, second_centers):
     """The pose about ``centers`` of "``first`` (about ``centers``), then ``second`` (about
     ``second_centers``)": ``q = q2 q1`` and ``t = R2 (c + t1 - c2) + c2 + t2 - c``.
@@ -128,7 +143,7 @@ def refine_poses(
     q = jnp.where(kept[..., None], q0, identity)
     kept_points = pm & kept[..., None]
     if contraction is not None:
-        before = _mean_motion(pts, kept_points, c, t, q)
+        before = mean_motion(pts, kept_points, c, t, q)
         active = jnp.ones(before.shape, bool)
     for _ in range(int(passes)):
         again = repaired_batch(stacked, t, q, budgets)
@@ -136,7 +151,7 @@ def refine_poses(
         t2 = jnp.where(kept[..., None], jnp.asarray(t2), 0.0)
         q2 = jnp.where(kept[..., None], jnp.asarray(q2), identity)
         if contraction is not None:
-            step = _mean_motion(
+            step = mean_motion(
                 jnp.asarray(again.points), kept_points, jnp.asarray(again.centers), t2, q2
             )
             active = active & (step <= contraction * before)
@@ -212,7 +227,8 @@ def _is_count(value) -> bool:
     return not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= 0
 
 
-def _mean_motion(points, point_mask, centers, translation, quaternion):
+@jax.jit
+def mean_motion(points, point_mask, centers, translation, quaternion):
     """``[B]`` the mean displacement of the masked points under the poses."""
     moved = geometry.apply_pose_about(points, centers, translation, quaternion)
     w = point_mask.astype(points.dtype)
