@@ -182,11 +182,13 @@ def test_graph_network_learns_and_ignores_padding():
     pred = classify.predict_graph_network(model, params, test, chunk=16)
     assert np.mean(pred == np.asarray(tl)) > 0.8
     # a bigger part budget (more padding) gives the same logits
+    import jax
     import jax.numpy as jnp
 
     big = classify.pad_graphs(tn, ta, tl, max_parts=9)
-    a = model.apply(params, jnp.asarray(test.nodes), test.adjacency, test.part_mask)
-    b = model.apply(params, jnp.asarray(big.nodes), big.adjacency, big.part_mask)
+    apply = jax.jit(model.apply)  # eager, every primitive would compile on its own
+    a = apply(params, jnp.asarray(test.nodes), test.adjacency, test.part_mask)
+    b = apply(params, jnp.asarray(big.nodes), big.adjacency, big.part_mask)
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="more than max_parts"):
         classify.pad_graphs(tn, ta, tl, max_parts=3)
@@ -213,8 +215,9 @@ def test_graph_ensemble_averages_member_probabilities():
     assert not np.allclose(np.asarray(leaves[1][0]), np.asarray(leaves[2][0]))
     tn, ta, tl = _graph_problem(10, 1)
     test = classify.pad_graphs(tn, ta, tl, max_parts=6)
+    apply = jax.jit(model.apply)
     probs = sum(
-        jax.nn.softmax(model.apply(p, jnp.asarray(test.nodes), test.adjacency, test.part_mask))
+        jax.nn.softmax(apply(p, jnp.asarray(test.nodes), test.adjacency, test.part_mask))
         for p in members
     )
     pred = classify.predict_graph_network(model, members, test, chunk=4)

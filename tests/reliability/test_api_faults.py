@@ -19,7 +19,10 @@ from repair_jax import losses
 
 @pytest.fixture(scope="module")
 def repairer():
-    return repair_jax.Repairer.from_pretrained("tables", batch_size=1)
+    # The shipped model through every stage of its any-frame path (yaw hypotheses, snapping,
+    # refinement), with fewer hypotheses and passes than its defaults: the faults are handled
+    # before and around the model, and the defaults' extra work adds only run time here.
+    return repair_jax.Repairer.from_pretrained("tables", batch_size=1, yaw_hypotheses=4, refine=1)
 
 
 def _two_box_cloud(seed: int = 0, m: int = 4096) -> tuple[np.ndarray, np.ndarray]:

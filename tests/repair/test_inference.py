@@ -67,7 +67,7 @@ def test_roundtrip_and_predict_matches_model(checkpoint, repairer, examples):
     rep, ex = repairer, examples
     t, q = rep.predict_poses(ex)
     assert t.shape == (3, 16, 3) and q.shape == (3, 16, 4)
-    t_ref, q_ref = model.apply(params, *repair.model_inputs(ex))
+    t_ref, q_ref = jax.jit(model.apply)(params, *repair.model_inputs(ex))  # the model alone
     np.testing.assert_allclose(t, t_ref, atol=1e-5)
     np.testing.assert_allclose(q, q_ref, atol=1e-5)
     # 3 objects in chunks of 2 (the last padded) and then 1 object: one compilation only.
