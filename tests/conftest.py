@@ -16,10 +16,12 @@ Compilation is most of the fast suite's time on CPU, so:
   ``jit_apply``. Tests that compare jit with no jit keep calling the model eagerly.
 - A run that selects no ``slow`` test (``pytest -m "not slow"``, or a file of fast tests) also
   compiles with XLA's CPU loop emitters instead of its newer fusion emitters
-  (``--xla_cpu_use_fusion_emitters=false``, set before the backend starts): the compile of a
-  small train step falls from 3.4 s to 1.2 s on the 2-core machine. The same programs, lowered
-  to LLVM another way; floats may differ in the last bits, as above. A run with any ``slow``
-  test (CI's ``pytest``) keeps XLA's default for every test, since the flag is process-wide.
+  (``--xla_cpu_use_fusion_emitters=false``) and without splitting a program's code generation
+  over threads (``--xla_cpu_parallel_codegen_split_count=1``: the two test processes already use
+  both cores), set before the backend starts: the compile of a small train step falls from
+  3.4 s to 1.1 s on the 2-core machine. The same programs, lowered to LLVM another way; floats
+  may differ in the last bits, as above. A run with any ``slow`` test (CI's ``pytest``) keeps
+  XLA's defaults for every test, since the flags are process-wide.
 - XLA's persistent compilation cache is on, in ``.pytest_cache/jax-compilation-cache`` (git
   ignored): a rerun of the suite loads the programs an earlier run compiled instead of
   compiling them again (the same executables, so the same floats). ``REPAIR_JAX_TEST_CACHE=0``
@@ -51,11 +53,14 @@ if os.environ.get("REPAIR_JAX_TEST_CACHE", "1") != "0":
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-_LOOP_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+_FAST_COMPILE_FLAGS = (
+    "--xla_cpu_use_fusion_emitters=false",
+    "--xla_cpu_parallel_codegen_split_count=1",
+)
 
 
 def pytest_collection_finish(session):
-    """Loop emitters for a run of fast tests only (see the module docstring). XLA reads
+    """Faster-compiling XLA flags for a run of fast tests only (see the module docstring). XLA reads
     ``XLA_FLAGS`` once, when the backend starts, so this is only done while it has not."""
     from jax._src import xla_bridge
 
@@ -67,9 +72,8 @@ def pytest_collection_finish(session):
             "a test module ran jax at import: the fast suite's compile flags are off", stacklevel=1
         )
         return
-    flags = os.environ.get("XLA_FLAGS", "")
-    if _LOOP_EMITTERS not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {_LOOP_EMITTERS}".strip()
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    os.environ["XLA_FLAGS"] = " ".join(flags + [f for f in _FAST_COMPILE_FLAGS if f not in flags])
 
 
 @pytest.fixture(autouse=True)

@@ -315,7 +315,12 @@ def _assert_same_results(got, ref):
         np.testing.assert_array_equal(a.points, b.points)
 
 
-@pytest.mark.parametrize("pool", ["threads", "processes"])
+@pytest.mark.parametrize(
+    "pool",
+    # Spawned processes (each imports jax and the library: about 8 s on 2 cores) are a
+    # subprocess run: slow, as the suite's other ones.
+    ["threads", pytest.param("processes", marks=pytest.mark.slow)],
+)
 def test_predictions_in_a_pool_are_bitwise_the_serial_ones(inputs, pool):
     """Threads: z-up and y-up inputs. Processes (every task and result pickled; two spawned
     workers cost about 30 s under load, so one call): z-up."""
