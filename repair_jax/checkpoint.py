@@ -24,6 +24,7 @@ Checkpoints shipped with the package live in ``repair_jax/checkpoints/<name>/`` 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import os
@@ -208,6 +209,14 @@ def _read_config(path: Path) -> tuple[dict, Budgets]:
     return config, budgets
 
 
+@functools.lru_cache(maxsize=32)
+def _abstract_params(model, budgets: Budgets):
+    """The shapes and dtypes of ``model``'s parameters for ``budgets`` (what orbax restores
+    into). Tracing a model's init takes about a second on 2 cores; modules and budgets are
+    frozen dataclasses, so a checkpoint loaded again reuses its trace."""
+    return jax.eval_shape(lambda: model.init(jax.random.key(0), *example_inputs(budgets)))
+
+
 def load_checkpoint(name_or_path) -> tuple[Any, Any, Budgets, dict]:
     """``(model, params, budgets, config)`` of a checkpoint; clear errors for bad ones.
 
@@ -219,7 +228,7 @@ def load_checkpoint(name_or_path) -> tuple[Any, Any, Budgets, dict]:
     verify_params(path, config)
     try:
         model = build_model(config.get("model", {}))
-        abstract = jax.eval_shape(lambda: model.init(jax.random.key(0), *example_inputs(budgets)))
+        abstract = _abstract_params(model, budgets)
     except CheckpointError as e:
         raise CheckpointError(f"{path / 'config.json'}: {e}") from None
     except Exception as e:  # a setting of the wrong type fails inside flax: name the config

@@ -33,7 +33,7 @@ def setup():
     )
     batch_fn = make_batch_fn(reference, "translation", batch_size=8, model_points=64, seed=0)
     first = batch_fn(0)
-    params = model.init(jax.random.PRNGKey(0), first.points, first.mask)
+    params = jax.jit(model.init)(jax.random.PRNGKey(0), first.points, first.mask)  # one program
     optimizer = make_optimizer(3e-3, schedule="warmup_cosine", total_steps=STEPS, warmup_steps=1)
     train_step = make_train_step(model, pose_loss("chamfer"), optimizer)
     return model, params, optimizer, train_step, batch_fn
@@ -66,7 +66,7 @@ def test_loss_falls_on_a_smoke_run():
     model = PointNetPose(rotation="6d", feature_dim=32, backbone=(16, 16), hidden=(32,))
     batch_fn = make_batch_fn(reference, "translation", 16, 64, seed=0)
     first = batch_fn(0)
-    params = model.init(jax.random.PRNGKey(0), first.points, first.mask)
+    params = jax.jit(model.init)(jax.random.PRNGKey(0), first.points, first.mask)  # one program
     optimizer = make_optimizer(1e-2)
     step = make_train_step(model, pose_loss("chamfer"), optimizer)
     state, hist = fit(

@@ -60,6 +60,7 @@ def _tolerance(clf, nodes, adjs):
     return 0.5 * RTOL * max(1.0, float(np.abs(logits).max())) + 5e-8
 
 
+@pytest.mark.slow  # the shipped model reproducing its recorded results
 def test_shipped_model_reproduces_its_recorded_check_set(shipped):
     check = shipped.config["metrics"]["check_set"]
     nodes, adjs = clf_lib.load_check_set(clf_lib.DEFAULT_CHECKPOINT)
@@ -75,6 +76,7 @@ def test_shipped_model_reproduces_its_recorded_check_set(shipped):
     assert np.mean(np.array(predicted) == np.array(check["labels"])) == check["accuracy"]
 
 
+@pytest.mark.slow  # the shipped model reproducing its recorded results
 def test_regenerated_check_objects_get_the_recorded_labels(shipped):
     from experiments.classifier.run import check_objects
 
