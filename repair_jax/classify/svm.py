@@ -15,16 +15,17 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 from functools import partial
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sklearn.model_selection import GridSearchCV, StratifiedKFold
-from sklearn.svm import SVC
 
 from repair_jax.classify import kernels as graph_kernels
 from repair_jax.classify import wwl
 from repair_jax.classify.graphs import build_part_graph
 from repair_jax.classify.kernels import AttributedGraph
+
+if TYPE_CHECKING:  # scikit-learn is imported where an SVM is fitted (about 2 s to import)
+    from sklearn.svm import SVC
 
 UNCLASSIFIED = "<unclassified>"  # the prediction for an object whose part graph is unusable
 GRAPH_KERNELS = ("graphhopper", "shortest_path", "wwl")
@@ -182,6 +183,9 @@ def fit_precomputed_svm(
     folds = min(n_splits, int(counts.min()))
     if folds < 2:
         raise ValueError("every class needs at least 2 training examples for cross-validation")
+    from sklearn.model_selection import GridSearchCV, StratifiedKFold
+    from sklearn.svm import SVC
+
     cv = StratifiedKFold(folds, shuffle=True, random_state=seed)
     best = None
     table = {}

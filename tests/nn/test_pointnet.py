@@ -111,7 +111,12 @@ def test_jit_equals_no_jit_and_permutation_invariance(jit_apply, init_params):
     x = _points((3, 20))
     params = init_params(model, X0)
     # Move the output away from the identity so the test is not trivially satisfied.
-    params = jax.tree.map(lambda v: v + 0.1 * jnp.cos(jnp.arange(v.size).reshape(v.shape)), params)
+    params = jax.tree.map(  # numpy: no kernel to compile per weight shape
+        lambda v: (
+            v + np.float32(0.1) * np.cos(np.arange(v.size, dtype=np.float32)).reshape(v.shape)
+        ),
+        params,
+    )
     eager = model.apply(params, x)
     jitted = jax.jit(model.apply)(params, x)
     for a, b in zip(eager, jitted, strict=True):
