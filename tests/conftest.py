@@ -19,7 +19,8 @@ Compilation is most of the fast suite's time on CPU, so:
   (``--xla_cpu_use_fusion_emitters=false``) and without splitting a program's code generation
   over threads (``--xla_cpu_parallel_codegen_split_count=1``: the two test processes already use
   both cores), set before the backend starts: the compile of a small train step falls from
-  3.4 s to 1.1 s on the 2-core machine. The same programs, lowered to LLVM another way; floats
+  2.4 s to 0.9 s (loop emitters) and 0.8 s (and one thread) on the 2-core machine, idle
+  (``docs/benchmarks/compile_flags.py``). The same programs, lowered to LLVM another way; floats
   may differ in the last bits, as above. A run with any ``slow`` test (CI's ``pytest``) keeps
   XLA's defaults for every test, since the flags are process-wide.
 - XLA's persistent compilation cache is on, in ``.pytest_cache/jax-compilation-cache`` (git
