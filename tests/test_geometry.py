@@ -140,16 +140,14 @@ def test_symmetric_angle_ignores_box_symmetries(quats):
 
 
 def test_jit_equals_no_jit(quats):
+    # The functions are jitted themselves: the reference runs them op by op.
     pts = jax.random.normal(jax.random.key(5), (64, 7, 3))
     t = jnp.ones((64, 3))
-    np.testing.assert_allclose(
-        jax.jit(g.apply_pose)(pts, t, quats), g.apply_pose(pts, t, quats), atol=1e-6
-    )
-    np.testing.assert_allclose(
-        jax.jit(g.matrix_to_quat)(g.quat_to_matrix(quats)),
-        g.matrix_to_quat(g.quat_to_matrix(quats)),
-        atol=1e-6,
-    )
+    with jax.disable_jit():
+        eager_pose = g.apply_pose(pts, t, quats)
+        eager_quat = g.matrix_to_quat(g.quat_to_matrix(quats))
+    np.testing.assert_allclose(g.apply_pose(pts, t, quats), eager_pose, atol=1e-6)
+    np.testing.assert_allclose(g.matrix_to_quat(g.quat_to_matrix(quats)), eager_quat, atol=1e-6)
 
 
 def test_format_pose():
