@@ -25,7 +25,13 @@ def convex_hull_2d(points) -> np.ndarray:
     p = np.unique(np.asarray(points, np.float64).reshape(-1, 2), axis=0)  # sorted by x, then y
     if len(p) < 3:
         return p
-    p = p[~_inside_support_polygon(p)]  # still sorted; every hull vertex kept
+    return _monotone_chain(p[~_inside_support_polygon(p)])  # still sorted; every hull vertex kept
+
+
+def _monotone_chain(p: np.ndarray) -> np.ndarray:
+    """``[H, 2]`` Andrew's monotone chain over ``p: [M, 2]``, distinct points sorted by x, then y
+    (``np.unique``'s order), at least 3 of them: the hull counter-clockwise, collinear points
+    dropped. :func:`convex_hull_2d` runs it on the points its prefilter keeps."""
 
     def half(seq):
         out: list = []

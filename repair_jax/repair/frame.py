@@ -267,12 +267,12 @@ def second_pass_motion(predict, stacked, translation, quaternion, budgets: parts
     repaired by ``(translation, quaternion)`` under the one-motion prior: a repair in the
     model's own facing leaves nothing to move; one in a wrong facing (a chair "repaired" by
     carrying its back to the other side) still looks wrong to it."""
-    pts, pm = jnp.asarray(stacked.points), jnp.asarray(stacked.point_mask)
-    km, c = jnp.asarray(stacked.part_mask), jnp.asarray(stacked.centers)
-    kt, kq = keep_one_motion(pts, pm, km, c, jnp.asarray(translation), jnp.asarray(quaternion))
+    pts, pm, km, c = stacked.points, stacked.point_mask, stacked.part_mask, stacked.centers
+    kt, kq = keep_one_motion(pts, pm, km, c, translation, quaternion)
     again = repaired_batch(stacked, kt, kq, budgets)
     t2, q2 = predict(again)
-    return np.asarray(mean_motion(again.points, pm & km[..., None], again.centers, t2, q2))
+    mask = np.asarray(pm) & np.asarray(km)[..., None]
+    return np.asarray(mean_motion(again.points, mask, again.centers, t2, q2))
 
 
 def predict_any_frame(

@@ -229,7 +229,13 @@ def _is_count(value) -> bool:
 
 @jax.jit
 def mean_motion(points, point_mask, centers, translation, quaternion):
-    """``[B]`` the mean displacement of the masked points under the poses."""
+    """``[B]`` the mean displacement of the masked points under the poses.
+
+    Args:
+      points: ``[B, P, N, 3]``; point_mask: ``[B, P, N]`` bool (real points of real parts);
+        centers: ``[B, P, 3]``; translation: ``[B, P, 3]``; quaternion: ``[B, P, 4]`` (poses
+        about ``centers``).
+    """
     moved = geometry.apply_pose_about(points, centers, translation, quaternion)
     w = point_mask.astype(points.dtype)
     disp = jnp.linalg.norm(moved - points, axis=-1) * w

@@ -226,8 +226,41 @@ def test_compose_poses_jit_equals_eager():
     t1, t2 = (rng.normal(scale=0.3, size=(8, 3)).astype(np.float32) for _ in range(2))
     q1, q2 = (geometry.quat_normalize(jnp.asarray(rng.normal(size=(8, 4)))) for _ in range(2))
     c, c2 = (rng.normal(size=(8, 3)).astype(np.float32) for _ in range(2))
-    eager = R.compose_poses((t1, q1), (t2, q2), c, c2)
-    jitted = jax.jit(R.compose_poses)((t1, q1), (t2, q2), c, c2)
+    with jax.disable_jit():  # compose_poses is jitted itself: the reference runs op by op
+        eager = R.compose_poses((t1, q1), (t2, q2), c, c2)
+    jitted = R.compose_poses((t1, q1), (t2, q2), c, c2)
     for e, j in zip(eager, jitted, strict=True):
         # the same float32 ops, fused or not: a few ulps of values of size <= ~5
         np.testing.assert_allclose(np.asarray(j), np.asarray(e), rtol=1e-5, atol=1e-6)
+
+
+def test_mean_motion_padded_equals_unpadded_and_jit_equals_eager():
+    import jax
+
+    rng = np.random.default_rng(4)
+    b, p, n = 2, 3, 5
+    pts = rng.normal(size=(b, p, n, 3)).astype(np.float32)
+    c = pts.mean(-2)
+    t = rng.normal(scale=0.2, size=(b, p, 3)).astype(np.float32)
+    q = np.asarray(geometry.quat_normalize(jnp.asarray(rng.normal(size=(b, p, 4)))))
+    mask = np.ones((b, p, n), bool)
+    ref = np.asarray(R.mean_motion(pts, mask, c, t, q))
+    # By hand: the mean over all points of |R (x - c) + c + t - x|.
+    moved = np.einsum(
+        "bpij,bpnj->bpni", np.asarray(geometry.quat_to_matrix(q)), pts - c[:, :, None]
+    )
+    disp = np.linalg.norm(moved + (c + t)[:, :, None] - pts, axis=-1)
+    np.testing.assert_allclose(ref, disp.mean((1, 2)), rtol=1e-5)
+    # One more part slot and two more point slots, full of garbage and masked out.
+    big = np.full((b, p + 1, n + 2, 3), 1e3, np.float32)
+    big[:, :p, :n] = pts
+    big_mask = np.zeros((b, p + 1, n + 2), bool)
+    big_mask[:, :p, :n] = True
+    pad = lambda a, v: np.concatenate([a, np.full((b, 1, a.shape[-1]), v, a.dtype)], 1)  # noqa: E731
+    padded = R.mean_motion(big, big_mask, pad(c, 7.0), pad(t, 5.0), pad(q, 0.5))
+    # Masked slots add exact zeros; the 15 positive terms may be summed in another order
+    # (<= 15 u relative, u = 2**-24) and the mean of the padded shape divides the same count.
+    np.testing.assert_allclose(np.asarray(padded), ref, rtol=2 * 15 * 2.0**-24)
+    with jax.disable_jit():
+        eager = R.mean_motion(pts, mask, c, t, q)
+    np.testing.assert_allclose(np.asarray(eager), ref, rtol=1e-5)

@@ -14,20 +14,8 @@ from repair_jax.repair import facing
 
 
 def plain(points):
-    p = np.unique(np.asarray(points, np.float64).reshape(-1, 2), axis=0)
-
-    def half(seq):
-        out = []
-        for x in seq:
-            while len(out) >= 2:
-                (ax, ay), (bx, by) = out[-2], out[-1]
-                if (bx - ax) * (x[1] - ay) - (by - ay) * (x[0] - ax) > 0:
-                    break
-                out.pop()
-            out.append(x)
-        return out
-
-    return np.asarray(half(p)[:-1] + half(p[::-1])[:-1])
+    """The same chain on every point: no prefilter."""
+    return facing._monotone_chain(np.unique(np.asarray(points, np.float64).reshape(-1, 2), axis=0))
 
 
 print(machine_description())
