@@ -102,6 +102,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="also train on this many objects with redundant parts (left in place)",
     )
+    p.add_argument(
+        "--fine-damage",
+        type=float,
+        default=None,
+        help="training: this share of examples damaged only slightly (0-15 degrees, 0-0.075), "
+        "as a refinement pass sees them",
+    )
     p.add_argument("--no-progress", action="store_true")
     dist = p.add_argument_group(
         "several processes or hosts (jax.distributed; every process runs the same command)"
@@ -166,6 +173,8 @@ def parse_args(argv=None) -> argparse.Namespace:
             p.error(f"--init-checkpoint {args.init_checkpoint}: {e}")
     if args.frame_jitter_deg is not None and not 0 <= args.frame_jitter_deg <= 180:
         p.error(f"--frame-jitter-deg must be in [0, 180], got {args.frame_jitter_deg}")
+    if args.fine_damage is not None and not 0 <= args.fine_damage <= 1:
+        p.error(f"--fine-damage must be in [0, 1], got {args.fine_damage}")
     return args
 
 
@@ -191,6 +200,7 @@ def main(argv=None) -> dict:
         variety=args.variety,
         train_objects=args.train_objects,
         ood_train_objects=args.ood_train_objects,
+        fine_damage=args.fine_damage,
         coacd_test_objects=args.coacd_test_objects,
         crease_test_objects=args.crease_test_objects,
     )

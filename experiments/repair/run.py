@@ -105,6 +105,9 @@ class RepairConfig:
     # Training objects with redundant parts (the OOD variants' extra legs or handles), left in
     # place unless drawn as the damaged part: a redundant part is not damage.
     ood_train_objects: int = 0
+    # Training only: the share of examples damaged only slightly (repair_jax.repair.sampler's
+    # FINE_DAMAGE, 0-15 degrees and 0-0.075), what a refinement pass shows the model.
+    fine_damage: float = 0.0
 
     @property
     def budgets(self) -> Budgets:
@@ -313,6 +316,7 @@ def train_model(
         config.budgets,
         extra_damage=config.extra_damage,
         frame_jitter_deg=config.frame_jitter_deg,
+        fine_damage=config.fine_damage,
     )
     if config.init_checkpoint:
         params = _init_params(config.init_checkpoint, spec)

@@ -116,6 +116,14 @@ def example_from_cloud(
     return with_target(prepared.parts, np.asarray(cloud, np.float32))
 
 
+# The residual damage of DamageSampler's fine_damage examples: about what one model pass leaves
+# (the shipped any-frame models' mean rotation error on placed and failed parts alike is 10-12
+# degrees, translation error 0.04-0.06), down to nothing.
+FINE_DAMAGE = DamageConfig(
+    max_angle_deg=15.0, min_angle_deg=0.0, max_translation=0.075, min_translation=0.0, mode="both"
+)
+
+
 class _Draw(NamedTuple):
     """The random numbers of one training example: its ``damages`` (one per damaged part, in
     the order drawn) and the frame's ``yaw`` in radians (None: the stored frame)."""
@@ -158,6 +166,12 @@ class DamageSampler:
         uniformly in ``[-J, J]`` degrees, points and targets alike, the part graph rebuilt there.
         ``J = 180 / K`` covers the yaw error of ``K`` inference hypotheses
         (:func:`repair_jax.repair.frame.predict_any_frame`).
+      fine_damage: probability that an example is a *residual* one: its damages drawn from
+        ``fine`` instead of ``damage``. The test protocol's damage is never small (15-45
+        degrees, 0.1-0.3), so a model trained on it alone never sees what a refinement pass
+        (:func:`repair_jax.repair.refine.refine_poses`) shows it: a part a few degrees and
+        centimetres off. ``0`` (default) draws no extra random number (the stream is as before).
+      fine: the residual examples' damage strengths.
     """
 
     def __init__(
@@ -169,7 +183,12 @@ class DamageSampler:
         budgets: parts_lib.Budgets = parts_lib.Budgets(),
         extra_damage: float = 0.0,
         frame_jitter_deg: float | None = None,
+        fine_damage: float = 0.0,
+        fine: DamageConfig = FINE_DAMAGE,
     ):
+        if not 0.0 <= fine_damage <= 1.0:
+            raise ValueError(f"DamageSampler: fine_damage must be in [0, 1], got {fine_damage}")
+        self.fine_damage, self.fine = float(fine_damage), fine
         if frame_jitter_deg is not None and not 0.0 <= frame_jitter_deg <= 180.0:
             raise ValueError(
                 "DamageSampler: frame_jitter_deg must be None or in [0, 180], "
@@ -212,8 +231,11 @@ class DamageSampler:
         """The random numbers of one example of stored object ``index``, in the order the stream
         ``rng`` gives them: the damaged parts, each one's damage, then the frame's yaw."""
         present, centroids = self._parts_of(index)
+        strength = self.damage
+        if self.fine_damage and rng.random() < self.fine_damage:
+            strength = self.fine
         damages = tuple(
-            sample_damage(rng, centroids[part], part, self.damage)
+            sample_damage(rng, centroids[part], part, strength)
             for part in self._damaged_parts(present, rng)
         )
         yaw = None

@@ -89,6 +89,48 @@ def test_sampler_extra_damage_moves_more_parts(stored):
         repair.DamageSampler(stored, 2, 0, DamageConfig(), extra_damage=1.5)
 
 
+def _part_motion(x: np.ndarray, y: np.ndarray, c: np.ndarray) -> tuple[float, float]:
+    """``(angle in degrees, translation length)`` of the rigid motion ``x = R (y - c) + c + t``
+    (``x``, ``y``: ``[N, 3]`` moved and undamaged points; ``c``: the rotation centre), by
+    least squares (numpy SVD: an independent reference)."""
+    xm, ym = x.mean(0), y.mean(0)
+    u, _, vt = np.linalg.svd((x - xm).T @ (y - ym))
+    r = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    t = xm - r @ (ym - c) - c
+    angle = np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0)))
+    return float(angle), float(np.linalg.norm(t))
+
+
+def test_sampler_fine_damage_draws_residual_examples_within_their_bounds(stored):
+    # Coarse damage is translation only (0.1-0.3, no turn); a fine example's parts are turned
+    # 0-15 degrees and moved 0-0.075 about the part's cloud centroid, every damaged part alike.
+    sampler = repair.DamageSampler(
+        stored, 24, 4, DamageConfig(mode="translate"), extra_damage=0.5, fine_damage=0.5
+    )
+    batch = sampler(3)
+    kinds = []
+    for i in range(24):
+        ex = repair.RepairBatch(*(f[i] for f in batch))
+        k = int(np.flatnonzero((stored["points"] == ex.target).all(axis=(1, 2, 3)))[0])
+        cloud, cloud_ids = stored["cloud"][k], stored["cloud_gt_ids"][k]
+        motions = []
+        for s in _moved_segments(ex):
+            m = ex.point_mask[s]
+            part = stored["part_gt_ids"][k][s][m][0]
+            c = cloud[cloud_ids == part].mean(0)
+            motions.append(_part_motion(ex.points[s][m], ex.target[s][m], c))
+        fine = motions[0][1] < 0.1
+        kinds.append(fine)
+        for angle, length in motions:
+            if fine:
+                assert angle <= 15.0 + 0.05 and length <= 0.075 + 1e-4, (i, angle, length)
+            else:
+                assert angle < 0.05 and 0.1 - 1e-4 <= length <= 0.3 + 1e-4, (i, angle, length)
+    assert 0 < sum(kinds) < 24  # both kinds are drawn
+    with pytest.raises(ValueError, match="fine_damage"):
+        repair.DamageSampler(stored, 2, 0, DamageConfig(), fine_damage=-0.1)
+
+
 class _FixedPoses:
     """A stand-in model that returns given poses."""
 

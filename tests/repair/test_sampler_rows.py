@@ -14,6 +14,7 @@ SETTINGS = {  # name: DamageSampler keywords
     "one part": {},
     "extra parts": dict(extra_damage=0.5),
     "any frame": dict(extra_damage=0.3, frame_jitter_deg=30.0),
+    "residual": dict(extra_damage=0.3, frame_jitter_deg=30.0, fine_damage=0.5),
 }
 
 
