@@ -56,7 +56,40 @@ def _parser() -> argparse.ArgumentParser:
         help="snap the repairers' yaw to minimum-area rectangles (default: each checkpoint's "
         "recorded choice)",
     )
+    p.add_argument(
+        "--checkpoint",
+        action="append",
+        default=None,
+        metavar="CLASS=CHECKPOINT",
+        help="repair objects of CLASS (chair, table, mug) with CHECKPOINT (a shipped name or a "
+        "checkpoint folder) instead of the shipped one; repeat for several classes",
+    )
     return p
+
+
+def _checkpoints(p: argparse.ArgumentParser, values) -> tuple[tuple[str, str], ...] | None:
+    """``--checkpoint CLASS=CHECKPOINT`` flags as ``((class, checkpoint), ...)``, each checked."""
+    if not values:
+        return None
+    from experiments.real_meshes.run import CHECKPOINTS
+    from repair_jax.checkpoint import CheckpointError, resolve_checkpoint
+
+    pairs = {}
+    for value in values:
+        label, sep, checkpoint = value.partition("=")
+        if not sep or label not in CHECKPOINTS or not checkpoint:
+            p.error(
+                f"--checkpoint {value!r}: expected CLASS=CHECKPOINT, CLASS one of "
+                f"{', '.join(CHECKPOINTS)}"
+            )
+        if label in pairs:
+            p.error(f"--checkpoint: class {label!r} given twice")
+        try:
+            resolve_checkpoint(checkpoint)
+        except CheckpointError as e:
+            p.error(f"--checkpoint {value}: {e}")
+        pairs[label] = checkpoint
+    return tuple(sorted(pairs.items()))
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -69,6 +102,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         read_manifest(args.data)
     except ManifestError as e:
         p.error(f"--data {args.data}: {e}")
+    args.checkpoints = _checkpoints(p, args.checkpoint)
     return args
 
 
@@ -83,6 +117,7 @@ def main(argv=None) -> dict:
         figures=False if args.no_figures else None,
         refine=args.refine,
         snap=args.snap,
+        checkpoints=args.checkpoints,
     )
     config = dataclasses.replace(PRESETS[args.preset](), **overrides)
     command = "python -m experiments.real_meshes " + " ".join(

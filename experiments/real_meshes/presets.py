@@ -30,6 +30,8 @@ class RealMeshConfig:
         checkpoint's recorded ``inference.refine``).
       snap: the repairers' snapping (``repair_jax.Repairer(snap=...)``; None: each checkpoint's
         recorded ``inference.snap``).
+      checkpoints: ``((class, checkpoint), ...)``: repair these classes with these checkpoints
+        (a shipped name or a checkpoint folder) instead of the shipped ones.
     """
 
     num_points: int = 2048
@@ -42,6 +44,7 @@ class RealMeshConfig:
     figures: bool = True
     refine: int | None = None
     snap: bool | None = None
+    checkpoints: tuple[tuple[str, str], ...] = ()
 
 
 def smoke() -> RealMeshConfig:

@@ -176,6 +176,15 @@ def repair_tables(rows: list[dict], summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _checkpoint_words(cfg: dict) -> str:
+    """ "shipped checkpoint", or which classes used which other checkpoint."""
+    given = cfg.get("checkpoints") or ()
+    if not given:
+        return "shipped checkpoint"
+    named = ", ".join(f"{label}: `{checkpoint}`" for label, checkpoint in given)
+    return f"shipped checkpoint, except ({named})"
+
+
 def results_markdown(results: dict) -> str:
     """``results.md`` of :func:`experiments.real_meshes.run.run`'s results."""
     cfg, summary, rows = results["config"], results["summary"], results["objects"]
@@ -196,7 +205,8 @@ def results_markdown(results: dict) -> str:
         + segmentation_tables(rows, summary["segmentation"], cfg["methods"])
         + "\n## Repair\n\nThe test protocol (`make_repair_example`, gt parts, one part damaged, "
         f"the checkpoint's budgets and damage), {cfg['seeds']} seed(s) per object, repaired by the "
-        'class\'s shipped checkpoint with `moved_parts="one"`. Frame `loaded`: as loaded and '
+        f'class\'s {_checkpoint_words(cfg)} with `moved_parts="one"`. Frame `loaded`: as loaded '
+        "and "
         "normalised (z-up; facing is whatever the file has). Frame `moved`: a random yaw about z, "
         f"scale log-uniform in {cfg['scale_range']} and offset up to {cfg['max_offset']} applied "
         "to the model's input, poses mapped back before scoring. Placed: part Chamfer under "

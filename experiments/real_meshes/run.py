@@ -258,16 +258,19 @@ def evaluate_object(entry, config: RealMeshConfig, repairers: dict) -> tuple[dic
 
 
 class _Repairers(dict):
-    """The class checkpoints, loaded on first use (``moved_parts="one"``, ``refine``,
-    ``snap``)."""
+    """The class checkpoints (the shipped ones, or ``checkpoints``: ``{class: checkpoint}``),
+    loaded on first use (``moved_parts="one"``, ``refine``, ``snap``)."""
 
-    def __init__(self, refine: int | None = None, snap: bool | None = None):
+    def __init__(
+        self, refine: int | None = None, snap: bool | None = None, checkpoints: dict | None = None
+    ):
         super().__init__()
         self.refine, self.snap = refine, snap
+        self.checkpoints = {**CHECKPOINTS, **(checkpoints or {})}
 
     def __missing__(self, label: str):
         self[label] = repair.Repairer.from_pretrained(
-            CHECKPOINTS[label], moved_parts="one", refine=self.refine, snap=self.snap
+            self.checkpoints[label], moved_parts="one", refine=self.refine, snap=self.snap
         )
         return self[label]
 
@@ -315,7 +318,7 @@ def run(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    repairers, rows = _Repairers(config.refine, config.snap), []
+    repairers, rows = _Repairers(config.refine, config.snap, dict(config.checkpoints)), []
     for i, entry in enumerate(entries, 1):
         row, figure = evaluate_object(entry, config, repairers)
         rows.append(row)

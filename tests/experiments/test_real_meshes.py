@@ -4,6 +4,7 @@ writes itself."""
 
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -115,6 +116,43 @@ def test_cli_refuses_a_bad_manifest_before_any_work(tmp_path, capsys):
     assert info.value.code == 2
     assert "entry 0 ('m'): field 'class': 'cup'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["sofa=chairs"], "--checkpoint 'sofa=chairs': expected CLASS=CHECKPOINT"),
+        (["chair"], "--checkpoint 'chair': expected CLASS=CHECKPOINT"),
+        (["chair=tables", "chair=mugs"], "class 'chair' given twice"),
+        (["chair=/no/such/folder"], "no repair checkpoint at"),
+    ],
+)
+def test_cli_refuses_a_bad_checkpoint_flag_before_any_work(tmp_path, capsys, flags, message):
+    entries = [{"name": "m", "file": "m.obj", "class": "mug", "up_axis": "y", "parts": "none"}]
+    data = _dataset(tmp_path / "d", entries, {"m.obj": MUG})
+    argv = ["--data", str(data), "--out", str(tmp_path / "out")]
+    with pytest.raises(SystemExit) as info:
+        cli.parse_args(argv + [x for f in flags for x in ("--checkpoint", f)])
+    assert info.value.code == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]
+    assert not (tmp_path / "out").exists()
+
+
+def test_checkpoint_flag_replaces_the_class_checkpoint_and_keeps_the_others(tmp_path):
+    entries = [{"name": "m", "file": "m.obj", "class": "mug", "up_axis": "y", "parts": "none"}]
+    data = _dataset(tmp_path / "d", entries, {"m.obj": MUG})
+    argv = ["--data", str(data), "--out", str(tmp_path / "out")]
+    args = cli.parse_args(argv + ["--checkpoint", "mug=tables", "--checkpoint", "chair=mugs"])
+    assert args.checkpoints == (("chair", "mugs"), ("mug", "tables"))
+    repairers = run._Repairers(checkpoints=dict(args.checkpoints))
+    assert repairers.checkpoints == {"chair": "mugs", "table": "tables", "mug": "tables"}
+    # What is loaded for a class is the named checkpoint: the mug repairer holds tables' weights.
+    got, want = repairers["mug"], repair.Repairer.from_pretrained("tables")
+    for a, b in zip(jax.tree.leaves(got.params), jax.tree.leaves(want.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    words = report._checkpoint_words({"checkpoints": args.checkpoints})
+    assert words == "shipped checkpoint, except (chair: `mugs`, mug: `tables`)"
+    assert report._checkpoint_words({}) == "shipped checkpoint"
 
 
 def test_segmentation_score_of_the_parts_themselves_is_ari_one():
