@@ -15,7 +15,7 @@ from repair_jax.repair.inference import Repairer
 split, ck, name = sys.argv[1], sys.argv[2], sys.argv[3]
 M, P = int(sys.argv[4]), int(sys.argv[5])
 n = int(sys.argv[6]) if len(sys.argv) > 6 else 128
-config = dataclasses.replace(presets.anyframe(), split=split)
+config = dataclasses.replace(presets.anyframe(), split=split, workers=1)  # no main guard: no spawn
 t0 = time.time()
 tests = run.test_sets(config, "cache", progress=False)
 batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in tests[name]))

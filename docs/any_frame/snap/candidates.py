@@ -34,7 +34,7 @@ split, ck, name, n, refine, out = (
     int(sys.argv[5]),
     sys.argv[6],
 )
-config = dataclasses.replace(presets.anyframe(), split=split)
+config = dataclasses.replace(presets.anyframe(), split=split, workers=1)  # no main guard: no spawn
 t0 = time.time()
 print(machine_description(), flush=True)
 tests = run.test_sets(config, "cache", progress=False)

@@ -16,7 +16,9 @@ from repair_jax.repair.inference import Repairer
 
 split, ck, refine = sys.argv[1], sys.argv[2], int(sys.argv[3])
 n = int(sys.argv[4]) if len(sys.argv) > 4 else 16
-config = dataclasses.replace(presets.anyframe(), split=split)
+config = dataclasses.replace(  # the gt set only, built in this process (no main guard)
+    presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
+)
 print(machine_description(), flush=True)
 gt = run.test_sets(config, "cache", progress=False)["gt"]
 raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")

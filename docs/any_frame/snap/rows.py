@@ -27,7 +27,16 @@ split, ck, sets, n, refine, snaps = (
     int(sys.argv[5]),
     sys.argv[6],
 )
-config = dataclasses.replace(presets.anyframe(), split=split)
+config = (
+    dataclasses.replace(  # only the named sets; built in this process (no spawn: no main guard)
+        presets.anyframe(),
+        split=split,
+        workers=1,
+        coacd_test_objects=64 if "coacd" in sets else 0,
+        crease_test_objects=64 if "crease" in sets else 0,
+        ood_test_objects=64 if "ood_gt" in sets else 0,
+    )
+)
 t0 = time.time()
 print(machine_description(), flush=True)
 tests = run.test_sets(config, "cache", progress=False)
