@@ -205,8 +205,9 @@ def results_markdown(results: dict) -> str:
         + segmentation_tables(rows, summary["segmentation"], cfg["methods"])
         + "\n## Repair\n\nThe test protocol (`make_repair_example`, gt parts, one part damaged, "
         f"the checkpoint's budgets and damage), {cfg['seeds']} seed(s) per object, repaired by the "
-        f'class\'s {_checkpoint_words(cfg)} with `moved_parts="one"`. Frame `loaded`: as loaded '
-        "and normalised (z-up; facing is whatever the file has). Frame `moved`: a random yaw about z, "
+        f'class\'s {_checkpoint_words(cfg)} with `moved_parts="one"`. Frame `loaded`: '
+        "as loaded and normalised (z-up; facing is whatever the file has). Frame `moved`: a "
+        "random yaw about z, "
         f"scale log-uniform in {cfg['scale_range']} and offset up to {cfg['max_offset']} applied "
         "to the model's input, poses mapped back before scoring. Placed: part Chamfer under "
         f"{threshold}; identity: no repair.\n\n" + repair_tables(rows, summary)
