@@ -207,9 +207,9 @@ def results_markdown(results: dict) -> str:
         f"the checkpoint's budgets and damage), {cfg['seeds']} seed(s) per object, repaired by the "
         f'class\'s {_checkpoint_words(cfg)} with `moved_parts="one"`. Frame `loaded`: '
         "as loaded and normalised (z-up; facing is whatever the file has). Frame `moved`: a "
-        "random yaw about z, "
-        f"scale log-uniform in {cfg['scale_range']} and offset up to {cfg['max_offset']} applied "
-        "to the model's input, poses mapped back before scoring. Placed: part Chamfer under "
+        f"random yaw about z, scale log-uniform in {cfg['scale_range']} and offset up to "
+        f"{cfg['max_offset']} applied to the model's input, poses mapped back before scoring. "
+        "Placed: part Chamfer under "
         f"{threshold}; identity: no repair.\n\n" + repair_tables(rows, summary)
     )
 
