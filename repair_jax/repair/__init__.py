@@ -24,6 +24,7 @@ from repair_jax.parts import Budgets
 from repair_jax.repair.evaluate import _metrics, _nanmean, batch_metrics, evaluate, keep_one_motion
 from repair_jax.repair.inference import Repairer, RepairResult, predictor
 from repair_jax.repair.loss import repair_loss
+from repair_jax.repair.mirror import MirrorFit, MirrorSettings, mirror_repair
 from repair_jax.repair.prepare import (
     SEGMENTATIONS,
     PreparedParts,
@@ -54,6 +55,8 @@ __all__ = [
     "SEGMENTATIONS",
     "Budgets",
     "DamageSampler",
+    "MirrorFit",
+    "MirrorSettings",
     "PreparedParts",
     "RepairBatch",
     "RepairBudgets",
@@ -73,6 +76,7 @@ __all__ = [
     "example_from_cloud",
     "keep_one_motion",
     "make_repair_example",
+    "mirror_repair",
     "model_inputs",
     "predictor",
     "repair_loss",

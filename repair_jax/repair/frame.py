@@ -34,6 +34,7 @@ from repair_jax import geometry
 from repair_jax import parts as parts_lib
 from repair_jax.repair.evaluate import keep_one_motion, one_motion_segments
 from repair_jax.repair.facing import SNAPPED_YAWS, snapped_yaws
+from repair_jax.repair.mirror import mirror_repair
 from repair_jax.repair.refine import (
     DEFAULT_CONTRACTION,
     keep_refined,
@@ -286,6 +287,7 @@ def predict_any_frame(
     refine: int = 0,
     contraction: float | None = DEFAULT_CONTRACTION,
     snap: bool = False,
+    mirror: bool = False,
 ) -> AnyFramePrediction:
     """Poses for objects at any position, scale and turn about z, by yaw hypotheses.
 
@@ -314,6 +316,9 @@ def predict_any_frame(
         same way, and keep the best of the six; with ``refine``, all six are refined and scored
         after refinement (:func:`residual_motion` of the first pass plus the
         :func:`second_pass_motion` of the refined repair). Measured: ``docs/any_frame/snap/``.
+      mirror: last, in each object's chosen frame, correct the segments the one-motion prior
+        keeps towards mirror symmetry (:func:`repair_jax.repair.mirror.mirror_repair`); ``kept``
+        is then returned and those segments carry the corrected poses.
 
     Returns:
       :class:`AnyFramePrediction`.
@@ -342,6 +347,8 @@ def predict_any_frame(
         t, q, kept = refine_poses(
             predict, chosen_batch, t, q, budgets, passes=refine, contraction=contraction
         )
+    if mirror:
+        t, q, kept = _mirrored(batch, chosen, t, q, kept, budgets)
     back = [poses_from_frame(t[i], q[i], fr) for i, fr in enumerate(chosen)]
     ts = np.stack([b[0] for b in back])
     qs = np.stack([b[1] for b in back])
@@ -408,6 +415,28 @@ def _snapped(predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine
     return np.asarray(ct)[best], np.asarray(cq)[best], kept, [frames[j] for j in best]
 
 
+def _mirrored(batch, chosen, t, q, kept, budgets):
+    """``(t, q, kept)`` of :func:`predict_any_frame`'s ``mirror``: every object in its chosen
+    frame, the one-motion prior (``kept`` when refined, else computed here), then
+    :func:`~repair_jax.repair.mirror.mirror_repair` on the kept segments."""
+    framed = _stack(
+        batch,
+        [
+            to_frame(type(batch)(*(np.asarray(f)[i] for f in batch)), fr, budgets)
+            for i, fr in enumerate(chosen)
+        ],
+    )
+    fields = [
+        jnp.asarray(f) for f in (framed.points, framed.point_mask, framed.part_mask, framed.centers)
+    ]
+    if kept is None:
+        kept = np.asarray(one_motion_segments(*fields, jnp.asarray(t), jnp.asarray(q)))
+    kt, kq = keep_refined(t, q, kept)
+    fit = mirror_repair(framed.points, framed.point_mask, framed.part_mask, framed.centers, kt, kq)
+    keep = np.asarray(kept, bool)[..., None]
+    return np.where(keep, fit.translation, t), np.where(keep, fit.quaternion, q), kept
+
+
 def random_frame(
     seed: int,
     *,
@@ -449,6 +478,7 @@ def evaluate_any_frame(
     refine: int = 0,
     contraction: float | None = DEFAULT_CONTRACTION,
     snap: bool = False,
+    mirror: bool = False,
 ) -> dict[str, dict[str, float]]:
     """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
     generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
@@ -467,7 +497,7 @@ def evaluate_any_frame(
         ``hypotheses=1``, the ``*_facing`` rows.
       refine: refinement passes on the chosen hypothesis (:func:`predict_any_frame`, with
         ``contraction``); mode ``"one"`` then keeps the refined segments.
-      snap: :func:`predict_any_frame`'s ``snap``.
+      snap: :func:`predict_any_frame`'s ``snap``; mirror: its ``mirror``.
 
     Returns:
       ``{mode: {metric: mean, "count": B}}``.
@@ -498,6 +528,7 @@ def evaluate_any_frame(
             refine=refine,
             contraction=contraction,
             snap=snap,
+            mirror=mirror,
         )
         back = [
             poses_from_frame(pred.translations[i], pred.quaternions[i], fr)
