@@ -35,8 +35,11 @@ def bottom_tilt(pts):
     tri = pts[hull.simplices][..., :2]  # [F, 3, 2]
     a, b, cc = tri[:, 0], tri[:, 1], tri[:, 2]
     v0, v1, v2 = b - a, cc - a, c[:2] - a
-    d00 = np.sum(v0 * v0, -1); d01 = np.sum(v0 * v1, -1); d11 = np.sum(v1 * v1, -1)
-    d20 = np.sum(v2 * v0, -1); d21 = np.sum(v2 * v1, -1)
+    d00 = np.sum(v0 * v0, -1)
+    d01 = np.sum(v0 * v1, -1)
+    d11 = np.sum(v1 * v1, -1)
+    d20 = np.sum(v2 * v0, -1)
+    d21 = np.sum(v2 * v1, -1)
     den = d00 * d11 - d01 * d01
     ok = np.abs(den) > 1e-18
     v = np.where(ok, (d11 * d20 - d01 * d21) / np.where(ok, den, 1), -1)
@@ -57,7 +60,9 @@ def inverse_alternative(pts, pm, km, c, t, q):
     j = int(np.argmax(np.where(moving, cnt, -1)))
     k = int(np.argmax(np.where(km & ~moving, cnt, -1)))
     r = quat_to_matrix_np(q[j])
-    t2 = np.zeros_like(t); q2 = np.zeros_like(q); q2[:, 0] = 1
+    t2 = np.zeros_like(t)
+    q2 = np.zeros_like(q)
+    q2[:, 0] = 1
     q2[k] = q[j] * np.array([1, -1, -1, -1])
     t2[k] = r.T @ (c[k] - c[j] - t[j]) + c[j] - c[k]
     return t2.astype(np.float32), q2.astype(np.float32)
@@ -67,16 +72,25 @@ def upright(batch, t, q, only_two):
     t, q = np.array(t), np.array(q)
     flips = 0
     for i in range(t.shape[0]):
-        pts, pm, km, c = (np.asarray(f[i]) for f in (batch.points, batch.point_mask, batch.part_mask, batch.centers))
+        pts, pm, km, c = (
+            np.asarray(f[i])
+            for f in (batch.points, batch.point_mask, batch.part_mask, batch.centers)
+        )
         if only_two and km.sum() != 2:
             continue
         alt = inverse_alternative(pts, pm, km, c, t[i], q[i])
         if alt is None:
             continue
         real = pm & km[:, None]
+
         def repaired(tt, qq):
-            m = np.asarray(geometry.apply_pose_about(jnp.asarray(pts), jnp.asarray(c), jnp.asarray(tt), jnp.asarray(qq)))
+            m = np.asarray(
+                geometry.apply_pose_about(
+                    jnp.asarray(pts), jnp.asarray(c), jnp.asarray(tt), jnp.asarray(qq)
+                )
+            )
             return m[real].astype(np.float64)
+
         a, b = bottom_tilt(repaired(t[i], q[i])), bottom_tilt(repaired(*alt))
         if np.isfinite(a) and np.isfinite(b) and b < a - margin:
             t[i], q[i] = alt
@@ -84,7 +98,9 @@ def upright(batch, t, q, only_two):
     return t, q, flips
 
 
-config = dataclasses.replace(presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0)
+config = dataclasses.replace(
+    presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
+)
 t0 = time.time()
 print(machine_description(), ck, f"margin {margin} deg", flush=True)
 tests = run.test_sets(config, "cache", progress=False)
@@ -101,23 +117,51 @@ for name in sets.split(","):
     # any frame (the evaluation's random frames), poses mapped back to the generator's frame
     seed = run._test_seed(config, name.startswith("ood"))
     frames = [F.random_frame(seed + i) for i in range(nb)]
-    framed = repair.RepairBatch(*(np.stack(f) for f in zip(*[F.to_frame(repair.RepairBatch(*(f[i] for f in batch)), fr, raw.budgets) for i, fr in enumerate(frames)], strict=True)))
+    framed = repair.RepairBatch(
+        *(
+            np.stack(f)
+            for f in zip(
+                *[
+                    F.to_frame(repair.RepairBatch(*(f[i] for f in batch)), fr, raw.budgets)
+                    for i, fr in enumerate(frames)
+                ],
+                strict=True,
+            )
+        )
+    )
     ts, qs = [], []
     for s in range(0, nb, 16):
-        chunk = repair.RepairBatch(*(np.asarray(f)[s:s + 16] for f in framed))
+        chunk = repair.RepairBatch(*(np.asarray(f)[s : s + 16] for f in framed))
         p = F.predict_any_frame(predict, chunk, raw.budgets, hypotheses=16, refine=ref, snap=snap)
         tt, qq = p.translations, p.quaternions
         if p.kept is not None:
             tt, qq = keep_refined(tt, qq, p.kept)
         else:
-            tt, qq = keep_one_motion(*(jnp.asarray(x) for x in (chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers, tt, qq)))
-        ts.append(np.asarray(tt)); qs.append(np.asarray(qq))
+            tt, qq = keep_one_motion(
+                *(
+                    jnp.asarray(x)
+                    for x in (
+                        chunk.points,
+                        chunk.point_mask,
+                        chunk.part_mask,
+                        chunk.centers,
+                        tt,
+                        qq,
+                    )
+                )
+            )
+        ts.append(np.asarray(tt))
+        qs.append(np.asarray(qq))
     rows["any"] = (framed, np.concatenate(ts), np.concatenate(qs))
     for fname, (b, t, q) in rows.items():
         for label, rule in (("chosen", None), ("upright-two", True), ("upright-largest", False)):
             tt, qq, flips = (t, q, 0) if rule is None else upright(b, t, q, rule)
             if fname == "any":
                 back = [F.poses_from_frame(tt[i], qq[i], fr) for i, fr in enumerate(frames)]
-                tt = np.stack([x[0] for x in back]); qq = np.stack([x[1] for x in back])
+                tt = np.stack([x[0] for x in back])
+                qq = np.stack([x[1] for x in back])
             m = batch_metrics(batch, tt, qq)
-            print(f"{split} {name} n={nb} {fname} {label}: moved {np.nanmean(m['moved_success']):.4f} untouched {np.nanmean(m['untouched_success']):.4f} flips {flips} ({time.time() - t0:.0f} s)", flush=True)
+            print(
+                f"{split} {name} n={nb} {fname} {label}: moved {np.nanmean(m['moved_success']):.4f} untouched {np.nanmean(m['untouched_success']):.4f} flips {flips} ({time.time() - t0:.0f} s)",
+                flush=True,
+            )
