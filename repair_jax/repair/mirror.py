@@ -187,6 +187,65 @@ def _sample(points, moving, count: int, seed: int):
     return x, m, mv
 
 
+def _samples(repaired, real, moving, settings: MirrorSettings):
+    """``(points [W, M, 3], mask [W, M], moving [W, M], mean [W, 3], scale [W], usable [W])``:
+    each object's repaired real points (``real [B, P, N]``, segments ``moving [B, P]``)
+    centred, divided by their largest extent and sampled to ``settings.points``, padded to
+    ``W`` objects (a power of two: few compilations); ``usable``: it has moving and still points."""
+    b = repaired.shape[0]
+    width = 1 << max(b - 1, 0).bit_length()
+    xs = np.zeros((width, settings.points, 3), np.float32)
+    ms = np.zeros((width, settings.points), bool)
+    mvs = np.zeros((width, settings.points), bool)
+    scale, mean = np.ones(width, np.float32), np.zeros((width, 3), np.float32)
+    usable = np.zeros(width, bool)
+    for i in range(b):
+        cloud = repaired[i][real[i]]
+        mv = np.broadcast_to(moving[i][:, None], real[i].shape)[real[i]]
+        extent = float(np.max(cloud.max(0) - cloud.min(0))) if len(cloud) else 0.0
+        if not (mv.any() and (~mv).any() and extent > 0):
+            continue
+        mean[i], scale[i] = cloud.mean(0), extent
+        xs[i], ms[i], mvs[i] = _sample(
+            (cloud - mean[i]) / extent, mv, settings.points, settings.seed
+        )
+        usable[i] = mvs[i].any() and (ms[i] & ~mvs[i]).any()
+    return xs, ms, mvs, mean, scale, usable
+
+
+def _best_planes(xs, ms, mvs, usable, settings: MirrorSettings):
+    """``(yaw [W], offset [W], fitted [W] bool)``: the plane fitted to the still points from
+    the model's left-right plane (normal x) and from its front-back one (normal y), each
+    through the middle of their extent; the lower cost of those that turned at most
+    ``settings.max_plane_turn_deg`` (``fitted`` False where neither did)."""
+    still = ms & ~mvs
+    width = xs.shape[0]
+    yaws, offsets, costs = [], [], []
+    for start in (0.0, np.pi / 2):
+        along = xs @ np.asarray([np.cos(start), np.sin(start), 0.0], np.float32)
+        lo = np.where(still, along, np.inf).min(1, initial=np.inf)
+        hi = np.where(still, along, -np.inf).max(1, initial=-np.inf)
+        d0 = (np.where(usable, lo, 0.0) + np.where(usable, hi, 0.0)) / 2
+        a, d, cost = (
+            np.asarray(v)
+            for v in _fit_planes(
+                xs,
+                ms,
+                mvs,
+                np.full(width, start, np.float32),
+                d0.astype(np.float32),
+                settings=settings,
+            )
+        )
+        ok = np.abs(a - start) <= np.deg2rad(settings.max_plane_turn_deg)
+        yaws.append(a)
+        offsets.append(d)
+        costs.append(np.where(ok, cost, np.inf))
+    costs = np.stack(costs)  # [2, W]
+    best, cols = np.argmin(costs, 0), np.arange(width)
+    return np.stack(yaws)[best, cols], np.stack(offsets)[best, cols], np.isfinite(costs[best, cols])
+
+
 def moving_segments(part_mask, translation, quaternion) -> np.ndarray:
     """``[..., P] bool``: real segments whose pose is not exactly the identity (after the
     one-motion prior, the segments it moves)."""
@@ -225,46 +284,10 @@ def mirror_repair(
     b = pts.shape[0]
     moving = moving_segments(km, t, q)
     repaired = np.asarray(geometry.apply_pose_about(pts, c, t, q))
-    width = 1 << max(b - 1, 0).bit_length()  # objects padded to a power of two: few compilations
-    xs = np.zeros((width, settings.points, 3), np.float32)
-    ms = np.zeros((width, settings.points), bool)
-    mvs = np.zeros((width, settings.points), bool)
-    scale, mean = np.ones(width, np.float32), np.zeros((width, 3), np.float32)
-    usable = np.zeros(width, bool)
-    for i in range(b):
-        real = pm[i] & km[i][:, None]
-        cloud = repaired[i][real]
-        mv = np.broadcast_to(moving[i][:, None], real.shape)[real]
-        if not (mv.any() and (~mv).any()):
-            continue
-        extent = float(np.max(cloud.max(0) - cloud.min(0)))
-        if not extent > 0:
-            continue
-        mean[i], scale[i], usable[i] = cloud.mean(0), extent, True
-        xs[i], ms[i], mvs[i] = _sample(
-            (cloud - mean[i]) / extent, mv, settings.points, settings.seed
-        )
-        usable[i] = mvs[i].any() and (ms[i] & ~mvs[i]).any()
-    still = ms & ~mvs
-    yaws, offsets, costs = [], [], []
-    for start in (0.0, np.pi / 2):  # the model's left-right plane, then its front-back one
-        n = np.asarray([np.cos(start), np.sin(start), 0.0], np.float32)
-        along = xs @ n  # the plane starts at the middle of the still points' extent
-        lo = np.where(still, along, np.inf).min(1, initial=np.inf)
-        hi = np.where(still, along, -np.inf).max(1, initial=-np.inf)
-        d0 = (np.where(usable, lo, 0.0) + np.where(usable, hi, 0.0)) / 2
-        a, d, cost = _fit_planes(
-            xs, ms, mvs, np.full(width, start, np.float32), d0.astype(np.float32), settings=settings
-        )
-        ok = np.abs(np.asarray(a) - start) <= np.deg2rad(settings.max_plane_turn_deg)
-        yaws.append(np.asarray(a))
-        offsets.append(np.asarray(d))
-        costs.append(np.where(ok, np.asarray(cost), np.inf))
-    costs = np.stack(costs)  # [2, width]
-    best = np.argmin(costs, 0)
-    cols = np.arange(width)
-    yaw, offset = np.stack(yaws)[best, cols], np.stack(offsets)[best, cols]
-    usable &= np.isfinite(costs[best, cols])
+    xs, ms, mvs, mean, scale, usable = _samples(repaired, pm & km[..., None], moving, settings)
+    yaw, offset, fitted = _best_planes(xs, ms, mvs, usable, settings)
+    usable &= fitted
+    width = xs.shape[0]
     pivot = np.zeros((width, 3), np.float32)
     for i in np.flatnonzero(usable):
         pivot[i] = xs[i][mvs[i]].mean(0)
