@@ -38,9 +38,6 @@ import optax
 from repair_jax import geometry
 from repair_jax.repair.refine import compose_poses
 
-#: Mirror correction of a checkpoint whose config records no ``inference.mirror``.
-DEFAULT_MIRROR = False
-
 _IDENTITY = np.asarray([1.0, 0.0, 0.0, 0.0], np.float32)
 
 
@@ -314,23 +311,3 @@ def mirror_repair(
         np.where(applied, before[:b], nan),
         np.where(applied, after[:b], nan),
     )
-
-
-def resolve_mirror(mirror, config: dict | None) -> bool:
-    """Whether a model's repair is mirror-corrected: ``mirror`` when given (checked), else its
-    checkpoint ``config``'s ``inference.mirror``, else :data:`DEFAULT_MIRROR`."""
-    if mirror is None:
-        recorded = ((config or {}).get("inference") or {}).get("mirror")
-        if recorded is not None:
-            return checked_mirror(recorded)
-    return checked_mirror(mirror)
-
-
-def checked_mirror(mirror) -> bool:
-    """``Repairer(mirror=...)``: None gives :data:`DEFAULT_MIRROR`; True or False is kept;
-    anything else is a ``ValueError``."""
-    if mirror is None:
-        return DEFAULT_MIRROR
-    if not isinstance(mirror, (bool, np.bool_)):
-        raise ValueError(f"mirror must be True, False or None (the checkpoint's), got {mirror!r}")
-    return bool(mirror)

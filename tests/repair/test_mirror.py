@@ -1,5 +1,6 @@
 """The mirror-symmetry correction of one-motion repairs (repair_jax.repair.mirror)."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -99,6 +100,52 @@ def test_mirror_repair_leaves_objects_it_cannot_use():
     assert np.all(np.isnan(fit.plane_yaw))
 
 
+def test_mirror_cost_padded_equals_unpadded_and_jit_equals_eager():
+    """Padded points (garbage, masked out) change no term; the mean of M capped squared
+    distances, each a sum of 3 products, rounds by at most (M + 3) float32 ulps relative
+    whatever the order of the sums (jit may reorder them), so rtol = (M + 3) 2^-24."""
+    x = jnp.asarray(_table().reshape(-1, 3))
+    x = x.at[: _N // 2].add(jnp.asarray([0.0, 0.03, 0.0]))  # some asymmetry to measure
+    m = x.shape[0]
+    every = jnp.ones(m, bool)
+    args = (0.1, 0.02, 0.15)
+    cost = float(mirror.mirror_cost(x, every, every, *args))
+    garbage = jnp.asarray(np.random.default_rng(2).normal(size=(37, 3)) * 50, jnp.float32)
+    padded = jnp.concatenate([x, garbage])
+    mask = jnp.concatenate([every, jnp.zeros(37, bool)])
+    rtol = (m + 3) * 2.0**-24
+    assert cost > 1e-4
+    np.testing.assert_allclose(mirror.mirror_cost(padded, mask, mask, *args), cost, rtol=rtol)
+    with jax.disable_jit():
+        eager = float(mirror.mirror_cost(x, every, every, *args))
+    jitted = float(jax.jit(mirror.mirror_cost, static_argnums=5)(x, every, every, *args))
+    np.testing.assert_allclose(jitted, eager, rtol=rtol)
+
+
+def test_mirror_repair_padded_equals_unpadded():
+    """A padding segment slot and padding points (garbage, masked out) leave the sample, and so
+    every descent, unchanged: the same poses bit for bit."""
+    points = _table()[None]
+    damaged, t, q = _off_by(points, part=1, shift=[0.03, 0.04, 0.02])
+    one = mirror.mirror_repair(damaged, *_batch(damaged), t, q, _SETTINGS)
+    rng = np.random.default_rng(3)
+    big = rng.normal(size=(1, _P + 1, _N + 8, 3)).astype(np.float32) * 50
+    big[:, :_P, :_N] = damaged
+    point_mask = np.zeros(big.shape[:-1], bool)
+    point_mask[:, :_P, :_N] = True
+    part_mask = np.zeros((1, _P + 1), bool)
+    part_mask[:, :_P] = True
+    centers = np.concatenate([_batch(damaged)[2], rng.normal(size=(1, 1, 3))], 1)
+    centers = centers.astype(np.float32)
+    tp = np.concatenate([t, np.zeros((1, 1, 3), np.float32)], 1)
+    qp = np.concatenate([q, np.asarray([[[1, 0, 0, 0]]], np.float32)], 1)
+    two = mirror.mirror_repair(big, point_mask, part_mask, centers, tp, qp, _SETTINGS)
+    assert one.applied.tolist() == two.applied.tolist() == [True]
+    np.testing.assert_array_equal(two.translation[:, :_P], one.translation)
+    np.testing.assert_array_equal(two.quaternion[:, :_P], one.quaternion)
+    np.testing.assert_array_equal(two.cost_after, one.cost_after)
+
+
 def test_mirror_repair_commutes_with_a_power_of_two_scale():
     """Scaling by 2 is exact in floating point and the solver works in units of the object's
     extent: the sample, every descent step and the correction are the same numbers, so the
@@ -111,15 +158,6 @@ def test_mirror_repair_commutes_with_a_power_of_two_scale():
     assert one.applied.tolist() == [True]
     np.testing.assert_array_equal(two.translation, 2 * one.translation)
     np.testing.assert_array_equal(two.quaternion, one.quaternion)
-
-
-@pytest.mark.parametrize("bad", ["yes", 1])
-def test_mirror_must_be_a_bool(bad):
-    with pytest.raises(ValueError, match="mirror must be True, False or None"):
-        mirror.checked_mirror(bad)
-    assert mirror.resolve_mirror(None, {"inference": {"mirror": True}}) is True
-    assert mirror.resolve_mirror(False, {"inference": {"mirror": True}}) is False
-    assert mirror.resolve_mirror(None, {}) is mirror.DEFAULT_MIRROR
 
 
 @pytest.mark.parametrize(
