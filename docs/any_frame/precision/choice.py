@@ -6,26 +6,23 @@ every object at its ``frame.random_frame`` (the ``*_anyframe`` rows' frames). On
     PYTHONPATH=. python docs/any_frame/precision/choice.py chairs 128 CHECKPOINT [CHECKPOINT ...]
 """
 
-import dataclasses, sys, warnings
+import sys, warnings
 
 warnings.filterwarnings("ignore")
 import jax.numpy as jnp
 import numpy as np
-from experiments.repair import presets, run
+from experiments.repair import run
 from repair_jax import repair
 from repair_jax.machine import machine_description
 from repair_jax.repair import frame as F
 from repair_jax.repair.evaluate import keep_one_motion
 from repair_jax.repair.inference import Repairer
+from _gt import gt_batch  # this folder's shared loading
 
 split, n, cks = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
 K = 16
-config = dataclasses.replace(
-    presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
-)
 print(machine_description(), flush=True)
-tests = run.test_sets(config, "cache", progress=False)
-batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in tests["gt"]))
+config, batch = gt_batch(split, n)
 seed = run._test_seed(config, False)
 for ck in cks:
     raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")

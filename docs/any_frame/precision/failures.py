@@ -9,24 +9,20 @@ count, damaged points, mean damage displacement, and per model success / rotatio
 translation error of the moved part.
 """
 
-import dataclasses, sys, warnings
+import sys, warnings
 
 warnings.filterwarnings("ignore")
 import numpy as np
-from experiments.repair import presets, run
 from repair_jax import parts as parts_lib
 from repair_jax import repair
 from repair_jax.machine import machine_description
 from repair_jax.repair.inference import Repairer
 from repair_jax.repair.refine import refined_predictor
+from _gt import gt_batch  # this folder's shared loading
 
 split, n, cks = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
-config = dataclasses.replace(
-    presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
-)
 print(machine_description(), flush=True)
-tests = run.test_sets(config, "cache", progress=False)
-batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in tests["gt"]))
+config, batch = gt_batch(split, n)
 real = batch.point_mask & batch.part_mask[..., None]
 disp = np.linalg.norm(batch.points - batch.target, axis=-1) * real
 dmg_pts = (disp > 1e-6).sum((1, 2))

@@ -7,17 +7,17 @@ held-out gt test set.
     PYTHONPATH=. python docs/any_frame/precision/relative.py chairs 128 chairs
 """
 
-import dataclasses, sys, warnings
+import sys, warnings
 
 warnings.filterwarnings("ignore")
 import jax.numpy as jnp
 import numpy as np
-from experiments.repair import presets, run
 from repair_jax import geometry, repair
 from repair_jax import parts as parts_lib
 from repair_jax.machine import machine_description
 from repair_jax.repair.evaluate import keep_one_motion, one_motion_segments
 from repair_jax.repair.inference import Repairer
+from _gt import gt_batch  # this folder's shared loading
 
 
 def relative(points, pm, km, c, t, q):
@@ -45,12 +45,8 @@ def relative(points, pm, km, c, t, q):
 
 
 split, n, ck = sys.argv[1], int(sys.argv[2]), sys.argv[3]
-config = dataclasses.replace(
-    presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
-)
 print(machine_description(), ck, flush=True)
-tests = run.test_sets(config, "cache", progress=False)
-batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in tests["gt"]))
+config, batch = gt_batch(split, n)
 raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")
 res = {"own poses (shipped)": [], "relative to the rest": []}
 for chunk, r in parts_lib.chunks(batch, 16):
