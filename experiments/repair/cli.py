@@ -103,6 +103,13 @@ def _parser() -> argparse.ArgumentParser:
         help="also train on this many objects with redundant parts (left in place)",
     )
     p.add_argument(
+        "--base-steps",
+        type=non_negative_int,
+        default=None,
+        help="with no --init-checkpoint: first train the model this many steps as the default "
+        "preset does, then fine-tune it (preset anyframe: 4000); 0: no such stage",
+    )
+    p.add_argument(
         "--fine-damage",
         type=float,
         default=None,
@@ -201,6 +208,7 @@ def main(argv=None) -> dict:
         train_objects=args.train_objects,
         ood_train_objects=args.ood_train_objects,
         fine_damage=args.fine_damage,
+        base_steps=args.base_steps,
         coacd_test_objects=args.coacd_test_objects,
         crease_test_objects=args.crease_test_objects,
     )

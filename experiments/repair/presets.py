@@ -81,10 +81,14 @@ def paper() -> RepairConfig:
 
 
 def anyframe() -> RepairConfig:
-    """Fine-tune a default-preset model to repair in any frame (``repair_jax.repair.frame``).
+    """A model that repairs in any frame (``repair_jax.repair.frame``), in one command:
 
-        python -m experiments.repair --split chairs --preset anyframe \
-            --init-checkpoint results/repair/chairs/checkpoint_graph
+        python -m experiments.repair --split chairs --preset anyframe
+
+    trains the part graph 4000 steps as the default preset does (``train_graph_base/``, the
+    generator's frame; ``--base-steps N`` to change, the shipped ``tables`` and ``mugs`` used
+    2000), then fine-tunes it 1500 steps. ``--init-checkpoint CHECKPOINT`` fine-tunes a model
+    you already have instead (no base stage). Times: ``docs/any_frame/from_scratch/``.
 
     Training objects of the ``"real"`` generator variety (split backs, posts to the floor,
     office bases, stools, board tops, handle shapes, merges and splits), 128 more with redundant
@@ -104,6 +108,7 @@ def anyframe() -> RepairConfig:
         variety="real",
         ood_train_objects=128,
         models=("graph", "identity"),
+        base_steps=4000,
     )
 
 

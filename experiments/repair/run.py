@@ -108,6 +108,11 @@ class RepairConfig:
     # Training only: the share of examples damaged only slightly (repair_jax.repair.sampler's
     # FINE_DAMAGE, 0-15 degrees and 0-0.075), what a refinement pass shows the model.
     fine_damage: float = 0.0
+    # A fine-tune from scratch in one command: with no init_checkpoint, the main model first
+    # trains this many steps as the default preset trains it (the generator's frame, the base
+    # variety, no redundant parts, the default learning rate and warm-up; ``train_<kind>_base/``,
+    # resumed like the rest) and then fine-tunes from there with this config; 0: no such stage.
+    base_steps: int = 0
 
     @property
     def budgets(self) -> Budgets:
@@ -293,8 +298,12 @@ def train_model(
     eval_batch: repair.RepairBatch | None = None,
     progress: bool = True,
     mesh: jax.sharding.Mesh | None = None,
+    init_params=None,
 ):
     """Train one model kind; resumes from ``workdir``. Returns ``(model, params, history)``.
+
+    ``init_params``: start from these parameters (else ``config.init_checkpoint``'s, else a
+    random initialisation).
 
     ``mesh``: a data mesh (:func:`repair_jax.parallel.data_mesh`) to train on, data-parallel
     (:func:`repair_jax.train.fit`); each process then builds only its rows
@@ -318,7 +327,9 @@ def train_model(
         frame_jitter_deg=config.frame_jitter_deg,
         fine_damage=config.fine_damage,
     )
-    if config.init_checkpoint:
+    if init_params is not None:
+        params = init_params
+    elif config.init_checkpoint:
         params = _init_params(config.init_checkpoint, spec)
     else:
         params = model.init(jax.random.key(config.seed), *repair.model_inputs(sampler(0)))
@@ -440,20 +451,57 @@ def _model_predictors(config, kind, raw, model, params) -> dict:
     return {kind: raw, f"{kind}_one": _predict_fn(jax.jit(predictor(model, "one")), params)}
 
 
-def _obtain_model(config, kind, loaded, arrays, tests, out, progress):
-    """``(model, params, history or None, train seconds)``: loaded, or trained (resuming)."""
+def base_config(config: RepairConfig) -> RepairConfig:
+    """The config of the base stage (``config.base_steps``): the default preset's training of
+    the same model and objects, for ``base_steps`` steps."""
+    plain = RepairConfig()
+    return dataclasses.replace(
+        config,
+        steps=config.base_steps,
+        learning_rate=plain.learning_rate,
+        warmup_steps=plain.warmup_steps,
+        frame_jitter_deg=None,
+        variety="base",
+        ood_train_objects=0,
+        fine_damage=0.0,
+        base_steps=0,
+    )
+
+
+def _obtain_model(config, kind, loaded, arrays, tests, out, progress, cache_dir):
+    """``(model, params, histories {name: history}, train seconds)``: loaded, or trained
+    (resuming), after the base stage where ``config.base_steps`` asks for one."""
     if loaded is not None and kind == config.models[0]:
-        return loaded[0], loaded[1], None, 0.0  # not trained here: see its config.json
+        return loaded[0], loaded[1], {}, 0.0  # not trained here: see its config.json
     t1 = time.perf_counter()
     small_eval = repair.RepairBatch(*(f[: config.batch_size] for f in tests["gt"]))
-    model, params, history = train_model(
-        config, kind, arrays, out / f"train_{kind}", eval_batch=small_eval, progress=progress
+    histories, init = {}, None
+    if kind == config.models[0] and config.base_steps and not config.init_checkpoint:
+        base = base_config(config)
+        base_arrays = training_arrays(base, Path(cache_dir) / "datasets", progress=progress)
+        _, init, histories[f"{kind}_base"] = train_model(
+            base,
+            kind,
+            base_arrays,
+            out / f"train_{kind}_base",
+            eval_batch=small_eval,
+            progress=progress,
+        )
+    model, params, histories[kind] = train_model(
+        config,
+        kind,
+        arrays,
+        out / f"train_{kind}",
+        eval_batch=small_eval,
+        progress=progress,
+        init_params=init,
     )
-    # The training loop's time over every (resumed) invocation, from its log.
-    return model, params, history, max(train.training_seconds(history), time.perf_counter() - t1)
+    # The training loops' time over every (resumed) invocation, from their logs.
+    logged = sum(train.training_seconds(h) for h in histories.values())
+    return model, params, histories, max(logged, time.perf_counter() - t1)
 
 
-def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
+def _evaluate_models(config, loaded, arrays, tests, out, results, progress, cache_dir):
     """Obtain every model of ``config.models``, evaluate it on every test set into
     ``results["models"]``; returns ``(predictors, histories)``."""
     predictors, histories = {}, {}
@@ -462,11 +510,10 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress):
             named = {kind: lambda b: identity_poses(jnp.asarray(b.part_mask))}
             train_s = 0.0
         else:
-            model, params, history, train_s = _obtain_model(
-                config, kind, loaded, arrays, tests, out, progress
+            model, params, trained, train_s = _obtain_model(
+                config, kind, loaded, arrays, tests, out, progress, cache_dir
             )
-            if history is not None:
-                histories[kind] = history
+            histories.update(trained)
             if kind == config.models[0] and loaded is None:
                 results["export"] = {"spec": model_spec(config, kind)}
                 if jax.process_index() == 0:  # several processes: every one holds the params
@@ -576,7 +623,9 @@ def run(
     }
     if loaded is not None:
         results["checkpoint"] = str(checkpoint)
-    predictors, histories = _evaluate_models(config, loaded, arrays, tests, out, results, progress)
+    predictors, histories = _evaluate_models(
+        config, loaded, arrays, tests, out, results, progress, cache_dir
+    )
     results["total_seconds"] = time.perf_counter() - t0
     if jax.process_index() == 0:  # several processes (jax.distributed): the same results
         _write_outputs(config, out, results, predictors, histories, tests)

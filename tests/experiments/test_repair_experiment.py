@@ -227,3 +227,50 @@ def test_snap_flag_reaches_the_config(monkeypatch, tmp_path):
         cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
         assert seen[-1].snap is want
     assert PRESETS["default"].snap is None
+
+
+def test_base_stage_is_the_default_training_then_the_finetune_starts_from_it(monkeypatch, tmp_path):
+    """``base_steps`` with no init checkpoint: the main model first trains as the default preset
+    trains it (its objects, frame and schedule), and the fine-tune starts from those parameters;
+    with an init checkpoint, or for a baseline, there is no base stage."""
+    calls = []
+
+    def fake_train(config, kind, arrays, workdir, *, init_params=None, **kwargs):
+        calls.append((config, kind, workdir.name, arrays, init_params))
+        return "model", f"params of {workdir.name}", [{"kind": "train", "step": 1, "time_s": 2.0}]
+
+    monkeypatch.setattr(repair_run, "train_model", fake_train)
+    monkeypatch.setattr(
+        repair_run,
+        "training_arrays",
+        lambda config, *a, **k: f"arrays {config.variety} {config.ood_train_objects}",
+    )
+    gt = repair_run.repair.RepairBatch(*[np.zeros((20, 1))] * 6)
+    config = PRESETS["anyframe"]
+
+    def obtain(config, kind="graph"):
+        calls.clear()
+        args = (None, "fine-tune arrays", {"gt": gt}, tmp_path, False, tmp_path)
+        return repair_run._obtain_model(config, kind, *args)
+
+    _, params, histories, seconds = obtain(config)
+    (base, _, base_dir, base_arrays, base_init), (fine, _, fine_dir, fine_arrays, init) = calls
+    assert (base_dir, base_arrays, base_init) == ("train_graph_base", "arrays base 0", None)
+    assert (fine_dir, fine_arrays, init) == (
+        "train_graph",
+        "fine-tune arrays",
+        "params of train_graph_base",
+    )
+    assert fine is config and params == "params of train_graph"
+    assert set(histories) == {"graph_base", "graph"} and seconds >= 4.0
+    # the base stage is the default preset's training (the evaluation settings aside)
+    plain = PRESETS["default"]
+    assert base.steps == config.base_steps == plain.steps
+    evaluation = dict(models=plain.models, yaw_hypotheses=plain.yaw_hypotheses)
+    assert dataclasses.replace(base, **evaluation) == plain
+    for other in (dataclasses.replace(config, init_checkpoint="chairs"), config):
+        kind = "global" if other is config else "graph"
+        obtain(other, kind)
+        assert [c[2] for c in calls] == [f"train_{kind}"]
+    obtain(dataclasses.replace(config, base_steps=0))
+    assert [c[2] for c in calls] == ["train_graph"]
