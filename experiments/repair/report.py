@@ -46,6 +46,22 @@ def _snap_line(cfg: dict) -> str:
     return "Any-frame rows: the best of the yaw hypotheses (no snapping)."
 
 
+def _base_words(cfg: dict) -> str:
+    """The base stage of a run that had one (``base_steps`` with no init checkpoint)."""
+    if not cfg.get("base_steps") or cfg.get("init_checkpoint"):
+        return ""
+    return f"{cfg['base_steps']} steps as the default preset trains, then a fine-tune of "
+
+
+def _training_words(cfg: dict) -> str:
+    return (
+        f"Training: {_base_words(cfg)}{cfg['steps']} steps x batch {cfg['batch_size']}, "
+        f"{cfg['loss']} loss, {cfg['train_objects']} stored objects ({cfg['train_segmentation']}"
+        f" segmentation) damaged afresh every step; budgets {cfg['max_parts']} parts x "
+        f"{cfg['points_per_part']} points. "
+    )
+
+
 def results_markdown(results: dict) -> str:
     """The Markdown table of a run's results."""
     cfg = results["config"]
@@ -59,10 +75,7 @@ def results_markdown(results: dict) -> str:
             f"in this run: its config.json says how it was trained); budgets {cfg['max_parts']} "
             f"parts x {cfg['points_per_part']} points. "
             if results.get("checkpoint")
-            else f"Training: {cfg['steps']} steps x batch {cfg['batch_size']}, {cfg['loss']} "
-            f"loss, {cfg['train_objects']} stored objects ({cfg['train_segmentation']} "
-            f"segmentation) damaged afresh every step; budgets {cfg['max_parts']} parts x "
-            f"{cfg['points_per_part']} points. "
+            else _training_words(cfg)
         )
         + f"Total {results['total_seconds'] / 60:.1f} min.",
         "",

@@ -274,3 +274,14 @@ def test_base_stage_is_the_default_training_then_the_finetune_starts_from_it(mon
         assert [c[2] for c in calls] == [f"train_{kind}"]
     obtain(dataclasses.replace(config, base_steps=0))
     assert [c[2] for c in calls] == ["train_graph"]
+
+
+def test_results_name_the_base_stage_only_where_one_ran():
+    from experiments.repair import report
+
+    cfg = PRESETS["anyframe"].to_json()
+    assert report._training_words(cfg).startswith(
+        "Training: 4000 steps as the default preset trains, then a fine-tune of 1500 steps"
+    )
+    for other in ({**cfg, "init_checkpoint": "chairs"}, {**cfg, "base_steps": 0}):
+        assert report._training_words(other).startswith("Training: 1500 steps x batch 16")
