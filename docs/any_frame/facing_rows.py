@@ -48,7 +48,7 @@ for split in args.splits:
         row["given"] = got
         hows = [("facing", dict(hypotheses=1, moved=False))]
         if args.any:
-            seed = repair_run._test_seed(config, "ood" in name)
+            seed = repair_run.test_seed(config, "ood" in name)
             hows.append(("any", dict(hypotheses=16, seed=seed)))
         for how, kw in hows:
             got_how = F.evaluate_any_frame(predict, batch, raw.budgets, 16, modes=("one",), **kw)

@@ -37,7 +37,7 @@ for ck in args.checkpoints:
     raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")
     one = Repairer.from_pretrained(ck, moved_parts="one", batch_size=16, frame="given")
     rows = {"generator's frame": repair.evaluate(one.predict_poses, batch, 16)}
-    seed = repair_run._test_seed(config, False)
+    seed = repair_run.test_seed(config, False)
     got = F.evaluate_any_frame(
         raw.predict_poses, batch, raw.budgets, 16, hypotheses=16, seed=seed, modes=("one",)
     )

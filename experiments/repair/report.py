@@ -47,8 +47,8 @@ def _snap_line(cfg: dict) -> str:
 
 
 def _base_words(cfg: dict) -> str:
-    """The base stage of a run that had one (``base_steps`` with no init checkpoint)."""
-    if not cfg.get("base_steps") or cfg.get("init_checkpoint"):
+    """The base stage of a run that had one (``base_steps``, as ``run`` resolved it)."""
+    if not cfg.get("base_steps"):
         return ""
     return f"{cfg['base_steps']} steps as the default preset trains, then a fine-tune of "
 

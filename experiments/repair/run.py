@@ -1,7 +1,8 @@
 """The object-repair experiment (seed 6.3.2): data, training, baselines, evaluation, figures.
 
 ``experiments/repair/cli.py`` only parses flags and picks a preset
-(:mod:`experiments.repair.presets`); the report is :mod:`experiments.repair.report`. What runs:
+(:mod:`experiments.repair.presets`); the report is :mod:`experiments.repair.report`, the
+training objects and test sets :mod:`experiments.repair.data`. What runs:
 
 1. training data: a cached :func:`repair_jax.data.datasets.build_dataset` of undamaged, segmented
    objects, damaged afresh at every step by :class:`repair_jax.repair.DamageSampler`;
@@ -17,30 +18,23 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from experiments.repair.data import test_seed, test_sets, training_arrays
 from experiments.repair.report import plot_curves, render_repairs, results_markdown
 from repair_jax import parallel, repair, train
-from repair_jax import segment as segment_lib
-from repair_jax.cache import cache_key, cached_entry
 from repair_jax.checkpoint import build_model, load_checkpoint, save_checkpoint
-from repair_jax.data import datasets, shapes
 from repair_jax.data.damage import DamageConfig
 from repair_jax.nn.part_graph import identity_poses
-from repair_jax.parallel import process_map
 from repair_jax.parts import Budgets
 from repair_jax.repair import frame as frame_lib
 from repair_jax.repair.facing import resolve_snap
 from repair_jax.repair.inference import predictor
 from repair_jax.repair.refine import refined_predictor, resolve_passes
-
-FORMAT = "repair-testset-v1"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,137 +145,6 @@ def model_spec(config: RepairConfig, kind: str) -> dict:
     if kind == "global":
         return {"class": "GlobalPose", "kwargs": dict(common, num_parts=config.max_parts)}
     raise ValueError(f"unknown model kind {kind!r} (graph, nograph, global, identity)")
-
-
-# --------------------------------------------------------------------------------------------
-# Data
-# --------------------------------------------------------------------------------------------
-
-
-def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
-    """The stored training objects (built once, cached) as arrays for the DamageSampler: the
-    ``train_objects`` plain ones, then ``ood_train_objects`` with redundant parts (which the
-    sampler damages like any part, and otherwise leaves in place)."""
-    # Stored with the full graph whatever config.adjacency (the sampler recomputes the graph).
-    b = dataclasses.replace(config.budgets, adjacency="full")
-    parts = []
-    for count, ood in ((config.train_objects, False), (config.ood_train_objects, True)):
-        if not count:
-            continue
-        folder = datasets.build_dataset(
-            config.split,
-            count,
-            config.seed + (2000 if ood else 0),  # other objects than the plain ones
-            config.train_segmentation,
-            b,
-            cache_dir=cache_dir,
-            workers=config.workers,
-            progress=progress,
-            ood=ood,
-            **({"variety": config.variety} if config.variety != "base" else {}),
-        )
-        arrays = datasets.load_dataset(folder)._asdict()
-        arrays.update(datasets.load_dataset_extras(folder))
-        parts.append(arrays)
-    if len(parts) == 1:
-        return parts[0]
-    return {k: np.concatenate([a[k] for a in parts]) for k in parts[0]}
-
-
-def _test_example(job) -> repair.RepairBatch:
-    split, index, seed, ood, segmentation, budgets, damage = job
-    label, obj_seed, extra = datasets.object_spec(split, index, seed, ood)
-    obj = shapes.generate(label, obj_seed, extra_parts=extra)
-    return repair.make_repair_example(
-        obj, obj_seed % (2**31), budgets=budgets, segmentation=segmentation, damage=damage
-    )
-
-
-def _test_seed(config: RepairConfig, ood: bool) -> int:
-    """Generator seed of the held-out test objects (disjoint from training)."""
-    return config.seed + 1000 + (500 if ood else 0)
-
-
-def _budgets_key(budgets: Budgets) -> dict:
-    """The budgets as they enter a test set's key. ``merge_excess`` is left out when True: test
-    sets were always built merging (before ``Budgets`` had the field), so their keys stay."""
-    key = dataclasses.asdict(budgets)
-    if key["merge_excess"]:
-        del key["merge_excess"]
-    return key
-
-
-def test_set_filename(config: RepairConfig, segmentation: str, count: int, *, ood: bool) -> str:
-    """Cache file name of a test set: a hash of every parameter its contents depend on,
-    including, for automatic segmentations, their settings and
-    :data:`repair_jax.segment.ALGORITHM_VERSION` (a test set built by older segmentation code is
-    rebuilt, not reused)."""
-    params = dict(
-        format=FORMAT,
-        split=config.split,
-        count=count,
-        seed=_test_seed(config, ood),
-        ood=ood,
-        segmentation=segmentation,
-        budgets=_budgets_key(config.budgets),
-        damage=dataclasses.asdict(config.damage),
-    )
-    if segmentation != "gt":
-        params["segmentation_config"] = datasets.segmentation_configs(config.split)
-        params["segmentation_version"] = segment_lib.ALGORITHM_VERSION
-    return f"repair-test-{config.split}-{segmentation}-{cache_key(params)}.npz"
-
-
-def test_set(
-    config: RepairConfig,
-    segmentation: str,
-    count: int,
-    *,
-    ood: bool,
-    cache_dir,
-    progress: bool = True,
-) -> repair.RepairBatch:
-    """A held-out test set by the full protocol, cached by every parameter it depends on.
-
-    Objects come from seed ``config.seed + 1000`` (disjoint from training); object ``i``'s
-    damage is fixed by its own seed, so every model is scored on the same damaged objects.
-    The file is a :func:`repair_jax.cache.cached_entry` (atomic, checksummed in
-    ``<name>.sha256``, locked while built; a corrupt file is reported and rebuilt).
-    """
-    seed = _test_seed(config, ood)
-    path = Path(cache_dir) / test_set_filename(config, segmentation, count, ood=ood)
-
-    def build() -> repair.RepairBatch:
-        jobs = [
-            (config.split, i, seed, ood, segmentation, config.budgets, config.damage)
-            for i in range(count)
-        ]
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            desc = f"test set {segmentation}{' ood' if ood else ''}"
-            bar = tqdm(total=count, desc=desc, unit="obj", leave=False)
-        examples = []
-        for ex in process_map(_test_example, jobs, workers=config.workers or os.cpu_count() or 1):
-            examples.append(ex)
-            if bar is not None:
-                bar.update(1)
-        if bar is not None:
-            bar.close()
-        return repair.stack(examples)
-
-    return cached_entry(path, build, write=_write_test_set, read=_read_test_set)
-
-
-def _write_test_set(batch: repair.RepairBatch, f) -> None:
-    datasets.write_npz_to(f, batch._asdict())
-
-
-def _read_test_set(path: Path) -> repair.RepairBatch:
-    """A cached test set; every field is read whole (its zip CRC checked), so damage raises."""
-    with np.load(path) as data:
-        return repair.RepairBatch(*(data[f] for f in repair.RepairBatch._fields))
 
 
 # --------------------------------------------------------------------------------------------
@@ -415,22 +278,6 @@ def _load_for_eval(config: RepairConfig, checkpoint):
     return loaded
 
 
-def test_sets(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
-    """``{name: RepairBatch}``: ``gt``, ``coacd``, ``crease`` and ``ood_gt`` (those with objects;
-    ``gt`` always)."""
-    sets = {  # name: (segmentation, objects, out of distribution)
-        "gt": ("gt", config.test_objects, False),
-        "coacd": ("coacd", config.coacd_test_objects, False),
-        "crease": ("crease", config.crease_test_objects, False),
-        "ood_gt": ("gt", config.ood_test_objects, True),
-    }
-    return {
-        name: test_set(config, seg, count, ood=ood, cache_dir=cache_dir, progress=progress)
-        for name, (seg, count, ood) in sets.items()
-        if count or name == "gt"
-    }
-
-
 def _predict_fn(apply, params):
     return lambda batch: apply(params, *repair.model_inputs(batch))
 
@@ -468,6 +315,12 @@ def base_config(config: RepairConfig) -> RepairConfig:
     )
 
 
+def resolve_base_steps(config: RepairConfig) -> RepairConfig:
+    """``config`` with ``base_steps`` 0 where it starts from ``init_checkpoint`` (that checkpoint
+    is its base): what :func:`run` records and trains."""
+    return dataclasses.replace(config, base_steps=0) if config.init_checkpoint else config
+
+
 def _obtain_model(config, kind, loaded, arrays, tests, out, progress, cache_dir):
     """``(model, params, histories {name: history}, train seconds)``: loaded, or trained
     (resuming), after the base stage where ``config.base_steps`` asks for one."""
@@ -476,7 +329,7 @@ def _obtain_model(config, kind, loaded, arrays, tests, out, progress, cache_dir)
     t1 = time.perf_counter()
     small_eval = repair.RepairBatch(*(f[: config.batch_size] for f in tests["gt"]))
     histories, init = {}, None
-    if kind == config.models[0] and config.base_steps and not config.init_checkpoint:
+    if kind == config.models[0] and config.base_steps:
         base = base_config(config)
         base_arrays = training_arrays(base, Path(cache_dir) / "datasets", progress=progress)
         _, init, histories[f"{kind}_base"] = train_model(
@@ -554,7 +407,7 @@ def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
             config.budgets,
             config.batch_size,
             hypotheses=1 if how == "facing" else config.yaw_hypotheses,
-            seed=_test_seed(config, test_name.startswith("ood")),
+            seed=test_seed(config, test_name.startswith("ood")),
             so3=so3,
             moved=how != "facing",
             modes=tuple(m for m, name in modes.items() if name in models),
@@ -603,7 +456,7 @@ def run(
     loaded = None if checkpoint is None else _load_for_eval(config, checkpoint)
     recorded = loaded[3] if loaded else None
     config = dataclasses.replace(
-        config,
+        resolve_base_steps(config),
         refine=resolve_passes(config.refine, recorded),
         snap=resolve_snap(config.snap, recorded),
     )

@@ -6,10 +6,11 @@ import json
 import numpy as np
 import pytest
 
+from experiments.repair import data as repair_data
 from experiments.repair import run as repair_run
 from experiments.repair.presets import PRESETS
 from experiments.repair.run import run
-from repair_jax import metrics, train
+from repair_jax import metrics, repair, train
 from repair_jax.repair import inference
 
 
@@ -42,7 +43,7 @@ def test_smoke_run_writes_results_and_resumes(tmp_path):
     assert graph["gt"]["count"] == 2
     # Independent reference: the metrics of every test object, unjitted and one at a time, with
     # the exported checkpoint's poses, averaged by hand.
-    tests = repair_run.test_set(
+    tests = repair_data.test_set(
         config, "gt", 2, ood=False, cache_dir=tmp_path / "cache", progress=False
     )
     rep0 = inference.Repairer.from_pretrained(out / "checkpoint_graph")
@@ -110,11 +111,10 @@ def test_test_set_cache_key_tracks_segmentation(monkeypatch):
     """A cached CoACD test set built by other segmentation settings or code must not be reused
     (it once was: the chairs CoACD test set of an earlier session predated the current merge
     rules); gt test sets do not depend on them."""
-    from experiments.repair import run as repair_experiment
     from repair_jax import segment
 
     cfg = PRESETS["smoke"]
-    name = repair_experiment.test_set_filename
+    name = repair_data.test_set_filename
     before = {seg: name(cfg, seg, 4, ood=False) for seg in ("gt", "coacd", "crease")}
     monkeypatch.setattr(segment, "ALGORITHM_VERSION", segment.ALGORITHM_VERSION + 1)
     after = {seg: name(cfg, seg, 4, ood=False) for seg in ("gt", "coacd", "crease")}
@@ -137,24 +137,24 @@ def test_test_set_names_are_unchanged_by_the_budgets_refactor(monkeypatch):
     """Names measured with the code before ``Budgets`` had ``merge_excess``: caches stay valid."""
     cfg = PRESETS["smoke"]
     assert (
-        repair_run.test_set_filename(cfg, "gt", 4, ood=False)
+        repair_data.test_set_filename(cfg, "gt", 4, ood=False)
         == "repair-test-chairs-gt-14b88a18bdcb9267.npz"
     )
     assert (
-        repair_run.test_set_filename(cfg, "gt", 4, ood=True)
+        repair_data.test_set_filename(cfg, "gt", 4, ood=True)
         == "repair-test-chairs-gt-01543352d0d5d4c2.npz"
     )
     mugs = dataclasses.replace(PRESETS["default"], split="mugs")
     # Measured at segmentation ALGORITHM_VERSION 2; a newer segmentation must change the name
     # (its cached segments are stale), and nothing else may.
-    current = repair_run.test_set_filename(mugs, "coacd", 4, ood=False)
-    monkeypatch.setattr(repair_run.segment_lib, "ALGORITHM_VERSION", 2)
+    current = repair_data.test_set_filename(mugs, "coacd", 4, ood=False)
+    monkeypatch.setattr(repair_data.segment_lib, "ALGORITHM_VERSION", 2)
     assert (
-        repair_run.test_set_filename(mugs, "coacd", 4, ood=False)
+        repair_data.test_set_filename(mugs, "coacd", 4, ood=False)
         == "repair-test-mugs-coacd-381c38ff880098da.npz"
     )
     monkeypatch.undo()
-    if repair_run.segment_lib.ALGORITHM_VERSION != 2:
+    if repair_data.segment_lib.ALGORITHM_VERSION != 2:
         assert current != "repair-test-mugs-coacd-381c38ff880098da.npz"
 
 
@@ -245,7 +245,7 @@ def test_base_stage_is_the_default_training_then_the_finetune_starts_from_it(mon
         "training_arrays",
         lambda config, *a, **k: f"arrays {config.variety} {config.ood_train_objects}",
     )
-    gt = repair_run.repair.RepairBatch(*[np.zeros((20, 1))] * 6)
+    gt = repair.RepairBatch(*[np.zeros((20, 1))] * 6)
     config = PRESETS["anyframe"]
 
     def obtain(config, kind="graph"):
@@ -268,7 +268,10 @@ def test_base_stage_is_the_default_training_then_the_finetune_starts_from_it(mon
     assert base.steps == config.base_steps == plain.steps
     evaluation = dict(models=plain.models, yaw_hypotheses=plain.yaw_hypotheses)
     assert dataclasses.replace(base, **evaluation) == plain
-    for other in (dataclasses.replace(config, init_checkpoint="chairs"), config):
+    from_checkpoint = repair_run.resolve_base_steps(
+        dataclasses.replace(config, init_checkpoint="chairs")
+    )
+    for other in (from_checkpoint, config):
         kind = "global" if other is config else "graph"
         obtain(other, kind)
         assert [c[2] for c in calls] == [f"train_{kind}"]
@@ -283,5 +286,8 @@ def test_results_name_the_base_stage_only_where_one_ran():
     assert report._training_words(cfg).startswith(
         "Training: 4000 steps as the default preset trains, then a fine-tune of 1500 steps"
     )
-    for other in ({**cfg, "init_checkpoint": "chairs"}, {**cfg, "base_steps": 0}):
+    tuned = repair_run.resolve_base_steps(
+        dataclasses.replace(PRESETS["anyframe"], init_checkpoint="chairs")
+    )
+    for other in (tuned.to_json(), {**cfg, "base_steps": 0}):
         assert report._training_words(other).startswith("Training: 1500 steps x batch 16")

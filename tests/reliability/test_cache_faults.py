@@ -22,7 +22,7 @@ import pytest
 
 from experiments.ood_classification import run as ood_run
 from experiments.ood_classification.presets import make_preset
-from experiments.repair import run as repair_run
+from experiments.repair import data as repair_data
 from experiments.repair.presets import PRESETS
 from repair_jax import parts
 from repair_jax.cache import CacheWarning
@@ -69,8 +69,8 @@ def clean_dataset(tmp_path_factory) -> Path:
 def clean_test_set(tmp_path_factory):
     """A clean build of a one-object test set: ``(file, RepairBatch)``."""
     cache = tmp_path_factory.mktemp("clean_tests")
-    batch = repair_run.test_set(TEST_CONFIG, "gt", 1, ood=False, cache_dir=cache, progress=False)
-    return cache / repair_run.test_set_filename(TEST_CONFIG, "gt", 1, ood=False), batch
+    batch = repair_data.test_set(TEST_CONFIG, "gt", 1, ood=False, cache_dir=cache, progress=False)
+    return cache / repair_data.test_set_filename(TEST_CONFIG, "gt", 1, ood=False), batch
 
 
 def _copy_dataset(clean: Path, cache_dir: Path) -> Path:
@@ -94,7 +94,7 @@ def test_corrupt_test_set_is_reported_and_rebuilt(damage, clean_test_set, tmp_pa
     target = tmp_path / clean_file.name
     DAMAGE[damage](target)
     with pytest.warns(CacheWarning, match=re.escape(str(target))):
-        batch = repair_run.test_set(
+        batch = repair_data.test_set(
             TEST_CONFIG, "gt", 1, ood=False, cache_dir=tmp_path, progress=False
         )
     assert target.read_bytes() == clean_file.read_bytes()
@@ -102,7 +102,7 @@ def test_corrupt_test_set_is_reported_and_rebuilt(damage, clean_test_set, tmp_pa
         np.testing.assert_array_equal(got, want)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # healed: the next load is silent
-        again = repair_run.test_set(
+        again = repair_data.test_set(
             TEST_CONFIG, "gt", 1, ood=False, cache_dir=tmp_path, progress=False
         )
     np.testing.assert_array_equal(again.points, clean_batch.points)

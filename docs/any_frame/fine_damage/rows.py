@@ -55,7 +55,7 @@ for name in sets.split(","):
                 raw.budgets,
                 16,
                 hypotheses=16,
-                seed=run._test_seed(config, name.startswith("ood")),
+                seed=run.test_seed(config, name.startswith("ood")),
                 modes=("one",),
                 refine=r,
                 snap=bool(snap),

@@ -64,7 +64,7 @@ for name in sets.split(","):
         m0, m1 = batch_metrics(batch, cat(0), cat(1)), batch_metrics(batch, cat(2), cat(3))
         line(name, nb, f"given (mirror {sum(p[4] for p in parts):.0f} s)", m0, m1)
     if "any" in frames:
-        seed = run._test_seed(config, name.startswith("ood"))
+        seed = run.test_seed(config, name.startswith("ood"))
         ms = []
         for mirror in (False, True):
             t1 = time.time()

@@ -32,7 +32,7 @@ config = dataclasses.replace(  # ood_gt only, built in this process (no main gua
 print(machine_description(), ck, flush=True)
 batch = run.test_sets(config, "cache", progress=False)["ood_gt"]
 batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in batch))
-seed = run._test_seed(config, True)
+seed = run.test_seed(config, True)
 r = Repairer.from_pretrained(ck, moved_parts="one", batch_size=16, frame="given", refine=0)
 t, q = r._predict(batch, r._apply)
 t1, q1 = keep_one_motion(batch.points, batch.point_mask, batch.part_mask, batch.centers, t, q)

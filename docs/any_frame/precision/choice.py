@@ -23,7 +23,7 @@ split, n, cks = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
 K = 16
 print(machine_description(), flush=True)
 config, batch = gt_batch(split, n)
-seed = run._test_seed(config, False)
+seed = run.test_seed(config, False)
 for ck in cks:
     raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")
     predict = lambda b: raw._predict(b, raw._apply)

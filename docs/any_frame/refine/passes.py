@@ -42,7 +42,7 @@ def main(split, checkpoint, sets, frame, passes, contraction):
                 )
                 m = repair.evaluate(fn, tests[name], 16)
             else:
-                seed = run._test_seed(config, name.startswith("ood"))
+                seed = run.test_seed(config, name.startswith("ood"))
                 m = F.evaluate_any_frame(
                     predict,
                     tests[name],

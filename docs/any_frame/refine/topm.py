@@ -24,7 +24,7 @@ raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="give
 predict = lambda b: raw._predict(b, raw._apply)
 B = raw.budgets
 K = 16
-seed = run._test_seed(config, name.startswith("ood"))
+seed = run.test_seed(config, name.startswith("ood"))
 frames = [F.random_frame(seed + i) for i in range(n)]
 moved = repair.stack(
     [F.to_frame(repair.RepairBatch(*(f[i] for f in batch)), fr, B) for i, fr in enumerate(frames)]

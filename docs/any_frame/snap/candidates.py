@@ -43,7 +43,7 @@ n = batch.points.shape[0]
 raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")
 predict = lambda b: raw._predict(b, raw._apply)
 B = raw.budgets
-seed = run._test_seed(config, name.startswith("ood"))
+seed = run.test_seed(config, name.startswith("ood"))
 A = np.linspace(0, np.pi / 2, 360, endpoint=False)
 
 

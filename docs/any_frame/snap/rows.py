@@ -53,7 +53,7 @@ for name in sets.split(","):
             raw.budgets,
             16,
             hypotheses=16,
-            seed=run._test_seed(config, name.startswith("ood")),
+            seed=run.test_seed(config, name.startswith("ood")),
             so3=so3,
             modes=("one",),
             refine=refine,

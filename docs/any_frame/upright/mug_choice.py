@@ -40,7 +40,7 @@ print(f"{nb} mugs, damaged part is slot 0 (the body) in {int(damaged[:, 0].sum()
 
 t, q = map(np.asarray, refined_predictor(predict, raw.budgets, passes=0, moved_parts="one")(batch))
 rows = {"generator's frame": (t, q)}
-seed = run._test_seed(config, False)
+seed = run.test_seed(config, False)
 frames = [F.random_frame(seed + i) for i in range(nb)]
 framed = repair.RepairBatch(
     *(

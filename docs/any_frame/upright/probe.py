@@ -115,7 +115,7 @@ for name in sets.split(","):
     t, q = refined_predictor(predict, raw.budgets, passes=ref, moved_parts="one")(batch)
     rows = {"given": (batch, np.asarray(t), np.asarray(q))}
     # any frame (the evaluation's random frames), poses mapped back to the generator's frame
-    seed = run._test_seed(config, name.startswith("ood"))
+    seed = run.test_seed(config, name.startswith("ood"))
     frames = [F.random_frame(seed + i) for i in range(nb)]
     framed = repair.RepairBatch(
         *(
