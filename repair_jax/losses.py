@@ -186,20 +186,31 @@ def _masked_mean(v, m):
     return jnp.sum(jnp.where(m, v, 0.0)) / jnp.maximum(jnp.sum(m), 1).astype(v.dtype)
 
 
-def _chamfer_from_indices(x, y, xm, ym, ix, iy):
-    """Differentiable part: squared distances of the gathered pairs, masked means."""
+def _guarded_sqrt(d2):
+    """``sqrt(d2)`` with gradient 0 (not NaN) where ``d2`` is (nearly) 0: coincident points."""
+    ok = d2 > 1e-14
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, d2, 1.0)), 0.0)
+
+
+def _chamfer_from_indices(x, y, xm, ym, ix, iy, squared=True):
+    """Differentiable part: squared (or, ``squared=False``, euclidean) distances of the gathered
+    pairs, masked means."""
     dx = jnp.sum((x - y[ix]) ** 2, axis=-1)  # [N]
     dy = jnp.sum((y - x[iy]) ** 2, axis=-1)  # [M]
+    if not squared:
+        dx, dy = _guarded_sqrt(dx), _guarded_sqrt(dy)
     # A direction whose target is empty contributes 0 (no neighbour to match).
     dx = jnp.where(jnp.any(ym), _masked_mean(dx, xm), 0.0)
     dy = jnp.where(jnp.any(xm), _masked_mean(dy, ym), 0.0)
     return dx + dy
 
 
-def chamfer_distance(x, y, x_mask=None, y_mask=None) -> jax.Array:
+def chamfer_distance(x, y, x_mask=None, y_mask=None, *, squared: bool = True) -> jax.Array:
     """Chamfer distance of one pair of clouds (scalar).
 
-    ``mean_{i: x_mask} min_{j: y_mask} |x_i - y_j|^2 + mean_{j: y_mask} min_{i: x_mask} |..|^2``
+    ``mean_{i: x_mask} min_{j: y_mask} |x_i - y_j|^2 + mean_{j: y_mask} min_{i: x_mask} |..|^2``;
+    ``squared=False``: the same with ``|x_i - y_j|`` (the point-completion literature's
+    "CD-L1"; same neighbours, a loss linear in a part's offset instead of quadratic).
 
     Args:
       x: [N, 3] float32.  y: [M, 3] float32.
@@ -209,29 +220,33 @@ def chamfer_distance(x, y, x_mask=None, y_mask=None) -> jax.Array:
       [] float32. Nearest neighbours are found without gradient; the gradient flows only
       through the gathered pairs.
     """
-    return _chamfer_jit(*_prepare(x, y, x_mask, y_mask, batched=False))
+    return _chamfer_jit(*_prepare(x, y, x_mask, y_mask, batched=False), squared=bool(squared))
 
 
-def chamfer_distance_batched(x, y, x_mask=None, y_mask=None) -> jax.Array:
+def chamfer_distance_batched(x, y, x_mask=None, y_mask=None, *, squared: bool = True) -> jax.Array:
     """Chamfer distance per example. ``x: [..., N, 3]``, ``y: [..., M, 3]``, masks
-    ``[..., N]`` / ``[..., M]`` bool -> ``[...]``. Any leading dims (e.g. ``[B, P]`` parts)."""
-    return _chamfer_batched_jit(*_prepare(x, y, x_mask, y_mask, batched=True))
+    ``[..., N]`` / ``[..., M]`` bool -> ``[...]``. Any leading dims (e.g. ``[B, P]`` parts).
+    ``squared=False``: euclidean instead of squared distances (see :func:`chamfer_distance`)."""
+    args = _prepare(x, y, x_mask, y_mask, batched=True)
+    return _chamfer_batched_jit(*args, squared=bool(squared))
 
 
-@jax.jit
-def _chamfer_jit(x, y, xm, ym):
+@functools.partial(jax.jit, static_argnames="squared")
+def _chamfer_jit(x, y, xm, ym, squared=True):
     (x, y, xm, ym), poison = _clean(x, y, xm, ym)
-    return _chamfer_from_indices(x, y, xm, ym, *_nn_indices(x, y, xm, ym)) * poison
+    nn = _nn_indices(x, y, xm, ym)
+    return _chamfer_from_indices(x, y, xm, ym, *nn, squared=squared) * poison
 
 
-@jax.jit
-def _chamfer_batched_jit(x, y, xm, ym):
+@functools.partial(jax.jit, static_argnames="squared")
+def _chamfer_batched_jit(x, y, xm, ym, squared=True):
     cleaned, poison = _clean(x, y, xm, ym)
     lead, xf, yf, xmf, ymf = _flatten_batch(*cleaned)
     # Neighbour search one example at a time (lax.map keeps each example's blocks in cache;
     # vmap would batch the [R, M] blocks into [B, R, M]), the cheap gathered loss vectorised.
     ix, iy = jax.lax.map(lambda a: _nn_indices(*a), (xf, yf, xmf, ymf))
-    return jax.vmap(_chamfer_from_indices)(xf, yf, xmf, ymf, ix, iy).reshape(lead) * poison
+    loss = functools.partial(_chamfer_from_indices, squared=squared)
+    return jax.vmap(loss)(xf, yf, xmf, ymf, ix, iy).reshape(lead) * poison
 
 
 # --- Sinkhorn EMD ---------------------------------------------------------------------------
@@ -485,7 +500,8 @@ def exact_emd(x, y) -> float:
 
 
 def distance_fn(name: str, sinkhorn: SinkhornSettings | None = None) -> Callable[..., jax.Array]:
-    """The batched cloud distance of a name: ``"chamfer"`` or ``"emd"`` (Sinkhorn).
+    """The batched cloud distance of a name: ``"chamfer"``, ``"chamfer_l1"`` (euclidean
+    instead of squared neighbour distances) or ``"emd"`` (Sinkhorn).
 
     Returns ``fn(x [..., N, 3], y [..., M, 3], x_mask, y_mask) -> [...]``; ``sinkhorn`` (EMD only;
     None: the defaults) holds the solver's static settings.
@@ -494,7 +510,11 @@ def distance_fn(name: str, sinkhorn: SinkhornSettings | None = None) -> Callable
         if sinkhorn is not None:
             raise ValueError("chamfer takes no Sinkhorn settings")
         return chamfer_distance_batched
+    if name == "chamfer_l1":
+        if sinkhorn is not None:
+            raise ValueError("chamfer_l1 takes no Sinkhorn settings")
+        return functools.partial(chamfer_distance_batched, squared=False)
     if name == "emd":
         settings = SinkhornSettings() if sinkhorn is None else sinkhorn
         return lambda x, y, xm=None, ym=None: sinkhorn_emd_batched(x, y, xm, ym, settings=settings)
-    raise ValueError(f"loss must be 'chamfer' or 'emd', got {name!r}")
+    raise ValueError(f"loss must be 'chamfer', 'chamfer_l1' or 'emd', got {name!r}")

@@ -30,6 +30,21 @@ def _chamfer_ref(x, y):
     return value, gx, gy
 
 
+def _chamfer_l1_ref(x, y):
+    """Brute-force float64 ``squared=False`` Chamfer value and gradient (NN pairs fixed)."""
+    x = x.astype(np.float64)
+    y = y.astype(np.float64)
+    d = np.sqrt(((x[:, None] - y[None]) ** 2).sum(-1))
+    ix, iy = d.argmin(1), d.argmin(0)
+    value = d.min(1).mean() + d.min(0).mean()
+    ux = (x - y[ix]) / d.min(1)[:, None]  # unit vectors from each point's neighbour
+    uy = (y - x[iy]) / d.min(0)[:, None]
+    gx, gy = ux / len(x), uy / len(y)
+    np.add.at(gx, iy, -uy / len(y))
+    np.add.at(gy, ix, -ux / len(x))
+    return value, gx, gy
+
+
 def _emd_ref_grad(x, y):
     """Gradient of the exact EMD (unique optimal assignment): unit vectors of matched pairs / N."""
     from scipy.optimize import linear_sum_assignment
@@ -76,6 +91,45 @@ def test_chamfer_matches_bruteforce(rng, n, m):
     g = jax.grad(losses.chamfer_distance, argnums=(0, 1))(x, y)
     np.testing.assert_allclose(np.asarray(g[0]), gx, atol=1e-6 * np.abs(gx).max() + 1e-7)
     np.testing.assert_allclose(np.asarray(g[1]), gy, atol=1e-6 * np.abs(gy).max() + 1e-7)
+
+
+@pytest.mark.parametrize("n,m", [(1000, 777), (5, 3)])
+def test_chamfer_l1_matches_bruteforce(n, m):
+    rng = np.random.default_rng(11)  # its own draws: the module's rng feeds later tests
+    x, y = _cloud(rng, n, offset=50.0), _cloud(rng, m, offset=50.0)
+    value, gx, gy = _chamfer_l1_ref(x, y)
+    f = lambda a, b: losses.chamfer_distance(a, b, squared=False)  # noqa: E731
+    np.testing.assert_allclose(float(f(x, y)), value, rtol=1e-4)
+    g = jax.grad(f, argnums=(0, 1))(x, y)
+    np.testing.assert_allclose(np.asarray(g[0]), gx, atol=1e-4 * np.abs(gx).max())
+    np.testing.assert_allclose(np.asarray(g[1]), gy, atol=1e-4 * np.abs(gy).max())
+    # Linear in an offset, where the squared Chamfer is quadratic: a point and its copy shifted
+    # by s cost 2 s (2 s^2 squared).
+    s = 3.0
+    shifted = x[:1] + np.float32([s, 0.0, 0.0])
+    np.testing.assert_allclose(float(f(x[:1], shifted)), 2 * s, rtol=1e-5)
+    sq = float(losses.chamfer_distance(x[:1], shifted))
+    np.testing.assert_allclose(sq, 2 * s * s, rtol=1e-5)
+
+
+def test_chamfer_l1_coincident_points_and_batched():
+    rng = np.random.default_rng(12)
+    x = _cloud(rng, 40)
+    f = jax.value_and_grad(lambda a, b: losses.chamfer_distance(a, b, squared=False), (0, 1))
+    v, (gx, gy) = f(x, x.copy())  # every pair at distance 0: the sqrt's gradient is guarded
+    assert float(v) == 0.0 and np.all(np.isfinite(gx)) and np.all(np.isfinite(gy))
+    xb = rng.random((3, 2, 30, 3), dtype=np.float32)
+    yb = rng.random((3, 2, 20, 3), dtype=np.float32)
+    xm, ym = rng.random((3, 2, 30)) < 0.8, rng.random((3, 2, 20)) < 0.8
+    batched = jax.jit(losses.distance_fn("chamfer_l1"))(xb, yb, xm, ym)
+    loop = [
+        [
+            losses.chamfer_distance(xb[b, p], yb[b, p], xm[b, p], ym[b, p], squared=False)
+            for p in range(2)
+        ]
+        for b in range(3)
+    ]
+    np.testing.assert_allclose(np.asarray(batched), np.array(loop), rtol=1e-6)
 
 
 def test_chamfer_padded_equals_unpadded(rng):

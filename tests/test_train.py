@@ -164,7 +164,7 @@ def test_emd_loss_trains_one_step_and_bad_names_raise(setup):
         jax.random.PRNGKey(0),
     )
     assert np.isfinite(float(metrics["loss"])) and float(metrics["loss"]) > 0
-    with pytest.raises(ValueError, match="'chamfer' or 'emd'"):
+    with pytest.raises(ValueError, match="'chamfer', 'chamfer_l1' or 'emd'"):
         distance_fn("l1")
     with pytest.raises(ValueError, match="schedule"):
         make_optimizer(1e-3, schedule="step")

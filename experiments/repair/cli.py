@@ -41,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--split", choices=("chairs", "tables", "mugs", "all"), default="chairs")
     p.add_argument("--preset", choices=sorted(PRESETS), default="default")
-    p.add_argument("--loss", choices=("chamfer", "emd"), default=None)
+    p.add_argument("--loss", choices=("chamfer", "chamfer_l1", "emd"), default=None)
     p.add_argument("--steps", type=positive_int, default=None)
     p.add_argument("--batch-size", type=positive_int, default=None)
     p.add_argument(

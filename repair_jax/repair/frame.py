@@ -263,6 +263,26 @@ def canonical_batches(
     return examples, frames
 
 
+def reframed(predict, budgets: parts_lib.Budgets):
+    """``predict`` with every object first put in its own :func:`bbox_frame` (yaw 0: the
+    orientation it comes in; position and scale from its observed cloud) and the poses mapped
+    back (:func:`poses_from_frame`). A model trained in the bounding-box frame of what it
+    observes then sees every input so, a partly repaired one included (a refinement pass
+    otherwise sees it in the frame of the damaged cloud it came from)."""
+
+    def run(stacked):
+        examples, frames = [], []
+        for i in range(np.asarray(stacked.points).shape[0]):
+            one = type(stacked)(*(np.asarray(f)[i] for f in stacked))
+            frames.append(bbox_frame(observed_points(one)))
+            examples.append(to_frame(one, frames[-1], budgets))
+        t, q = predict(_stack(stacked, examples))
+        back = [poses_from_frame(t[i], q[i], fr) for i, fr in enumerate(frames)]
+        return np.stack([b[0] for b in back]), np.stack([b[1] for b in back])
+
+    return run
+
+
 def second_pass_motion(predict, stacked, translation, quaternion, budgets: parts_lib.Budgets):
     """``[B']`` the mean point displacement the model asks of the objects of ``stacked`` once
     repaired by ``(translation, quaternion)`` under the one-motion prior: a repair in the
@@ -288,6 +308,7 @@ def predict_any_frame(
     contraction: float | None = DEFAULT_CONTRACTION,
     snap: bool = False,
     mirror: bool = False,
+    reframe: bool = False,
 ) -> AnyFramePrediction:
     """Poses for objects at any position, scale and turn about z, by yaw hypotheses.
 
@@ -319,6 +340,8 @@ def predict_any_frame(
       mirror: last, in each object's chosen frame, correct the segments the one-motion prior
         keeps towards mirror symmetry (:func:`repair_jax.repair.mirror.mirror_repair`); ``kept``
         is then returned and those segments carry the corrected poses.
+      reframe: every refinement pass predicts in the :func:`bbox_frame` of the partly repaired
+        object itself (:func:`reframed`), not of the damaged cloud it came from.
 
     Returns:
       :class:`AnyFramePrediction`.
@@ -336,16 +359,26 @@ def predict_any_frame(
     t, q = np.asarray(t)[picked], np.asarray(q)[picked]
     chosen = [frames[j] for j in picked]
     snap = snap and len(frames) > count  # one hypothesis: nothing was chosen, nothing to snap
+    again = reframed(predict, budgets) if reframe else predict  # what the refinement asks
     if snap or refine:
         chosen_batch = type(batch)(*(np.asarray(f)[picked] for f in stacked))
     kept = None
     if snap:
         t, q, kept, chosen = _snapped(
-            predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction
+            (predict, again),
+            batch,
+            chosen_batch,
+            t,
+            q,
+            chosen,
+            budgets,
+            passes,
+            refine,
+            contraction,
         )
     elif refine:
         t, q, kept = refine_poses(
-            predict, chosen_batch, t, q, budgets, passes=refine, contraction=contraction
+            again, chosen_batch, t, q, budgets, passes=refine, contraction=contraction
         )
     if mirror:
         t, q, kept = _mirrored(batch, chosen, t, q, kept, budgets)
@@ -373,10 +406,12 @@ def _scores(predict, stacked, t, q, budgets, passes: int, first=None) -> np.ndar
     return score
 
 
-def _snapped(predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction):
+def _snapped(predicts, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction):
     """``(t, q, kept, frames)`` of :func:`predict_any_frame`'s ``snap``: each object's chosen
     hypothesis (``chosen_batch``, poses ``t, q`` in frames ``chosen``) against the five
-    :func:`~repair_jax.repair.facing.snapped_yaws` of its repair, the best of six kept."""
+    :func:`~repair_jax.repair.facing.snapped_yaws` of its repair, the best of six kept.
+    ``predicts``: ``(predict, again)``, the first pass's and the refinement's."""
+    predict, again = predicts
     fields = (chosen_batch.points, chosen_batch.point_mask, chosen_batch.part_mask)
     pts, pm, km = (np.asarray(f) for f in fields)
     c = np.asarray(chosen_batch.centers)
@@ -405,7 +440,7 @@ def _snapped(predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine
     first, final, kept = (ct, cq), (ct, cq), None
     if refine:
         ct, cq, kept = refine_poses(
-            predict, stacked, ct, cq, budgets, passes=refine, contraction=contraction
+            again, stacked, ct, cq, budgets, passes=refine, contraction=contraction
         )
         final = keep_refined(ct, cq, kept)
     score = _scores(predict, stacked, *final, budgets, passes, first=first)
@@ -479,6 +514,7 @@ def evaluate_any_frame(
     contraction: float | None = DEFAULT_CONTRACTION,
     snap: bool = False,
     mirror: bool = False,
+    reframe: bool = False,
 ) -> dict[str, dict[str, float]]:
     """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
     generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
@@ -497,7 +533,8 @@ def evaluate_any_frame(
         ``hypotheses=1``, the ``*_facing`` rows.
       refine: refinement passes on the chosen hypothesis (:func:`predict_any_frame`, with
         ``contraction``); mode ``"one"`` then keeps the refined segments.
-      snap: :func:`predict_any_frame`'s ``snap``; mirror: its ``mirror``.
+      snap: :func:`predict_any_frame`'s ``snap``; mirror: its ``mirror``; reframe: its
+        ``reframe``.
 
     Returns:
       ``{mode: {metric: mean, "count": B}}``.
@@ -529,6 +566,7 @@ def evaluate_any_frame(
             contraction=contraction,
             snap=snap,
             mirror=mirror,
+            reframe=reframe,
         )
         back = [
             poses_from_frame(pred.translations[i], pred.quaternions[i], fr)

@@ -230,3 +230,31 @@ def test_evaluate_facing_rows_keep_the_generator_frame_in_every_chunk(example, s
     )["all"]
     assert got["count"] == 3
     assert got["moved_success"] == 1.0 and got["untouched_success"] == 1.0
+
+
+def _position_dependent_predict(stacked):
+    """A "model" whose poses depend on where the segments sit (not only on their shapes)."""
+    c = np.asarray(stacked.centers, np.float64)
+    t = 0.1 * c**2 * np.asarray(stacked.part_mask)[..., None]
+    q = np.concatenate([np.ones((*c.shape[:-1], 1)), 0.1 * c], -1)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return t.astype(np.float32), q.astype(np.float32)
+
+
+def test_reframed_predict_ignores_position_and_scale(example):
+    """``reframed`` predicts in each input's own box: the same object given at another
+    position and scale gets the same poses once they are mapped back, where the model alone
+    does not; an input already in its own box is predicted as is."""
+    own = repair.stack([F.to_frame(example, F.bbox_frame(F.observed_points(example)), BUDGETS)])
+    fr = F.Frame(0.0, 2.5, np.array([3.0, -7.0, 1.0]))
+    moved = repair.stack([F.to_frame(type(example)(*(f[0] for f in own)), fr, BUDGETS)])
+    again = F.reframed(_position_dependent_predict, BUDGETS)
+    t0, q0 = again(own)
+    t1, q1 = F.poses_from_frame(*(x[0] for x in again(moved)), fr)
+    np.testing.assert_allclose(t1, t0[0], atol=ATOL)
+    np.testing.assert_allclose(q1, q0[0], atol=ATOL)
+    raw = F.poses_from_frame(*(x[0] for x in _position_dependent_predict(moved)), fr)
+    assert np.max(np.abs(raw[0] - t0[0])) > 100 * ATOL  # the model alone is not invariant
+    direct = _position_dependent_predict(own)
+    np.testing.assert_allclose(t0, direct[0], atol=ATOL)
+    np.testing.assert_allclose(q0, direct[1], atol=ATOL)
