@@ -2,6 +2,7 @@
 """Snapping that drops the chosen hypothesis when the plan of what stays is rectangular.
 
     PYTHONPATH=. python docs/any_frame/reframe/rect_snap.py SPLIT CHECKPOINT SETS N REFINE TAU
+    PYTHONPATH=. python docs/any_frame/reframe/rect_snap.py real_meshes ARGS...   # TAU 0.9
 
 ``frame._snapped`` with one change: where the convex hull of the x/y projection of the segments
 the chosen repair leaves in place fills at least TAU of its minimum-area rectangle, the chosen
@@ -23,7 +24,7 @@ from repair_jax.repair.evaluate import one_motion_segments
 from repair_jax.repair.refine import keep_refined, refine_poses
 from repair_jax.repair.inference import Repairer
 
-TAU = float(sys.argv[6])
+TAU = 0.9 if sys.argv[1] == "real_meshes" else float(sys.argv[6])
 
 
 def rectangularity(points):
@@ -87,6 +88,12 @@ def _snapped(predicts, batch, chosen_batch, t, q, chosen, budgets, passes, refin
 
 
 F._snapped = _snapped
+if sys.argv[1] == "real_meshes":  # the real-mesh experiment with this snapping, TAU 0.9
+    import runpy
+
+    sys.argv = ["experiments.real_meshes"] + sys.argv[2:]
+    runpy.run_module("experiments.real_meshes", run_name="__main__")
+    sys.exit()
 split, ck, sets, n, refine = (
     sys.argv[1],
     sys.argv[2],
