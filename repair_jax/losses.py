@@ -311,7 +311,7 @@ def _problem(x, y, xm, ym) -> _Problem:
     d2 = jnp.maximum(
         jnp.sum(xc * xc, -1)[:, None] + jnp.sum(yc * yc, -1)[None, :] - 2.0 * jnp.dot(xc, yc.T), 0.0
     )
-    cost = jnp.where(d2 > 1e-14, jnp.sqrt(jnp.where(d2 > 1e-14, d2, 1.0)), 0.0)
+    cost = _guarded_sqrt(d2)
     pair = xm[:, None] & ym[None, :]
     c = jax.lax.stop_gradient(cost)
     # Cost scale (max over real pairs): epsilon is relative to it, so far-apart clouds are fine.
@@ -506,13 +506,11 @@ def distance_fn(name: str, sinkhorn: SinkhornSettings | None = None) -> Callable
     Returns ``fn(x [..., N, 3], y [..., M, 3], x_mask, y_mask) -> [...]``; ``sinkhorn`` (EMD only;
     None: the defaults) holds the solver's static settings.
     """
-    if name == "chamfer":
+    if name in ("chamfer", "chamfer_l1"):
         if sinkhorn is not None:
-            raise ValueError("chamfer takes no Sinkhorn settings")
-        return chamfer_distance_batched
-    if name == "chamfer_l1":
-        if sinkhorn is not None:
-            raise ValueError("chamfer_l1 takes no Sinkhorn settings")
+            raise ValueError(f"{name} takes no Sinkhorn settings")
+        if name == "chamfer":
+            return chamfer_distance_batched
         return functools.partial(chamfer_distance_batched, squared=False)
     if name == "emd":
         settings = SinkhornSettings() if sinkhorn is None else sinkhorn

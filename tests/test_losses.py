@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -132,19 +134,30 @@ def test_chamfer_l1_coincident_points_and_batched():
     np.testing.assert_allclose(np.asarray(batched), np.array(loop), rtol=1e-6)
 
 
-def test_chamfer_padded_equals_unpadded(rng):
-    x, y = _cloud(rng, 100), _cloud(rng, 80)
+def _check_padded_equals_unpadded(x, y, dist):
+    """``dist`` (value and gradients) of ``x``, ``y`` equals that of the two padded with masked
+    garbage (NaN included), and the padding gets a zero gradient."""
     garbage = np.full((37, 3), 1e6, np.float32)
     garbage[::2] = np.nan  # masked NaN padding must not leak
     xp, yp = np.concatenate([x, garbage]), np.concatenate([y, garbage[:20]])
     xm = np.arange(137) < 100
     ym = np.arange(100) < 80
-    f = jax.value_and_grad(losses.chamfer_distance, argnums=(0, 1))
+    f = jax.value_and_grad(dist, argnums=(0, 1))
     (v, (gx, gy)), (vp, (gxp, gyp)) = f(x, y), f(xp, yp, xm, ym)
     np.testing.assert_allclose(float(vp), float(v), rtol=1e-6)
     np.testing.assert_allclose(np.asarray(gxp[:100]), np.asarray(gx), rtol=1e-5, atol=1e-9)
     np.testing.assert_allclose(np.asarray(gyp[:80]), np.asarray(gy), rtol=1e-5, atol=1e-9)
     assert np.all(np.asarray(gxp[100:]) == 0) and np.all(np.asarray(gyp[80:]) == 0)
+
+
+def test_chamfer_padded_equals_unpadded(rng):
+    _check_padded_equals_unpadded(_cloud(rng, 100), _cloud(rng, 80), losses.chamfer_distance)
+
+
+def test_chamfer_l1_padded_equals_unpadded():
+    rng = np.random.default_rng(13)  # its own draws: the module's rng feeds later tests
+    dist = functools.partial(losses.chamfer_distance, squared=False)
+    _check_padded_equals_unpadded(_cloud(rng, 100), _cloud(rng, 80), dist)
 
 
 def test_chamfer_central_difference():

@@ -266,9 +266,13 @@ def canonical_batches(
 def reframed(predict, budgets: parts_lib.Budgets):
     """``predict`` with every object first put in its own :func:`bbox_frame` (yaw 0: the
     orientation it comes in; position and scale from its observed cloud) and the poses mapped
-    back (:func:`poses_from_frame`). A model trained in the bounding-box frame of what it
-    observes then sees every input so, a partly repaired one included (a refinement pass
-    otherwise sees it in the frame of the damaged cloud it came from)."""
+    back (:func:`poses_from_frame`). ``predict(stacked) -> (t [B, P, 3], q [B, P, 4])`` on
+    padded objects (``points [B, P, N, 3]``, ``point_mask [B, P, N]``, ``part_mask [B, P]``,
+    ``centers [B, P, 3]``, ``adjacency``); the returned predictor has the same signature, its
+    poses (numpy float32) about ``stacked.centers`` in ``stacked``'s frame. A model trained in
+    the bounding-box frame of what it observes then sees every input so, a partly repaired one
+    included (a refinement pass otherwise sees it in the frame of the damaged cloud it came
+    from)."""
 
     def run(stacked):
         examples, frames = [], []
@@ -365,16 +369,7 @@ def predict_any_frame(
     kept = None
     if snap:
         t, q, kept, chosen = _snapped(
-            (predict, again),
-            batch,
-            chosen_batch,
-            t,
-            q,
-            chosen,
-            budgets,
-            passes,
-            refine,
-            contraction,
+            predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction, again
         )
     elif refine:
         t, q, kept = refine_poses(
@@ -406,12 +401,13 @@ def _scores(predict, stacked, t, q, budgets, passes: int, first=None) -> np.ndar
     return score
 
 
-def _snapped(predicts, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction):
+def _snapped(
+    predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction, again
+):
     """``(t, q, kept, frames)`` of :func:`predict_any_frame`'s ``snap``: each object's chosen
     hypothesis (``chosen_batch``, poses ``t, q`` in frames ``chosen``) against the five
     :func:`~repair_jax.repair.facing.snapped_yaws` of its repair, the best of six kept.
-    ``predicts``: ``(predict, again)``, the first pass's and the refinement's."""
-    predict, again = predicts
+    ``again``: the predictor of the refinement passes (``predict``, or it reframed)."""
     fields = (chosen_batch.points, chosen_batch.point_mask, chosen_batch.part_mask)
     pts, pm, km = (np.asarray(f) for f in fields)
     c = np.asarray(chosen_batch.centers)

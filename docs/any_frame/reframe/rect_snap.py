@@ -4,7 +4,8 @@
     PYTHONPATH=. python docs/any_frame/reframe/rect_snap.py SPLIT CHECKPOINT SETS N REFINE TAU
     PYTHONPATH=. python docs/any_frame/reframe/rect_snap.py real_meshes ARGS...   # TAU 0.9
 
-``frame._snapped`` with one change: where the convex hull of the x/y projection of the segments
+``frame._snapped`` as shipped with one change (made by wrapping ``frame.snapped_yaws``, which
+records each plan, and ``frame._scores``, whose call from the snapping scores the six candidates): where the convex hull of the x/y projection of the segments
 the chosen repair leaves in place fills at least TAU of its minimum-area rectangle, the chosen
 hypothesis is left out and the best of the five snapped yaws kept (a rectangular plan faces one
 of its rectangle's quarter turns). Any frame, 16 hypotheses, one motion.
@@ -14,14 +15,11 @@ import dataclasses, sys, time, warnings
 
 warnings.filterwarnings("ignore")
 import numpy as np
-import jax.numpy as jnp
 from experiments.repair import presets, run
-from repair_jax import repair, geometry
+from repair_jax import repair
 from repair_jax.machine import machine_description
 from repair_jax.repair import frame as F
-from repair_jax.repair.facing import SNAPPED_YAWS, snapped_yaws, convex_hull_2d, min_area_yaw
-from repair_jax.repair.evaluate import one_motion_segments
-from repair_jax.repair.refine import keep_refined, refine_poses
+from repair_jax.repair.facing import MIN_POINTS, SNAPPED_YAWS, convex_hull_2d, min_area_yaw
 from repair_jax.repair.inference import Repairer
 
 TAU = 0.9 if sys.argv[1] == "real_meshes" else float(sys.argv[6])
@@ -40,54 +38,33 @@ def rectangularity(points):
     return area / ((xr.max() - xr.min()) * (yr.max() - yr.min()))
 
 
-RECT = []
+RECT = []  # rectangularity of every snapped object, in order
+PENDING = []  # of the objects of the snapping in progress
 
 
-def _snapped(predicts, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction):
-    predict, again = predicts
-    fields = (chosen_batch.points, chosen_batch.point_mask, chosen_batch.part_mask)
-    pts, pm, km = (np.asarray(f) for f in fields)
-    c = np.asarray(chosen_batch.centers)
-    moving = np.asarray(one_motion_segments(*(jnp.asarray(x) for x in (pts, pm, km, c)), t, q))
-    kt, kq = keep_refined(t, q, moving)
-    repaired = np.asarray(geometry.apply_pose_about(pts, c, kt, kq))
-    examples, frames, rect = [], [], []
-    for i, fr in enumerate(chosen):
-        one = type(batch)(*(np.asarray(f)[i] for f in batch))
-        observed = F.observed_points(one)
-        real = pm[i] & km[i][:, None]
-        staying = fr.invert(pts[i][real & ~moving[i][:, None]])
-        rect.append(rectangularity(staying if len(staying) >= 3 else observed))
-        yaws = snapped_yaws(observed, staying, fr.invert(repaired[i][real]), fr.yaw, fr.tilt)
-        examples.append(type(batch)(*(np.asarray(f)[i] for f in chosen_batch)))
-        frames.append(fr)
-        for yaw in yaws:
-            frames.append(F.bbox_frame(observed, float(yaw), fr.tilt))
-            examples.append(F.to_frame(one, frames[-1], budgets))
+def snapped_yaws(observed, staying, repaired, chosen_yaw, tilt=None):
+    """The library's, recording the rectangularity of the plan it aligns to (same fallback)."""
+    stay = np.asarray(staying, np.float64).reshape(-1, 3)
+    PENDING.append(rectangularity(stay if len(stay) >= MIN_POINTS else observed))
+    return library_snapped_yaws(observed, staying, repaired, chosen_yaw, tilt)
+
+
+def scores(*args, first=None, **kwargs):
+    """The library's; for the snapping's candidates (the call that passes ``first``), the
+    chosen hypothesis (each object's first of six) left out where the plan is rectangular."""
+    score = library_scores(*args, first=first, **kwargs)
+    if first is None or not PENDING:
+        return score
+    rect = np.asarray(PENDING)
+    PENDING.clear()
     RECT.extend(rect)
-    stacked = F._stack(batch, examples)
-    per = 1 + SNAPPED_YAWS
-    snaps = np.arange(len(examples)) % per != 0
-    st, sq = predict(type(batch)(*(np.asarray(f)[snaps] for f in stacked)))
-    ct = np.zeros((len(examples), *np.shape(t)[1:]), np.float32)
-    cq = np.zeros((len(examples), *np.shape(q)[1:]), np.float32)
-    ct[~snaps], cq[~snaps], ct[snaps], cq[snaps] = t, q, st, sq
-    first, final, kept = (ct, cq), (ct, cq), None
-    if refine:
-        ct, cq, kept = refine_poses(
-            again, stacked, ct, cq, budgets, passes=refine, contraction=contraction
-        )
-        final = keep_refined(ct, cq, kept)
-    score = F._scores(predict, stacked, *final, budgets, passes, first=first).reshape(
-        len(chosen), per
-    )
-    score[np.asarray(rect) >= TAU, 0] = np.inf  # a rectangular plan: trust its rectangle
-    best = np.arange(len(chosen)) * per + np.argmin(score, axis=1)
-    kept = None if kept is None else np.asarray(kept)[best]
-    return np.asarray(ct)[best], np.asarray(cq)[best], kept, [frames[j] for j in best]
+    score = np.array(score).reshape(len(rect), 1 + SNAPPED_YAWS)
+    score[rect >= TAU, 0] = np.inf
+    return score.reshape(-1)
 
 
-F._snapped = _snapped
+library_snapped_yaws, library_scores = F.snapped_yaws, F._scores
+F.snapped_yaws, F._scores = snapped_yaws, scores
 if sys.argv[1] == "real_meshes":  # the real-mesh experiment with this snapping, TAU 0.9
     import runpy
 
