@@ -21,7 +21,9 @@ objects base, half the part granularities of real meshes, which add the part nam
 the floor), ``column, base`` (office chairs), ``foot_ring`` (stools, which have no back);
 tables ``stretcher_*``, ``top.0, top.1, ...`` (a top of boards); mugs ``bottom`` (the floor of a
 bottomless tube body as its own part); and, anywhere, merged parts ``a+b`` and split parts
-``name.0, name.1``; ``"real2"``, the same plus squat stools and tables on a ``floor_plate``.
+``name.0, name.1``; ``"real2"``, the same plus squat stools and tables on a ``floor_plate``;
+``"real3"``, ``"real2"`` plus chairs with seat rails ``rail_*`` and upholstered armchairs
+(``base, shell, seat_cushion, back_cushion``).
 
 Out-of-distribution variants (seed thesis section 5.5.1): ``extra_parts`` redundant legs under
 the seat/top (vertical, at positions clear of every other leg, stretcher and apron) or extra
@@ -69,8 +71,9 @@ def generate(label: str, seed: int, *, extra_parts: int = 0, variety: str = "bas
         not change the class (the seed's out-of-distribution variants); 0 for the plain object.
       variety: ``"base"`` (the original generators, bit for bit), ``"real"`` (half of the
         objects base, half the part granularities of real meshes, :mod:`~.variety`; drawn from
-        the separate stream ``[seed, class_id, 2]``) or ``"real2"`` (``"real"`` plus squat
-        stools and tables on floor plates).
+        the separate stream ``[seed, class_id, 2]``), ``"real2"`` (``"real"`` plus squat
+        stools and tables on floor plates) or ``"real3"`` (``"real2"`` plus chairs with seat
+        rails and upholstered armchairs).
     Returns:
       a PartedObject whose first parts are those of ``generate(label, seed, variety=variety)``.
     """

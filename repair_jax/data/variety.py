@@ -19,7 +19,11 @@ whether the object is the base object (probability 0.5) or a variant:
 chairs add ``squat_stool`` (a seat about as wide as the stool is high, on thick legs that mostly
 splay: a real 3-leg stool the shipped classifier had called a table), tables add
 ``floor_plate`` (a thin ``floor_plate`` under the feet, as a mesh exported with its base or
-floor plate has). ``"real"`` is kept as it was, for the datasets and checkpoints made with it.
+floor plate has). ``variety="real3"`` adds, for chairs, ``seat_rails`` (four legs joined just
+under the seat by ``rail_*``: all round, the two sides or front and back; seat rails a real
+wooden chair has) and ``club`` (an upholstered armchair: one ``shell`` of arms and back frame, a
+``seat_cushion`` and a ``back_cushion`` inside it, on a ``base`` and four short ``leg_*``).
+``"real"`` and ``"real2"`` are kept as they were, for the datasets and checkpoints made with them.
 
 Every variant but ``regranulate`` may then, with probability 0.25 each, get merges and splits
 (``regranulate`` gets at least one): a merge unites two touching parts into one part named
@@ -51,7 +55,7 @@ from repair_jax.data.primitives import (
 from repair_jax.objects import mesh_problems, solid_bodies
 
 #: The generator varieties (``shapes.generate(..., variety=)``).
-VARIETIES = ("base", "real", "real2")
+VARIETIES = ("base", "real", "real2", "real3")
 
 KINDS = {
     "chair": ("split_back", "posts_to_floor", "office", "stool", "regranulate"),
@@ -69,13 +73,19 @@ KINDS_BY_VARIETY = {
         "table": KINDS["table"] + ("floor_plate",),
         "mug": KINDS["mug"],
     },
+    "real3": {
+        "chair": KINDS["chair"] + ("squat_stool", "seat_rails", "club"),
+        "table": KINDS["table"] + ("floor_plate",),
+        "mug": KINDS["mug"],
+    },
 }
 P_BASE = 0.5
 P_MERGE = 0.25
 P_SPLIT = 0.25
 
 _SPLITTABLE = re.compile(
-    r"(leg|stretcher|apron|back_post|back_slat|handle)_\d+|back_rail|back_midrail|column|pedestal"
+    r"(leg|stretcher|apron|rail|back_post|back_slat|handle)_\d+|back_rail|back_midrail|column"
+    r"|pedestal"
 )
 
 
@@ -274,6 +284,86 @@ def _squat_stool(rng):
     return _stool(rng, half_size=(0.16, 0.26), height=(0.35, 0.6), legs=_SQUAT_STOOL_LEGS)
 
 
+def _seat_rail_chair(rng):
+    """Four legs joined 0-0.1 under the seat by ``rail_*`` (``"real3"``): all round
+    (probability 0.5), the two sides (0.3) or front and back (0.2); a back (one part or its
+    pieces), maybe arms and low stretchers."""
+    seat, seat_mesh = chairs._seat(rng)
+    parts = [("seat", seat_mesh)]
+    z_leg_top = seat.bottom + seat.thickness / 2
+    legs = draw_legs(rng, seat.footprint, 4, z_leg_top, seat.thickness, chairs.LEG_RANGES)
+    parts += [(f"leg_{i}", m) for i, m in enumerate(legs.meshes)]
+    parts += chairs._back_and_arms(rng, seat, legs.sides, split_back=rng.random() < 0.5)
+    obstacles = list(legs.obstacles)
+    rh = rng.uniform(0.012, 0.05)  # rail half-height
+    z_mid = seat.bottom - rng.uniform(0.0, 0.1) - rh + 0.3 * rh  # the top just in the seat
+    z_mid = max(z_mid, 0.55 * z_leg_top)
+    r_leg = legs.half * (legs.taper + (1 - legs.taper) * z_mid / z_leg_top)
+    rt = rng.uniform(0.3, 0.8) * r_leg
+    pts = on_legs(legs.bottoms, legs.tops, z_mid)  # by angle from -x-y: back, side, front, side
+    pairs = [(0, 1), (1, 2), (2, 3), (3, 0)]
+    pick = rng.random()
+    if pick >= 0.5:
+        pairs = pairs[1::2] if pick < 0.8 else pairs[0::2]  # sides (along y), else front/back
+    for i, (a, b) in enumerate(pairs):
+        rail = strut(pts[a], pts[b], rh, rh, sides=4, ref=(0, 0, 1.0), aspect=rt / rh)
+        parts.append((f"rail_{i}", rail))
+        obstacles.append((sample_segment(pts[a], pts[b]), rt))
+    if rng.random() < 0.3:
+        stretchers, stretcher_obstacles = chairs._stretchers(rng, legs, z_leg_top)
+        parts += stretchers
+        obstacles += stretcher_obstacles
+    support = Support(seat.footprint, z_leg_top, legs.half, legs.taper, legs.sides, obstacles)
+    return parts, support
+
+
+def _club_chair(rng):
+    """An upholstered armchair (``"real3"``): a ``shell`` (both arms and the back frame, one
+    piece), a ``seat_cushion`` between the arms, a ``back_cushion`` leaning on the back frame
+    (maybe above it), on a ``base`` on four short ``leg_*``. The back is at -y."""
+    hx, hy = rng.uniform(0.32, 0.5), rng.uniform(0.3, 0.45)
+    feet = rng.uniform(0.04, 0.2)
+    z_base = feet + rng.uniform(0.06, 0.15)
+    aw, bt = rng.uniform(0.05, 0.16), rng.uniform(0.06, 0.16)  # arm width, back thickness
+    z_arm = z_base + rng.uniform(0.18, 0.45)
+    z_back = z_arm + rng.uniform(0.05, 0.35)
+    z_shell = z_base - rng.uniform(0.02, 1.0) * (z_base - feet)
+    ov = 0.01  # overlap between touching pieces
+    shell = union(
+        [
+            box((-hx, -hy, z_shell), (-hx + aw, hy, z_arm)),
+            box((hx - aw, -hy, z_shell), (hx, hy, z_arm)),
+            box((-hx + aw - ov, -hy, z_shell), (hx - aw + ov, -hy + bt, z_back)),
+        ]
+    )
+    inset = rng.uniform(0.0, 0.03)
+    parts = [("base", box((-hx + inset, -hy + inset, feet), (hx - inset, hy - inset, z_base)))]
+    parts.append(("shell", shell))
+    ct = rng.uniform(0.06, 0.16)
+    xi = hx - aw + ov
+    front = hy - rng.uniform(0.0, 0.04)
+    parts.append(("seat_cushion", box((-xi, -hy + bt - ov, z_base - ov), (xi, front, z_base + ct))))
+    bc = rng.uniform(0.06, 0.18)
+    z_bc = z_back + rng.uniform(-0.08, 0.1)
+    y0 = -hy + bt - ov
+    cushion = box((-xi + ov, y0, z_base + ct - ov), (xi - ov, y0 + bc, z_bc))
+    rotate_about(cushion, rng.uniform(0.0, np.radians(12)), (1.0, 0, 0), (0, y0, z_base + ct))
+    parts.append(("back_cushion", cushion))
+    half = rng.uniform(0.015, 0.04)
+    sides = int(choice(rng, (4, 12)))
+    obstacles = []
+    fi = half * 1.5 + rng.uniform(0.0, 0.06)
+    for i, (sx, sy) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
+        bottom, top = (
+            (sx * (hx - fi), sy * (hy - fi), 0.0),
+            (sx * (hx - fi), sy * (hy - fi), feet + ov),
+        )
+        parts.append((f"leg_{i}", strut(bottom, top, half, half, sides=sides)))
+        obstacles.append((sample_segment(bottom, top), half * np.sqrt(2)))
+    fp = Footprint("rrect", hx - inset, hy - inset, 0.0)
+    return parts, Support(fp, feet + ov, half, 1.0, sides, obstacles)
+
+
 # --------------------------------------------------------------------------- tables
 
 
@@ -381,6 +471,8 @@ _VARIANTS = {
     "office": _office_chair,
     "stool": _stool,
     "squat_stool": _squat_stool,
+    "seat_rails": _seat_rail_chair,
+    "club": _club_chair,
     "stretchers": _stretcher_table,
     "boards": _boards_table,
     "round": _round_table,

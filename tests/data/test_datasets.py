@@ -165,7 +165,9 @@ def test_variety_enters_the_key_only_when_not_base(tmp_path):
     real = datasets._params("chairs", 5, 0, "gt", BUDGETS, False, 2, "real")
     assert real == {**base, "variety": "real"}
     assert datasets.dataset_key(real) != datasets.dataset_key(base) == "7d83b35b9314a455"
-    with pytest.raises(ValueError, match=r"variety must be one of \('base', 'real', 'real2'\)"):
+    with pytest.raises(
+        ValueError, match=r"variety must be one of \('base', 'real', 'real2', 'real3'\)"
+    ):
         datasets.build_dataset(
             "chairs", 2, 0, "gt", BUDGETS, cache_dir=tmp_path, progress=False, variety="rea"
         )

@@ -224,3 +224,71 @@ REAL_VARIANTS_BEFORE_REAL2 = (
     ("mug", 3, 2, 498, 441.6098688519417),
     ("mug", 4, 3, 788, 461.95484846273723),
 )
+
+
+def _real3_seeds(kind: str, count: int) -> list[int]:
+    """The first ``count`` chair seeds whose ``"real3"`` object is of ``kind``."""
+    out = []
+    for seed in range(2000):
+        rng = np.random.default_rng([seed, shapes.CLASSES.index("chair"), 2])
+        if rng.random() >= variety.P_BASE:
+            if variety.choice(rng, variety.KINDS_BY_VARIETY["real3"]["chair"]) == kind:
+                out.append(seed)
+        if len(out) == count:
+            return out
+    raise AssertionError(kind)
+
+
+def _whole_parts(obj, prefix: str) -> list:
+    """Meshes of ``obj``'s parts named ``prefix...`` that were neither merged nor split."""
+    return [
+        m
+        for n, m in zip(obj.part_names, obj.meshes, strict=True)
+        if n.startswith(prefix) and "+" not in n and "." not in n
+    ]
+
+
+def test_real3_seat_rails_join_the_legs_just_under_the_seat():
+    """A ``seat_rails`` chair: clean solids, one body, and rails between the legs' upper half
+    and the seat (under its top, over half the leg height), where stretchers sit low."""
+    for seed in _real3_seeds("seat_rails", 3):
+        obj = shapes.generate("chair", seed, variety="real3")
+        for name, mesh in zip(obj.part_names, obj.meshes, strict=True):
+            assert objects.mesh_problems(mesh) == [], (obj.name, name)
+        union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
+        assert union.is_watertight and objects.solid_bodies(union) == 1, obj.name
+        names = [p for n in obj.part_names for p in n.split("+")]
+        assert sum(n.split(".")[0].startswith("rail_") for n in names) >= 2, obj.name
+        seats, rails = _whole_parts(obj, "seat"), _whole_parts(obj, "rail_")
+        assert seats and rails, obj.name  # the three seeds merged neither
+        for rail in rails:
+            assert rail.bounds[1, 2] <= seats[0].bounds[1, 2], obj.name
+            assert rail.bounds[0, 2] > 0.5 * seats[0].bounds[0, 2], obj.name
+
+
+def test_real3_club_chair_is_a_shell_with_cushions_inside_on_feet():
+    """An upholstered ``club`` chair: the seat cushion between the shell's arms, the back
+    cushion on the back (-y) side above it, the base under the cushion, four short feet."""
+    for seed in _real3_seeds("club", 3):
+        obj = shapes.generate("chair", seed, variety="real3")
+        for name, mesh in zip(obj.part_names, obj.meshes, strict=True):
+            assert objects.mesh_problems(mesh) == [], (obj.name, name)
+        union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
+        assert union.is_watertight and objects.solid_bodies(union) == 1, obj.name
+        names = {p.split(".")[0] for n in obj.part_names for p in n.split("+")}
+        assert {"shell", "seat_cushion", "back_cushion", "base"} <= names, obj.name
+        assert sum(n.startswith("leg_") for n in names) == 4, obj.name
+        lo, hi = obj.combined().bounds
+        seat = _whole_parts(obj, "seat_cushion")
+        back = _whole_parts(obj, "back_cushion")
+        base = _whole_parts(obj, "base")
+        for s in seat:
+            assert hi[0] - s.bounds[1, 0] > 0.03 * (hi[0] - lo[0]), obj.name  # inside the arms
+            assert s.bounds[0, 0] - lo[0] > 0.03 * (hi[0] - lo[0]), obj.name
+            for b in back:
+                assert b.centroid[1] < s.centroid[1] and b.centroid[2] > s.centroid[2], obj.name
+            for b in base:
+                assert b.centroid[2] < s.centroid[2], obj.name
+        for leg in _whole_parts(obj, "leg_"):
+            assert leg.bounds[0, 2] == pytest.approx(lo[2], abs=1e-6), obj.name
+            assert leg.extents[2] < 0.25 * (hi[2] - lo[2]), obj.name
