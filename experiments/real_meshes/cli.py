@@ -64,6 +64,12 @@ def _parser() -> argparse.ArgumentParser:
         help="repair objects of CLASS (chair, table, mug) with CHECKPOINT (a shipped name or a "
         "checkpoint folder) instead of the shipped one; repeat for several classes",
     )
+    p.add_argument(
+        "--segmented-parts",
+        choices=("crease", "none"),
+        default=None,
+        help="repair a one-piece object on its crease segments (the default) or not at all",
+    )
     return p
 
 
@@ -119,6 +125,8 @@ def main(argv=None) -> dict:
         snap=args.snap,
         checkpoints=args.checkpoints,
     )
+    if args.segmented_parts is not None:
+        overrides["segmented_parts"] = None if args.segmented_parts == "none" else "crease"
     config = dataclasses.replace(PRESETS[args.preset](), **overrides)
     command = "python -m experiments.real_meshes " + " ".join(
         sys.argv[1:] if argv is None else argv

@@ -32,6 +32,10 @@ class RealMeshConfig:
         recorded ``inference.snap``).
       checkpoints: ``((class, checkpoint), ...)``: repair these classes with these checkpoints
         (a shipped name or a checkpoint folder) instead of the shipped ones.
+      segmented_parts: an object of one piece (unknown parts) is repaired on the parts this
+        backend finds (``repair_jax.segment.segment_parts``; ``"crease"``) when it finds two or
+        more; its rows are reported apart from those of objects with known parts. ``None``:
+        one-piece objects are segmented only.
     """
 
     num_points: int = 2048
@@ -45,6 +49,7 @@ class RealMeshConfig:
     refine: int | None = None
     snap: bool | None = None
     checkpoints: tuple[tuple[str, str], ...] = ()
+    segmented_parts: str | None = "crease"
 
 
 def smoke() -> RealMeshConfig:
@@ -66,13 +71,14 @@ def default() -> RealMeshConfig:
 
         python -m experiments.real_meshes --data ../shared/real_meshes --out docs/real_meshes
 
-    139 s on 2 cores at load 3-5 for the 14 development meshes (15 min is the limit; CoACD, the
-    any-frame checkpoints' 16 yaw hypotheses and the first jit of each checkpoint dominate).
-    Expect: no failure; mean ARI over the 8 meshes with known parts crease 0.996, auto 0.996,
-    CoACD 0.949 (the backends see each object as one mesh); moved part placed with the shipped
-    checkpoints (any-frame chairs and tables, generator-frame mugs), as loaded / moved (yaw, scale,
-    offset) / identity: chairs 70% / 75% / 15%, tables 67% / 73% / 20%, mugs (one mesh) 20% / 0%
-    / 20%; untouched parts kept 99-100% (chairs, tables), 80% (the mug).
+    91 s alone on the 2-core AMD EPYC for the 14 development meshes (15 min is the limit;
+    CoACD, the any-frame checkpoints' 16 yaw hypotheses and the first jit of each checkpoint
+    dominate). Expect: no failure; mean ARI over the 8 meshes with known parts crease 0.996,
+    auto 0.996, CoACD 0.949 (the backends see each object as one mesh); moved part placed with
+    the shipped checkpoints, as loaded / moved (yaw, scale, offset) / identity: chairs 70% / 75% /
+    15%, tables 93% / 87% / 20%, the mug 20% / 20% / 20%; untouched parts kept 99-100%; of the
+    one-piece meshes repaired on their crease segments, the pedestal table 100% / 100% and the
+    two cups 30% / 40% (70% of their untouched segments kept).
     """
     return RealMeshConfig()
 

@@ -55,6 +55,13 @@ def _frame_summary(reps: list[dict], frame: str) -> dict:
     }
 
 
+def repair_group(row: dict) -> str:
+    """The summary row an object's repairs pool into: its class, or for a one-piece object
+    repaired on automatic segments ``"<class>, <backend> segments"`` (reported apart)."""
+    parts = row.get("repair_parts")
+    return row["class"] if not parts else f"{row['class']}, {parts} segments"
+
+
 def summarise(results: dict) -> dict:
     """``{"loading", "segmentation": {method: ...}, "repair": {class: {frame: ...}},
     "repair_objects": {name: {frame: ...}}}`` from the per-object rows."""
@@ -62,13 +69,13 @@ def summarise(results: dict) -> dict:
     loaded = [r for r in rows if r["error"] is None]
     methods = results["config"]["methods"]
     repaired = [r for r in rows if r.get("repair")]
-    classes = sorted({r["class"] for r in repaired})
+    classes = sorted({repair_group(r) for r in repaired})
     return {
         "loading": {"objects": len(rows), "failed": len(rows) - len(loaded)},
         "segmentation": {m: _segmentation_summary(loaded, m) for m in methods},
         "repair": {
             c: {
-                f: _frame_summary([r["repair"] for r in repaired if r["class"] == c], f)
+                f: _frame_summary([r["repair"] for r in repaired if repair_group(r) == c], f)
                 for f in FRAMES
             }
             for c in classes
@@ -170,7 +177,7 @@ def repair_tables(rows: list[dict], summary: dict) -> str:
         for frame in FRAMES:
             s = summary["repair_objects"][r["name"]][frame]
             lines.append(
-                f"| {r['name']} | {r['class']} | {frame} | {_frame_cells(s)} | "
+                f"| {r['name']} | {repair_group(r)} | {frame} | {_frame_cells(s)} | "
                 f"{_cell(errors, 120) if errors else '-'} |"
             )
     return "\n".join(lines) + "\n"
@@ -196,14 +203,17 @@ def results_markdown(results: dict) -> str:
         f"to load); wall time {results['wall_seconds']:.0f} s.\n\n"
         "## Loading\n\nCleaned, turned z-up and normalised (`load_mesh_parts(..., "
         "normalize=True)`). Ground truth: the loader's parts (connected pieces of the welded mesh "
-        "unless the manifest gives one file per part); one piece means unknown parts (no ARI, no "
-        "repair). Open parts: parts that are not watertight after cleaning.\n\n"
+        "unless the manifest gives one file per part); one piece means unknown parts (no ARI; "
+        "repaired on its automatic segments when there are two or more, reported apart). Open "
+        "parts: parts that are not watertight after cleaning.\n\n"
         + loading_table(rows)
         + f"\n## Segmentation\n\n{cfg['num_points']} points (`sample_surface_points`, seed "
         f"{cfg['seed']}); `segment(obj, points, method=...)`; ARI against the ground-truth parts "
         "where known, K = segments found.\n\n"
         + segmentation_tables(rows, summary["segmentation"], cfg["methods"])
         + "\n## Repair\n\nThe test protocol (`make_repair_example`, gt parts, one part damaged, "
+        "an object of one piece: its segments (`segment_parts`, "
+        f"{cfg.get('segmented_parts')}) as the parts; "
         f"the checkpoint's budgets and damage), {cfg['seeds']} seed(s) per object, repaired by the "
         f'class\'s {_checkpoint_words(cfg)} with `moved_parts="one"`. Frame `loaded`: '
         "as loaded and normalised (z-up; facing is whatever the file has). Frame `moved`: a "

@@ -248,13 +248,33 @@ def evaluate_object(entry, config: RealMeshConfig, repairers: dict) -> tuple[dic
         gt = ids if row["known_parts"] else None
         row["segmentation"], labels = segmentation_scores(obj, points, gt, config.methods)
         figure.update(cloud=points, gt_ids=ids, labels=labels)
-        if row["known_parts"]:
+        target = obj if row["known_parts"] else _segmented(obj, row, config)
+        if target is not None:
             try:
-                row["repair"], figure["repair"] = repair_scores(obj, repairers[entry.label], config)
+                row["repair"], figure["repair"] = repair_scores(
+                    target, repairers[entry.label], config
+                )
             except Exception as e:  # e.g. the checkpoint failed to load: a failure row
                 row["repair"] = {"error": error_text(e)}
     row["seconds"] = time.perf_counter() - start
     return row, figure
+
+
+def _segmented(obj, row: dict, config: RealMeshConfig):
+    """The parts ``config.segmented_parts`` finds on a one-piece ``obj`` when it finds two or
+    more (recorded in ``row["repair_parts"]`` and ``row["segmented_parts"]``), else None."""
+    if config.segmented_parts is None:
+        return None
+    try:
+        parts = segment.segment_parts(obj, method=config.segmented_parts)
+    except Exception as e:  # recorded: the object is still segmented and reported
+        row["segmented_parts"] = {"error": error_text(e)}
+        return None
+    row["segmented_parts"] = {"error": None, "parts": parts.num_parts}
+    if parts.num_parts < 2:
+        return None
+    row["repair_parts"] = config.segmented_parts
+    return parts
 
 
 class _Repairers(dict):
@@ -280,6 +300,8 @@ def _progress_line(i: int, n: int, row: dict) -> str:
     if row["error"]:
         return f"{head}: LOAD FAILED {row['error'][:160]}"
     parts = f"{row['parts']} parts ({row['open_parts']} open)" if row["known_parts"] else "1 piece"
+    if row.get("repair_parts"):
+        parts += f" ({row['segmented_parts']['parts']} {row['repair_parts']} segments repaired)"
     segs = []
     for method, s in row["segmentation"].items():
         if s["error"]:

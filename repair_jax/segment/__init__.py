@@ -147,6 +147,7 @@ __all__ = [
     "segment_coacd",
     "segment_coacd_mesh",
     "segment_crease",
+    "segment_parts",
     "segmentation_surface",
     "signed_distances",
     "split_by_planes",
@@ -226,6 +227,59 @@ def segment(
     if method == "coacd":
         return segment_coacd(obj_or_mesh, pts, config)
     return segment_crease(obj_or_mesh, pts, config)
+
+
+def segment_parts(
+    obj_or_mesh: Any,
+    *,
+    method: str = "crease",
+    config: CreaseConfig | None = None,
+    up_axis: str = "z",
+    label: str | None = None,
+) -> PartedObject:
+    """The object as the parts a backend finds: one part mesh per segment.
+
+    For a mesh whose parts are unknown (one piece, as a scan or an export often is): the faces
+    of the segmentation surface (:func:`segmentation_surface`) grouped as :func:`segment_crease`
+    groups them, every group one part ``segment_0 .. segment_{K-1}``, in the input's frame.
+    Points sampled on the parts then carry the segment ids :func:`segment` would give them, and
+    the repair protocol can damage a segment as it damages a part.
+
+    Args:
+      obj_or_mesh: as for :func:`segment`.
+      method: ``"crease"``, or ``"auto"`` where :func:`recommended_method` names crease; CoACD
+        assigns points, not faces, to its hulls and is refused.
+      config: a :class:`CreaseConfig`; ``None``: ``crease_config_for`` of the label.
+      up_axis: the up axis of the meshes (as for :func:`segment`); the rules that know up run
+        z-up and the parts come back in the input's frame.
+      label: the class, when ``obj_or_mesh`` is not a PartedObject (its config and the
+        returned object's label).
+
+    Returns:
+      a :class:`PartedObject` with ``K >= 1`` parts, whose faces together are the surface's.
+    """
+    label = getattr(obj_or_mesh, "label", None) if label is None else label
+    resolved = recommended_method(label) if method == "auto" else method
+    if resolved != "crease":
+        raise ValueError(
+            f"segment_parts: method {method!r} does not group faces (only 'crease' does, or "
+            "'auto' where it names crease)"
+        )
+    if config is not None and not isinstance(config, CreaseConfig):
+        raise ValueError(f"segment_parts: needs a CreaseConfig, got {type(config).__name__}")
+    rotation = up_axis_matrix(up_axis)
+    turned = _turned(obj_or_mesh, rotation) if up_axis != "z" else obj_or_mesh
+    config = crease_config_for(label) if config is None else config
+    surface = segmentation_surface(turned)
+    comp = relabel_contiguous(
+        merge_glued(crease_face_segments(surface.mesh, config), surface.glued)
+    )
+    meshes = []
+    for k in range(int(comp.max()) + 1):
+        part = surface.mesh.submesh([np.flatnonzero(comp == k)], append=True)
+        meshes.append(rotated_mesh(part, rotation.T) if up_axis != "z" else part)
+    names = tuple(f"segment_{k}" for k in range(len(meshes)))
+    return PartedObject(label or "object", names, tuple(meshes), getattr(obj_or_mesh, "name", ""))
 
 
 def _turned(obj_or_mesh: Any, rotation: np.ndarray) -> Any:

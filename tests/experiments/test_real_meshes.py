@@ -2,6 +2,7 @@
 the moved frame against hand-made cases, and (slow) the command end to end on OBJ files the test
 writes itself."""
 
+import dataclasses
 import json
 
 import jax
@@ -332,3 +333,39 @@ def test_main_runs_the_smoke_preset_with_a_failure_row(tmp_path):
     assert "| broken | chair |" in md and "**FAILED**" in md
     assert (out / "table2.png").is_file() and (out / "mug1.png").is_file()
     assert not (out / "broken.png").exists()
+
+
+def _scores(placed: float) -> dict:
+    keys = ("moved_success", "identity_moved_success", "untouched_success", "cd_before", "cd_after")
+    return {k: [placed if k == "moved_success" else 0.5] for k in keys}
+
+
+def test_a_one_piece_object_is_repaired_on_its_segments_and_reported_apart():
+    """A slab and a post as ONE mesh get the repair protocol on their two crease segments (the
+    row says so), a plain box (one segment) and ``segmented_parts=None`` get none, and the
+    summary pools the segmented object apart from the objects whose parts were known."""
+    slab = trimesh.creation.box(extents=[1.0, 1.0, 0.1])
+    post = trimesh.creation.box(extents=[0.2, 0.2, 0.6])
+    post.apply_translation([0, 0, 0.35])
+    one = trimesh.boolean.union([slab, post], engine="manifold")
+    obj = PartedObject("table", ("piece_0",), (one,), "one-piece")
+    config = PRESETS["default"]()
+    row = {}
+    parts = run._segmented(obj, row, config)
+    assert parts.num_parts == 2 and parts.label == "table"
+    assert row == {"segmented_parts": {"error": None, "parts": 2}, "repair_parts": "crease"}
+    box = PartedObject("table", ("piece_0",), (slab,), "box")
+    row = {}
+    assert run._segmented(box, row, config) is None and "repair_parts" not in row
+    row = {}
+    off = dataclasses.replace(config, segmented_parts=None)
+    assert run._segmented(obj, row, off) is None and row == {}
+    rows = [
+        {"name": "a", "class": "table", "error": None, "repair": {"loaded": _scores(1.0)}},
+        {"name": "b", "class": "table", "error": None, "repair": {"loaded": _scores(0.0)},
+         "repair_parts": "crease"},
+    ]  # fmt: skip
+    summary = report.summarise({"objects": rows, "config": {"methods": []}})
+    assert set(summary["repair"]) == {"table", "table, crease segments"}
+    assert summary["repair"]["table"]["loaded"]["placed"] == 1.0
+    assert summary["repair"]["table, crease segments"]["loaded"]["placed"] == 0.0

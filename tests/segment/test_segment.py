@@ -279,3 +279,35 @@ def test_merge_sheet_components_chair_back_frame():
     # The slab (on the ground) kept apart from the frame.
     low = mesh.triangles_center[:, 2] < 0.0
     assert len(np.unique(merged[low])) == 1 and not np.all(merged == merged[low][0])
+
+
+def test_segment_parts_of_one_mesh_are_its_crease_segments():
+    """A slab and a post united into ONE mesh (parts unknown) come back as two part meshes:
+    together exactly the union's faces, each the faces of one crease segment (points sampled on
+    a part all get one segment id, a different one per part), in the input's frame also when
+    the input is y-up; CoACD (points, not faces) is refused."""
+    from repair_jax.data import sampling
+    from repair_jax.objects import rotated_mesh, up_axis_matrix
+
+    obj, _, _ = _stacked_boxes()
+    one = segment.union_mesh(obj)  # one piece: what a user's single-mesh file gives
+    parts = segment.segment_parts(one, label="table")
+    assert parts.num_parts == 2 and parts.label == "table"
+    assert sum(len(m.faces) for m in parts.meshes) == len(one.faces)
+    assert sum(m.area for m in parts.meshes) == pytest.approx(one.area, rel=1e-9)
+    pts, ids = sampling.sample_surface_points(parts, 512, 0)
+    seg = segment.segment(one, pts, method="crease")
+    assert segment.adjusted_rand_index(ids, seg) == 1.0
+    extents = sorted(tuple(np.round(m.extents, 6)) for m in parts.meshes)
+    assert extents != [extents[0]] * 2  # a slab and a post, not two halves of one shape
+    # y-up: the same two parts, turned back into the input's frame.
+    to_y = up_axis_matrix("y").T  # z-up -> y-up
+    y_up = segment.segment_parts(rotated_mesh(one, to_y), up_axis="y", label="table")
+    assert y_up.num_parts == 2
+    by_area = lambda o: sorted(o.meshes, key=lambda m: m.area)  # noqa: E731
+    for a, b in zip(by_area(parts), by_area(y_up), strict=True):
+        np.testing.assert_allclose(b.bounds, rotated_mesh(a, to_y).bounds, atol=1e-9)
+    with pytest.raises(ValueError, match="does not group faces"):
+        segment.segment_parts(one, method="coacd")
+    with pytest.raises(ValueError, match="needs a CreaseConfig"):
+        segment.segment_parts(one, config=segment.CoacdConfig())

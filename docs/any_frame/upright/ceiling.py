@@ -80,7 +80,7 @@ def predicted(rep, batch):
 t0 = time.time()
 print(machine_description(), f"tilt threshold {TILT_DEG} degrees", flush=True)
 n = int(sys.argv[1])
-rep = Repairer.from_pretrained("mugs")
+rep = Repairer.from_pretrained("mugs", moved_parts="one")
 config, batch = gt_batch("mugs", n)
 tilts = damage_tilts(batch)
 report(
