@@ -77,16 +77,21 @@ def _genus(mesh):
     return (2 - mesh.euler_number) // 2
 
 
+def _assert_clean_and_one_body(obj) -> None:
+    """Every part a clean solid, their union one watertight body (the generator check)."""
+    for name, mesh in zip(obj.part_names, obj.meshes, strict=True):
+        assert objects.mesh_problems(mesh) == [], (obj.name, name)
+    union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
+    assert union.is_watertight and objects.solid_bodies(union) == 1, obj.name
+
+
 @pytest.mark.parametrize("label", shapes.CLASSES)
 def test_real_objects_are_clean_one_solid_and_normalised(label):
     cases = [(s, 0) for s in range(0, 60, 5)] + [(1, 2), (2, 5), (6, 3)]
     for seed, extra in cases:
         obj = _real(label, seed, extra)
         assert obj.name.endswith("-real") and len(set(obj.part_names)) == obj.num_parts
-        for name, mesh in zip(obj.part_names, obj.meshes, strict=True):
-            assert objects.mesh_problems(mesh) == [], (obj.name, name)
-        union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
-        assert union.is_watertight and objects.solid_bodies(union) == 1, obj.name
+        _assert_clean_and_one_body(obj)
         if extra == 0:
             bounds = obj.combined().bounds
             assert bounds[0, 2] == pytest.approx(0.0, abs=1e-9)
@@ -253,10 +258,7 @@ def test_real3_seat_rails_join_the_legs_just_under_the_seat():
     and the seat (under its top, over half the leg height), where stretchers sit low."""
     for seed in _real3_seeds("seat_rails", 3):
         obj = shapes.generate("chair", seed, variety="real3")
-        for name, mesh in zip(obj.part_names, obj.meshes, strict=True):
-            assert objects.mesh_problems(mesh) == [], (obj.name, name)
-        union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
-        assert union.is_watertight and objects.solid_bodies(union) == 1, obj.name
+        _assert_clean_and_one_body(obj)
         names = [p for n in obj.part_names for p in n.split("+")]
         assert sum(n.split(".")[0].startswith("rail_") for n in names) >= 2, obj.name
         seats, rails = _whole_parts(obj, "seat"), _whole_parts(obj, "rail_")
@@ -271,10 +273,7 @@ def test_real3_club_chair_is_a_shell_with_cushions_inside_on_feet():
     cushion on the back (-y) side above it, the base under the cushion, four short feet."""
     for seed in _real3_seeds("club", 3):
         obj = shapes.generate("chair", seed, variety="real3")
-        for name, mesh in zip(obj.part_names, obj.meshes, strict=True):
-            assert objects.mesh_problems(mesh) == [], (obj.name, name)
-        union = trimesh.boolean.union(list(obj.meshes), engine="manifold")
-        assert union.is_watertight and objects.solid_bodies(union) == 1, obj.name
+        _assert_clean_and_one_body(obj)
         names = {p.split(".")[0] for n in obj.part_names for p in n.split("+")}
         assert {"shell", "seat_cushion", "back_cushion", "base"} <= names, obj.name
         assert sum(n.startswith("leg_") for n in names) == 4, obj.name

@@ -22,7 +22,9 @@ from repair_jax.repair import frame as F
 from repair_jax.repair.evaluate import batch_metrics, keep_one_motion
 from repair_jax.repair.inference import Repairer
 from repair_jax.repair.refine import keep_refined
-from repair_jax.data.damage import quat_to_matrix_np
+
+sys.path.insert(0, "docs/any_frame/upright")
+from _inverse import inverse_alternative
 
 split, ck, sets, n, shift = (
     sys.argv[1],
@@ -31,23 +33,6 @@ split, ck, sets, n, shift = (
     int(sys.argv[4]),
     int(sys.argv[5]),
 )
-
-
-def inverse_alternative(pts, pm, km, c, t, q):
-    """Poses that keep the moving group fixed and move the largest other segment back."""
-    moving = km & ((np.abs(t).sum(-1) > 0) | (np.abs(q - [1, 0, 0, 0]).sum(-1) > 0))
-    if not moving.any() or (km & ~moving).sum() == 0:
-        return None
-    cnt = (pm & km[:, None]).sum(-1)
-    j = int(np.argmax(np.where(moving, cnt, -1)))
-    k = int(np.argmax(np.where(km & ~moving, cnt, -1)))
-    r = quat_to_matrix_np(q[j])
-    t2 = np.zeros_like(t)
-    q2 = np.zeros_like(q)
-    q2[:, 0] = 1
-    q2[k] = q[j] * np.array([1, -1, -1, -1])
-    t2[k] = r.T @ (c[k] - c[j] - t[j]) + c[j] - c[k]
-    return t2.astype(np.float32), q2.astype(np.float32)
 
 
 def asym(p):
