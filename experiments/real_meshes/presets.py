@@ -76,7 +76,7 @@ def default() -> RealMeshConfig:
     dominate). Expect: no failure; mean ARI over the 8 meshes with known parts crease 0.996,
     auto 0.996, CoACD 0.949 (the backends see each object as one mesh); moved part placed with
     the shipped checkpoints, as loaded / moved (yaw, scale, offset) / identity: chairs 70% / 75% /
-    15%, tables 93% / 87% / 20%, the mug 20% / 20% / 20%; untouched parts kept 99-100%; of the
+    15%, tables 93% / 93% / 20%, the mug 20% / 20% / 20%; untouched parts kept 99-100%; of the
     one-piece meshes repaired on their crease segments, the pedestal table 100% / 100% and the
     two cups 30% / 40% (70% of their untouched segments kept).
     """

@@ -35,6 +35,7 @@ from experiments.args import (
 from experiments.repair.presets import PRESETS
 from experiments.repair.run import run
 from repair_jax.data.variety import VARIETIES
+from repair_jax.repair.frame import SCORES
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -91,6 +92,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="any-frame rows: also try the yaws of the minimum-area rectangle of what the chosen "
         "repair leaves in place (default: the checkpoint's inference.snap, else off)",
+    )
+    p.add_argument(
+        "--score",
+        choices=SCORES,
+        default=None,
+        help="any-frame rows: how the yaw hypotheses are compared (default: the checkpoint's "
+        "inference.score, else motion)",
     )
     p.add_argument("--variety", choices=VARIETIES, default=None, help="generator variety")
     p.add_argument("--train-objects", type=positive_int, default=None)
@@ -204,6 +212,7 @@ def main(argv=None) -> dict:
         yaw_hypotheses=args.yaw_hypotheses,
         refine=args.refine,
         snap=args.snap,
+        score=args.score,
         variety=args.variety,
         train_objects=args.train_objects,
         ood_train_objects=args.ood_train_objects,

@@ -38,12 +38,14 @@ def _snap_line(cfg: dict) -> str:
     """Whether the any-frame rows snapped (absent from runs made before snapping existed)."""
     if not cfg.get("yaw_hypotheses"):
         return ""
+    score = cfg.get("score") or "motion"
+    scored = "" if score == "motion" else f" Hypotheses compared by the `{score}` score."
     if cfg.get("snap"):
         return (
             "Any-frame rows: the chosen yaw hypothesis against the five yaws of the minimum-area "
-            "rectangles of its repair, the best kept (`predict_any_frame(snap=True)`)."
+            "rectangles of its repair, the best kept (`predict_any_frame(snap=True)`)." + scored
         )
-    return "Any-frame rows: the best of the yaw hypotheses (no snapping)."
+    return "Any-frame rows: the best of the yaw hypotheses (no snapping)." + scored
 
 
 def _base_words(cfg: dict) -> str:

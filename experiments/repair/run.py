@@ -91,6 +91,10 @@ class RepairConfig:
     # None: as repair_jax.Repairer (the checkpoint's inference.snap, else False), resolved in
     # run() and recorded so.
     snap: bool | None = None
+    # Any-frame rows of the main model: how the yaw hypotheses are compared
+    # (repair_jax.repair.frame.SCORES); None: as repair_jax.Repairer (the checkpoint's
+    # inference.score, else "motion"), resolved in run() and recorded so.
+    score: str | None = None
     # Start from this checkpoint's parameters (a shipped name or a folder) instead of a random
     # initialisation: a fine-tune. Its model must be the config's.
     init_checkpoint: str | None = None
@@ -413,6 +417,7 @@ def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
             modes=tuple(m for m, name in modes.items() if name in models),
             refine=config.refine,
             snap=bool(config.snap),
+            score=config.score,
         )
         for mode, metrics in got.items():
             models[modes[mode]][row] = metrics
@@ -459,6 +464,7 @@ def run(
         resolve_base_steps(config),
         refine=resolve_passes(config.refine, recorded),
         snap=resolve_snap(config.snap, recorded),
+        score=frame_lib.resolve_score(config.score, recorded),
     )
     trains = [
         k for k in config.models if k != "identity" and not (loaded and k == config.models[0])

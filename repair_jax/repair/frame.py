@@ -26,7 +26,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -38,10 +37,19 @@ from repair_jax.repair.mirror import mirror_repair
 from repair_jax.repair.refine import (
     DEFAULT_CONTRACTION,
     keep_refined,
-    mean_motion,
     refine_poses,
-    repaired_batch,
 )
+from repair_jax.repair.scores import (  # noqa: F401  (re-exported: the scores of this module)
+    DECISIVE_EPS,
+    DEFAULT_SCORE,
+    SCORES,
+    _residual,
+    checked_score,
+    residual_motion,
+    resolve_score,
+    second_pass_motion,
+)
+from repair_jax.repair.scores import hypothesis_scores as _scores
 
 
 class Frame(NamedTuple):
@@ -196,32 +204,6 @@ def poses_from_frame(translation, quaternion, frame: Frame) -> tuple[np.ndarray,
     return t.astype(np.float32), np.asarray(q, np.float32)
 
 
-def residual_motion(points, point_mask, part_mask, centers, translation, quaternion):
-    """Mean displacement the poses ask of the segments the one-motion prior drops.
-
-    Args:
-      points: ``[..., P, N, 3]``; point_mask: ``[..., P, N]``; part_mask: ``[..., P]``;
-        centers: ``[..., P, 3]``; translation: ``[..., P, 3]``; quaternion: ``[..., P, 4]``.
-
-    Returns:
-      ``[...]`` the point-weighted mean displacement over the segments
-      :func:`~repair_jax.repair.evaluate.keep_one_motion` sets to the identity (0 when it keeps
-      every segment), in the frame's units.
-    """
-    kt, kq = keep_one_motion(points, point_mask, part_mask, centers, translation, quaternion)
-    identity = jnp.asarray((1.0, 0.0, 0.0, 0.0), quaternion.dtype)
-    # Dropped: set to the identity by the prior (a kept identity pose moves nothing anyway).
-    dropped = part_mask & jnp.all(kt == 0.0, -1) & jnp.all(kq == identity, -1)
-    moved = geometry.apply_pose_about(points, centers, translation, quaternion)
-    w = (point_mask & part_mask[..., None]).astype(points.dtype)
-    disp = jnp.linalg.norm(moved - points, axis=-1) * w  # [..., P, N]
-    dw = dropped[..., None].astype(points.dtype)
-    return jnp.sum(disp * dw, (-2, -1)) / jnp.maximum(jnp.sum(w, (-2, -1)), 1.0)
-
-
-_residual = jax.jit(residual_motion)
-
-
 class AnyFramePrediction(NamedTuple):
     """What :func:`predict_any_frame` returns for ``B`` objects.
 
@@ -287,19 +269,6 @@ def reframed(predict, budgets: parts_lib.Budgets):
     return run
 
 
-def second_pass_motion(predict, stacked, translation, quaternion, budgets: parts_lib.Budgets):
-    """``[B']`` the mean point displacement the model asks of the objects of ``stacked`` once
-    repaired by ``(translation, quaternion)`` under the one-motion prior: a repair in the
-    model's own facing leaves nothing to move; one in a wrong facing (a chair "repaired" by
-    carrying its back to the other side) still looks wrong to it."""
-    pts, pm, km, c = stacked.points, stacked.point_mask, stacked.part_mask, stacked.centers
-    kt, kq = keep_one_motion(pts, pm, km, c, translation, quaternion)
-    again = repaired_batch(stacked, kt, kq, budgets)
-    t2, q2 = predict(again)
-    mask = np.asarray(pm) & np.asarray(km)[..., None]
-    return np.asarray(mean_motion(again.points, mask, again.centers, t2, q2))
-
-
 def predict_any_frame(
     predict,
     batch,
@@ -313,6 +282,7 @@ def predict_any_frame(
     snap: bool = False,
     mirror: bool = False,
     reframe: bool = False,
+    score: str = "motion",
 ) -> AnyFramePrediction:
     """Poses for objects at any position, scale and turn about z, by yaw hypotheses.
 
@@ -346,18 +316,22 @@ def predict_any_frame(
         is then returned and those segments carry the corrected poses.
       reframe: every refinement pass predicts in the :func:`bbox_frame` of the partly repaired
         object itself (:func:`reframed`), not of the damaged cloud it came from.
+      score: how hypotheses (and snapped yaws) are compared, one of :data:`SCORES`.
 
     Returns:
       :class:`AnyFramePrediction`.
     """
     if passes not in (1, 2):
         raise ValueError(f"predict_any_frame: passes must be 1 or 2, got {passes!r}")
+    score = checked_score(score)
     count = np.asarray(batch.points).shape[0]
     yaws = yaw_hypotheses(hypotheses)
     examples, frames = canonical_batches(batch, yaws, budgets, up=up)
     stacked = _stack(batch, examples)
     t, q = predict(stacked)
-    scores = _scores(predict, stacked, t, q, budgets, passes if len(frames) > count else 1)
+    scores = _scores(
+        predict, stacked, t, q, budgets, passes if len(frames) > count else 1, score=score
+    )
     scores = scores.reshape(count, -1)
     picked = np.arange(count) * scores.shape[1] + np.argmin(scores, axis=1)
     t, q = np.asarray(t)[picked], np.asarray(q)[picked]
@@ -369,7 +343,14 @@ def predict_any_frame(
     kept = None
     if snap:
         t, q, kept, chosen = _snapped(
-            predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction, again
+            predict,
+            batch,
+            chosen_batch,
+            (t, q, chosen),
+            budgets,
+            passes,
+            (refine, contraction, again),
+            score,
         )
     elif refine:
         t, q, kept = refine_poses(
@@ -388,26 +369,14 @@ def _stack(batch, examples):
     return type(batch)(*(np.stack(f) for f in zip(*examples, strict=True)))
 
 
-def _scores(predict, stacked, t, q, budgets, passes: int, first=None) -> np.ndarray:
-    """``[B']`` the hypothesis score of poses ``(t, q)`` of ``stacked``: :func:`residual_motion`
-    (``first``: of these first-pass poses instead), plus with ``passes=2`` the
-    :func:`second_pass_motion` of ``(t, q)``."""
-    ft, fq = (t, q) if first is None else first
-    fields = (stacked.points, stacked.point_mask, stacked.part_mask, stacked.centers)
-    args = [jnp.asarray(x) for x in fields]
-    score = np.asarray(_residual(*args, jnp.asarray(ft), jnp.asarray(fq)))
-    if passes == 2:
-        score = score + second_pass_motion(predict, stacked, t, q, budgets)
-    return score
-
-
-def _snapped(
-    predict, batch, chosen_batch, t, q, chosen, budgets, passes, refine, contraction, again
-):
+def _snapped(predict, batch, chosen_batch, picked, budgets, passes, refining, score):
     """``(t, q, kept, frames)`` of :func:`predict_any_frame`'s ``snap``: each object's chosen
-    hypothesis (``chosen_batch``, poses ``t, q`` in frames ``chosen``) against the five
-    :func:`~repair_jax.repair.facing.snapped_yaws` of its repair, the best of six kept.
-    ``again``: the predictor of the refinement passes (``predict``, or it reframed)."""
+    hypothesis (``chosen_batch``, ``picked = (t, q, chosen)``: its poses in frames ``chosen``)
+    against the five :func:`~repair_jax.repair.facing.snapped_yaws` of its repair, the best of
+    six by ``score`` kept. ``refining = (refine, contraction, again)``: the refinement passes,
+    their contraction and predictor (``predict``, or it reframed)."""
+    t, q, chosen = picked
+    refine, contraction, again = refining
     fields = (chosen_batch.points, chosen_batch.point_mask, chosen_batch.part_mask)
     pts, pm, km = (np.asarray(f) for f in fields)
     c = np.asarray(chosen_batch.centers)
@@ -439,9 +408,9 @@ def _snapped(
             again, stacked, ct, cq, budgets, passes=refine, contraction=contraction
         )
         final = keep_refined(ct, cq, kept)
-    score = _scores(predict, stacked, *final, budgets, passes, first=first)
-    score = score.reshape(len(chosen), per)
-    best = np.arange(len(chosen)) * per + np.argmin(score, axis=1)
+    value = _scores(predict, stacked, *final, budgets, passes, first=first, score=score)
+    value = value.reshape(len(chosen), per)
+    best = np.arange(len(chosen)) * per + np.argmin(value, axis=1)
     kept = None if kept is None else np.asarray(kept)[best]
     return np.asarray(ct)[best], np.asarray(cq)[best], kept, [frames[j] for j in best]
 
@@ -511,6 +480,7 @@ def evaluate_any_frame(
     snap: bool = False,
     mirror: bool = False,
     reframe: bool = False,
+    score: str = "motion",
 ) -> dict[str, dict[str, float]]:
     """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
     generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
@@ -530,7 +500,7 @@ def evaluate_any_frame(
       refine: refinement passes on the chosen hypothesis (:func:`predict_any_frame`, with
         ``contraction``); mode ``"one"`` then keeps the refined segments.
       snap: :func:`predict_any_frame`'s ``snap``; mirror: its ``mirror``; reframe: its
-        ``reframe``.
+        ``reframe``; score: its ``score``.
 
     Returns:
       ``{mode: {metric: mean, "count": B}}``.
@@ -563,6 +533,7 @@ def evaluate_any_frame(
             snap=snap,
             mirror=mirror,
             reframe=reframe,
+            score=score,
         )
         back = [
             poses_from_frame(pred.translations[i], pred.quaternions[i], fr)

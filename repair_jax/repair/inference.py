@@ -51,6 +51,8 @@ from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint 
 from repair_jax.data import sampling
 from repair_jax.repair.evaluate import keep_one_motion
 from repair_jax.repair.facing import checked_snap, resolve_snap
+from repair_jax.repair.frame import checked_score, resolve_score
+from repair_jax.repair.inputs import check_cloud, check_meshes, checked_objects, describe
 from repair_jax.repair.prepare import SampledObject, check_segmentation, prepare_parts
 from repair_jax.repair.refine import (
     checked_passes,
@@ -153,6 +155,9 @@ class Repairer:
         chosen repair leaves in place (:func:`repair_jax.repair.frame.predict_any_frame`'s
         ``snap``). None: the checkpoint's ``inference.snap``, else
         :data:`~repair_jax.repair.facing.DEFAULT_SNAP`.
+      score: for ``"any"``, how the yaw hypotheses are compared (one of
+        :data:`repair_jax.repair.frame.SCORES`). None: the checkpoint's ``inference.score``,
+        else :data:`~repair_jax.repair.frame.DEFAULT_SCORE`.
     """
 
     def __init__(
@@ -168,11 +173,13 @@ class Repairer:
         yaw_hypotheses: int | None = None,
         refine: int | None = None,
         snap: bool | None = None,
+        score: str | None = None,
     ):
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
         self.refine = resolve_passes(refine, config)
         self.snap = resolve_snap(snap, config)
+        self.score = resolve_score(score, config)
         self.model, self.params, self.budgets = model, params, budgets
         self.batch_size = _checked_batch_size(batch_size)
         self.config = config or {}
@@ -193,12 +200,14 @@ class Repairer:
         yaw_hypotheses: int | None = None,
         refine: int | None = None,
         snap: bool | None = None,
+        score: str | None = None,
     ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
         _checked_batch_size(batch_size)  # before loading
         _checked_frame(frame, yaw_hypotheses, {})
         checked_passes(refine)
         checked_snap(snap)
+        checked_score(score)
         model, params, budgets, config = load_checkpoint(name_or_path)
         return cls(
             model,
@@ -211,6 +220,7 @@ class Repairer:
             yaw_hypotheses=yaw_hypotheses,
             refine=refine,
             snap=snap,
+            score=score,
         )
 
     def predict_poses(self, batch) -> tuple[np.ndarray, np.ndarray]:
@@ -277,6 +287,7 @@ class Repairer:
             hypotheses=1 if self.frame == "facing" else self.yaw_hypotheses,
             refine=self.refine,
             snap=self.snap,
+            score=self.score,
         )
         t, q = pred.translations, pred.quaternions
         # Held segments keep the exact identity (mapped back, it rounds to 1 - 6e-8).
@@ -330,7 +341,7 @@ class Repairer:
         """
         check_segmentation(segmentation)
         rotation = objects_lib.up_axis_matrix(up_axis)
-        objects = _checked_objects(objects)
+        objects = checked_objects(objects)
         samples = [_sampled(obj, segmentation, i) for i, obj in enumerate(objects)]  # no work yet
         if up_axis != "z":  # checked above; now turned z-up (and turned back at the end)
             objects = [_turned(obj, rotation) for obj in objects]
@@ -343,7 +354,7 @@ class Repairer:
                     sample, budgets=self.budgets, segmentation=segmentation, seed=seed + i
                 )
             except ValueError as e:
-                raise ValueError(f"repair: {_describe(i, obj)}: {e}") from None
+                raise ValueError(f"repair: {describe(i, obj)}: {e}") from None
             if int(prep.parts.num_parts) < 2:
                 raise ValueError(f"repair: object {i} has one segment only; nothing to repair")
             prepared.append((sample.points, prep))
@@ -399,60 +410,6 @@ def _checked_batch_size(batch_size) -> int:
     return int(batch_size)
 
 
-def _is_array(x) -> bool:
-    return isinstance(x, np.ndarray | jax.Array)
-
-
-def _checked_objects(items) -> list:
-    """The inputs of :meth:`Repairer.repair` as a list; ``ValueError`` for none or a bare
-    ``(points, part_ids)`` pair (or one array) that is not in a list."""
-    if _is_array(items) or (
-        isinstance(items, tuple | list) and len(items) == 2 and all(map(_is_array, items))
-    ):
-        raise ValueError(
-            "repair: objects must be a list of objects; got a bare (points, part_ids) cloud. "
-            "Pass a list of clouds: repair([(points, part_ids)])"
-        )
-    items = list(items)
-    if not items:
-        raise ValueError("repair: no objects (an empty list); pass a list of objects to repair")
-    return items
-
-
-def _describe(i: int, obj) -> str:
-    """``object i`` with its name, if it has one."""
-    name = getattr(obj, "name", None) or getattr(getattr(obj, "source", None), "name", None)
-    return f"object {i} ({name!r})" if isinstance(name, str) and name else f"object {i}"
-
-
-def _check_cloud(points: np.ndarray, ids: np.ndarray, what: str) -> None:
-    """``ValueError`` naming ``what`` for a cloud that is not ``[M, 3]`` + ``[M]``, empty or
-    not finite."""
-    if points.ndim != 2 or points.shape[-1] != 3 or ids.shape != points.shape[:1]:
-        raise ValueError(
-            f"repair: {what}: a cloud must be (points [M, 3], part_ids [M]); got "
-            f"{points.shape} and {ids.shape}"
-        )
-    if len(points) == 0:
-        raise ValueError(f"repair: {what}: the point cloud is empty (0 points)")
-    bad = int(np.sum(~np.all(np.isfinite(points), axis=-1)))
-    if bad:
-        raise ValueError(
-            f"repair: {what}: the point cloud contains NaN or inf ({bad} of {len(points)} points)"
-        )
-
-
-def _check_meshes(meshes, what: str) -> None:
-    """``ValueError`` naming ``what`` and the part for an empty or non-finite mesh."""
-    if not meshes:
-        raise ValueError(f"repair: {what} is empty (no meshes)")
-    for k, m in enumerate(meshes):
-        if len(m.faces) == 0:
-            raise ValueError(f"repair: {what}: mesh {k} is empty (no faces)")
-        if not np.all(np.isfinite(m.vertices)):
-            raise ValueError(f"repair: {what}: mesh {k} has NaN or inf vertices")
-
-
 def _warn_held(held: np.ndarray) -> None:
     """Warn naming every object (``held: [B, P] bool``) with segments left where they are."""
     for i in np.flatnonzero(held.any(-1)):
@@ -467,12 +424,12 @@ def _warn_held(held: np.ndarray) -> None:
 def _sampled(obj, segmentation: str, index: int = 0):
     """Check input ``index`` of :meth:`Repairer.repair` against ``segmentation`` (no sampling
     yet): a ready :class:`SampledObject` for clouds, else None (sampled later by :func:`_draw`)."""
-    what = _describe(index, obj)
+    what = describe(index, obj)
     if isinstance(obj, SampledObject):
-        _check_cloud(np.asarray(obj.points), np.asarray(obj.part_ids), what)
+        check_cloud(np.asarray(obj.points), np.asarray(obj.part_ids), what)
         return obj
     if isinstance(obj, objects.PartedObject):
-        _check_meshes(obj.meshes, what)
+        check_meshes(obj.meshes, what)
         return None
     if isinstance(obj, trimesh.Trimesh):
         if segmentation == "gt":
@@ -480,11 +437,11 @@ def _sampled(obj, segmentation: str, index: int = 0):
                 "repair: a trimesh.Trimesh has no ground-truth parts; pass segmentation='coacd', "
                 "'crease' or 'auto'"
             )
-        _check_meshes([obj], what)
+        check_meshes([obj], what)
         return None
     if isinstance(obj, tuple | list) and len(obj) == 2:
         points, ids = (np.asarray(x) for x in obj)
-        _check_cloud(points, ids, what)
+        check_cloud(points, ids, what)
         if segmentation != "gt":
             raise ValueError(
                 f"repair: a (points, part_ids) cloud is already segmented and has no meshes for "

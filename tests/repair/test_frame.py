@@ -258,3 +258,81 @@ def test_reframed_predict_ignores_position_and_scale(example):
     direct = _position_dependent_predict(own)
     np.testing.assert_allclose(t0, direct[0], atol=ATOL)
     np.testing.assert_allclose(q0, direct[1], atol=ATOL)
+
+
+def _timid_elsewhere(reference, damaged: int, jitter: float, timid: float):
+    """The oracle in the facing it knows, with ``jitter`` along x on every segment but the
+    damaged one; in any other hypothesis a model that hardly moves anything (``timid``, each
+    segment another way, so that no one motion carries the others): little residual and
+    second-pass motion, and no repair."""
+    oracle = oracle_predict(reference)
+
+    def predict(stacked):
+        t, q = oracle(stacked)
+        pm = np.asarray(stacked.part_mask)
+        far = np.linalg.norm(t, axis=-1) > 0.05
+        knows = (far & (np.arange(t.shape[1]) != damaged)).sum(-1) == 0  # [B]: its facing
+        wiggle = np.zeros_like(t)
+        wiggle[..., 0] = jitter
+        wiggle[:, damaged] = 0.0
+        turn = np.arange(t.shape[1])
+        lost = np.zeros_like(t)
+        lost[..., 0], lost[..., 1] = timid * np.cos(turn), timid * np.sin(turn)
+        t = np.where(knows[:, None, None], t + wiggle, lost)
+        return np.where(pm[..., None], t, 0.0).astype(np.float32), q
+
+    return predict
+
+
+def test_decisive_score_prefers_a_repair_over_a_frame_that_moves_nothing(example):
+    """A model that in unknown frames moves every segment a little (0.004) leaves less residual
+    and second-pass motion than its real repair, whose intact segments jitter by 0.01: the
+    ``"motion"`` score picks a timid frame, ``"decisive"`` (over the motion the repair makes) the
+    facing, whose poses put the damaged part back; an unknown score is refused."""
+    holder = _facing_reference(example)
+    damaged = int(np.argmax(np.abs(example.points - example.target).max((-2, -1))))
+    fr = F.Frame(0.0, 2.0, np.array([1.0, 2.0, 0.0]))
+    moved = repair.stack([F.to_frame(example, fr, BUDGETS)])
+    predict = _timid_elsewhere(holder, damaged, jitter=0.01, timid=0.004)
+    motion = F.predict_any_frame(predict, moved, BUDGETS, hypotheses=8, score="motion")
+    decisive = F.predict_any_frame(predict, moved, BUDGETS, hypotheses=8, score="decisive")
+    assert not np.isclose(np.cos(motion.frames[0].yaw), 1.0, atol=1e-6)
+    assert np.isclose(np.cos(decisive.frames[0].yaw), 1.0, atol=1e-6)
+    t, q = (np.asarray(x) for x in decisive[:2])
+    after = fr.invert(
+        np.asarray(geometry.apply_pose_about(moved.points[0], moved.centers[0], t[0], q[0]))
+    )
+    want = _masked_mean(example.target, example.point_mask)[damaged]
+    got = _masked_mean(after.astype(np.float32), example.point_mask)[damaged]
+    np.testing.assert_allclose(got, want, atol=1e-3)
+    with pytest.raises(ValueError, match="score must be one of"):
+        F.predict_any_frame(predict, moved, BUDGETS, hypotheses=8, score="votes")
+
+
+@pytest.mark.parametrize("bad", ["votes", 1, True])
+def test_score_must_be_a_known_name(bad):
+    with pytest.raises(ValueError, match="score must be one of"):
+        F.checked_score(bad)
+    with pytest.raises(ValueError, match="score must be one of"):
+        repair.Repairer.from_pretrained("tables", score=bad)  # refused before loading
+    with pytest.raises(ValueError, match="score must be one of"):
+        F.resolve_score(None, {"inference": {"score": bad}})  # a corrupt config is named
+
+
+def test_resolve_score_and_the_shipped_choices():
+    """Given, else the checkpoint's ``inference.score``, else the default; the shipped choices
+    are what ``docs/any_frame/ratio/`` measured (tables gain from the decisive score, chairs
+    lose on the validation objects, mugs were not measured: the default)."""
+    import json
+
+    from repair_jax.checkpoint import SHIPPED_DIR
+
+    assert F.resolve_score(None, None) == F.DEFAULT_SCORE == "motion"
+    assert F.resolve_score(None, {"inference": {"score": "decisive"}}) == "decisive"
+    assert F.resolve_score("motion", {"inference": {"score": "decisive"}}) == "motion"
+    want = {"chairs": "motion", "tables": "decisive", "mugs": "motion", "chairs_coacd": "motion"}
+    for name, score in want.items():
+        config = json.loads((SHIPPED_DIR / name / "config.json").read_text())
+        assert F.resolve_score(None, config) == score, name
+    assert repair.Repairer.from_pretrained("tables").score == "decisive"
+    assert repair.Repairer.from_pretrained("tables", score="motion").score == "motion"
