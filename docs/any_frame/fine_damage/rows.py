@@ -1,13 +1,14 @@
 # ruff: noqa
 """Generator-frame and any-frame rows of a checkpoint at given refinement passes.
 
-    PYTHONPATH=. python docs/any_frame/fine_damage/rows.py SPLIT CHECKPOINT SETS N REFINES SNAP [FRAMES]
+    PYTHONPATH=. python docs/any_frame/fine_damage/rows.py SPLIT CHECKPOINT SETS N REFINES SNAP [FRAMES [SCORE]]
 
 SETS: comma-separated test sets of the anyframe preset (gt, ood_gt), the first N objects of
 each; REFINES: comma-separated refinement passes; SNAP: 0/1 (any frame); FRAMES: given,any
 (default both). Given: the generator's frame as is (``experiments.repair``'s rows ``gt``,
 ``ood_gt``); any: every object at its ``frame.random_frame`` with 16 yaw hypotheses (rows
 ``*_anyframe``). Moved part placed / untouched kept, one motion.
+SCORE: the hypothesis score of the any-frame rows (``frame.SCORES``; default ``motion``).
 """
 
 import dataclasses, sys, time, warnings
@@ -30,6 +31,8 @@ split, ck, sets, n, refines, snap = (
     int(sys.argv[6]),
 )
 frames = sys.argv[7].split(",") if len(sys.argv) > 7 else ["given", "any"]
+score = sys.argv[8] if len(sys.argv) > 8 else "motion"  # predict_any_frame(score=)
+scored = f" score {score}" if len(sys.argv) > 8 else ""
 config = dataclasses.replace(  # gt and ood_gt only, built in this process (no main guard)
     presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
 )
@@ -59,8 +62,9 @@ for name in sets.split(","):
                 modes=("one",),
                 refine=r,
                 snap=bool(snap),
+                score=score,
             )["one"]
             print(
-                f"{split} {name} n={batch.points.shape[0]} any refine {r} snap {snap}: moved {m['moved_success']:.4f} untouched {m['untouched_success']:.4f} ({time.time() - t0:.0f} s)",
+                f"{split} {name} n={batch.points.shape[0]} any refine {r} snap {snap}{scored}: moved {m['moved_success']:.4f} untouched {m['untouched_success']:.4f} ({time.time() - t0:.0f} s)",
                 flush=True,
             )

@@ -42,6 +42,9 @@ sec = np.asarray(F.second_pass_motion(predict, st, t, q, B)).reshape(n, K)
 kt, kq = repair.keep_one_motion(pts, pm, km, c, jnp.asarray(t), jnp.asarray(q))
 kt, kq = np.asarray(kt), np.asarray(kq)
 moving = np.linalg.norm(kt, axis=-1) + np.abs(1 - np.abs(kq[..., 0]))
+first = np.asarray(  # the motion the kept repair makes (docs/any_frame/ratio/)
+    F.mean_motion(pts, pm & km[..., None], c, jnp.asarray(kt), jnp.asarray(kq))
+).reshape(n, K)
 seg = moving.argmax(-1).reshape(n, K)
 succ = np.zeros((n, K))
 untouched = np.zeros((n, K))
@@ -64,6 +67,7 @@ np.savez(
     succ=succ,
     res=res,
     sec=sec,
+    first=first,
     seg=seg,
     TB=TB,
     QB=QB,
