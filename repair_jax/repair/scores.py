@@ -25,7 +25,8 @@ from repair_jax.repair.refine import mean_motion, repaired_batch
 #: residual and second-pass motion too; measured: ``docs/any_frame/ratio/``).
 SCORES = ("motion", "decisive")
 #: The ``"decisive"`` score's floor on the repair's motion, in the frame's units (the repairs
-#: chosen on held-out tables and chairs move their points 0.02 on average).
+#: the shipped score chose on the validation tables and chairs move their points by a median
+#: 0.020 and 0.017, ``docs/any_frame/ratio/analyze.txt``).
 DECISIVE_EPS = 0.005
 #: The score of a checkpoint whose config records no ``inference.score`` (the shipped
 #: ``tables`` records ``"decisive"``: measured, ``docs/any_frame/ratio/``).
