@@ -321,8 +321,8 @@ def test_score_must_be_a_known_name(bad):
 
 def test_resolve_score_and_the_shipped_choices():
     """Given, else the checkpoint's ``inference.score``, else the default; the shipped choices
-    are what ``docs/any_frame/ratio/`` measured (tables gain from the decisive score, chairs
-    lose on the validation objects, mugs were not measured: the default)."""
+    are what ``docs/any_frame/ratio/`` measured on the validation objects (tables gain from the
+    decisive score, chairs lose, mugs gain one object in 64: the default)."""
     import json
 
     from repair_jax.checkpoint import SHIPPED_DIR

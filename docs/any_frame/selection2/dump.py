@@ -13,6 +13,7 @@ from repair_jax import repair
 from repair_jax.data import shapes
 from repair_jax.repair import frame as F
 from repair_jax.repair.inference import Repairer
+from repair_jax.repair.refine import mean_motion
 
 label, n, ck, K, seed0 = (
     sys.argv[1],
@@ -43,7 +44,7 @@ kt, kq = repair.keep_one_motion(pts, pm, km, c, jnp.asarray(t), jnp.asarray(q))
 kt, kq = np.asarray(kt), np.asarray(kq)
 moving = np.linalg.norm(kt, axis=-1) + np.abs(1 - np.abs(kq[..., 0]))
 first = np.asarray(  # the motion the kept repair makes (docs/any_frame/ratio/)
-    F.mean_motion(pts, pm & km[..., None], c, jnp.asarray(kt), jnp.asarray(kq))
+    mean_motion(pts, pm & km[..., None], c, jnp.asarray(kt), jnp.asarray(kq))
 ).reshape(n, K)
 seg = moving.argmax(-1).reshape(n, K)
 succ = np.zeros((n, K))
