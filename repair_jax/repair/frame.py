@@ -346,11 +346,15 @@ def predict_any_frame(
             predict,
             batch,
             chosen_batch,
-            (t, q, chosen),
+            t,
+            q,
+            chosen,
             budgets,
             passes,
-            (refine, contraction, again),
-            score,
+            refine,
+            contraction,
+            again,
+            score=score,
         )
     elif refine:
         t, q, kept = refine_poses(
@@ -369,14 +373,25 @@ def _stack(batch, examples):
     return type(batch)(*(np.stack(f) for f in zip(*examples, strict=True)))
 
 
-def _snapped(predict, batch, chosen_batch, picked, budgets, passes, refining, score):
+def _snapped(
+    predict,
+    batch,
+    chosen_batch,
+    t,
+    q,
+    chosen,
+    budgets,
+    passes,
+    refine,
+    contraction,
+    again,
+    *,
+    score,
+):
     """``(t, q, kept, frames)`` of :func:`predict_any_frame`'s ``snap``: each object's chosen
-    hypothesis (``chosen_batch``, ``picked = (t, q, chosen)``: its poses in frames ``chosen``)
-    against the five :func:`~repair_jax.repair.facing.snapped_yaws` of its repair, the best of
-    six by ``score`` kept. ``refining = (refine, contraction, again)``: the refinement passes,
-    their contraction and predictor (``predict``, or it reframed)."""
-    t, q, chosen = picked
-    refine, contraction, again = refining
+    hypothesis (``chosen_batch``, poses ``t, q`` in frames ``chosen``) against the five
+    :func:`~repair_jax.repair.facing.snapped_yaws` of its repair, the best of six by ``score``
+    kept. ``again``: the predictor of the refinement passes (``predict``, or it reframed)."""
     fields = (chosen_batch.points, chosen_batch.point_mask, chosen_batch.part_mask)
     pts, pm, km = (np.asarray(f) for f in fields)
     c = np.asarray(chosen_batch.centers)

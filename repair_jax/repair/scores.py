@@ -96,19 +96,19 @@ def second_pass_motion(predict, stacked, translation, quaternion, budgets: parts
 def hypothesis_scores(
     predict, stacked, t, q, budgets, passes: int, first=None, score: str = "motion"
 ) -> np.ndarray:
-    """``[B']`` the hypothesis score of poses ``(t, q)`` of ``stacked``: :func:`residual_motion`
+    """``[B']`` the hypothesis score of poses ``(t [B', P, 3], q [B', P, 4])`` of ``stacked``
+    (padded objects, ``points [B', P, N, 3]``): :func:`residual_motion`
     (``first``: of these first-pass poses instead), plus with ``passes=2`` the
     :func:`second_pass_motion` of ``(t, q)``; ``score="decisive"``: divided by the mean motion
     the one-motion repair of the first-pass poses makes plus :data:`DECISIVE_EPS`."""
-    ft, fq = (t, q) if first is None else first
+    ft, fq = (jnp.asarray(t), jnp.asarray(q)) if first is None else map(jnp.asarray, first)
     fields = (stacked.points, stacked.point_mask, stacked.part_mask, stacked.centers)
-    args = [jnp.asarray(x) for x in fields]
-    value = np.asarray(_residual(*args, jnp.asarray(ft), jnp.asarray(fq)))
+    pts, pm, km, c = (jnp.asarray(x) for x in fields)
+    value = np.asarray(_residual(pts, pm, km, c, ft, fq))
     if passes == 2:
         value = value + second_pass_motion(predict, stacked, t, q, budgets)
     if score == "decisive":
-        kt, kq = keep_one_motion(*args, jnp.asarray(ft), jnp.asarray(fq))
-        mask = args[1] & args[2][..., None]
-        made = np.asarray(mean_motion(args[0], mask, args[3], kt, kq))
+        kt, kq = keep_one_motion(pts, pm, km, c, ft, fq)
+        made = np.asarray(mean_motion(pts, pm & km[..., None], c, kt, kq))
         value = value / (made + DECISIVE_EPS)
     return value

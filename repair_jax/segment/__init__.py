@@ -66,6 +66,7 @@ from repair_jax.segment.crease import (
     crease_components,
     crease_config_for,
     crease_face_segments,
+    crease_surface_segments,
     merge_pocket_floors,
     merge_sheet_components,
     merge_small_components,
@@ -126,6 +127,7 @@ __all__ = [
     "crease_config_for",
     "crease_face_segments",
     "crease_planes",
+    "crease_surface_segments",
     "face_pieces",
     "hull_planes",
     "hull_volume",
@@ -240,8 +242,9 @@ def segment_parts(
     """The object as the parts a backend finds: one part mesh per segment.
 
     For a mesh whose parts are unknown (one piece, as a scan or an export often is): the faces
-    of the segmentation surface (:func:`segmentation_surface`) grouped as :func:`segment_crease`
-    groups them, every group one part ``segment_0 .. segment_{K-1}``, in the input's frame.
+    of the segmentation surface grouped as :func:`segment_crease` groups them
+    (:func:`crease_surface_segments`), every group one part ``segment_0 .. segment_{K-1}``, in
+    the input's frame.
     Points sampled on the parts then carry the segment ids :func:`segment` would give them, and
     the repair protocol can damage a segment as it damages a part.
 
@@ -270,13 +273,11 @@ def segment_parts(
     rotation = up_axis_matrix(up_axis)
     turned = _turned(obj_or_mesh, rotation) if up_axis != "z" else obj_or_mesh
     config = crease_config_for(label) if config is None else config
-    surface = segmentation_surface(turned)
-    comp = relabel_contiguous(
-        merge_glued(crease_face_segments(surface.mesh, config), surface.glued)
-    )
+    mesh, comp = crease_surface_segments(turned, config)
+    comp = relabel_contiguous(comp)
     meshes = []
     for k in range(int(comp.max()) + 1):
-        part = surface.mesh.submesh([np.flatnonzero(comp == k)], append=True)
+        part = mesh.submesh([np.flatnonzero(comp == k)], append=True)
         meshes.append(rotated_mesh(part, rotation.T) if up_axis != "z" else part)
     names = tuple(f"segment_{k}" for k in range(len(meshes)))
     return PartedObject(label or "object", names, tuple(meshes), getattr(obj_or_mesh, "name", ""))

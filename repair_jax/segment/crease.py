@@ -246,6 +246,14 @@ def crease_face_segments(mesh: trimesh.Trimesh, config: CreaseConfig) -> np.ndar
     return comp
 
 
+def crease_surface_segments(obj_or_mesh: Any, config: CreaseConfig) -> tuple[Any, np.ndarray]:
+    """``(mesh, comp [F])``: the surface :func:`segment_crease` segments
+    (:func:`segmentation_surface`) and the crease segment of each of its faces
+    (:func:`crease_face_segments`, glued pieces made one; ids not relabelled)."""
+    surface = segmentation_surface(obj_or_mesh)
+    return surface.mesh, merge_glued(crease_face_segments(surface.mesh, config), surface.glued)
+
+
 def segment_crease(
     obj_or_mesh: Any, points: np.ndarray, config: CreaseConfig | None = None
 ) -> np.ndarray:
@@ -258,9 +266,7 @@ def segment_crease(
     points on hidden faces). ``config=None`` uses ``crease_config_for(obj.label)``.
     """
     config = crease_config_for(getattr(obj_or_mesh, "label", None)) if config is None else config
-    surface = segmentation_surface(obj_or_mesh)
-    mesh = surface.mesh
-    comp = merge_glued(crease_face_segments(mesh, config), surface.glued)
+    mesh, comp = crease_surface_segments(obj_or_mesh, config)
     _, face = nearest_faces(
         mesh, points, samples=config.samples, hidden_candidates=config.hidden_candidates
     )

@@ -336,3 +336,31 @@ def test_resolve_score_and_the_shipped_choices():
         assert F.resolve_score(None, config) == score, name
     assert repair.Repairer.from_pretrained("tables").score == "decisive"
     assert repair.Repairer.from_pretrained("tables", score="motion").score == "motion"
+
+
+@pytest.mark.parametrize("score", F.SCORES)
+def test_hypothesis_scores_padded_equal_unpadded(example, score):
+    """An extra padded part slot (garbage under a False mask, any pose) changes neither score
+    (one pass: the residual, and for ``"decisive"`` the repair's motion it is divided by)."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(11)
+    p = BUDGETS.max_parts
+    t = rng.normal(scale=0.1, size=(1, p, 3)).astype(np.float32)
+    q = np.asarray(geometry.quat_normalize(jnp.asarray(rng.normal(size=(1, p, 4)))), np.float32)
+    fields = ("points", "point_mask", "part_mask", "centers")
+    plain = SimpleNamespace(**{f: np.asarray(getattr(example, f))[None] for f in fields})
+
+    def pad(x, value):
+        return np.concatenate([x, np.full((1, 1, *x.shape[2:]), value, x.dtype)], axis=1)
+
+    padded = SimpleNamespace(
+        points=pad(plain.points, 9.0),
+        point_mask=pad(plain.point_mask, True),
+        part_mask=pad(plain.part_mask, False),
+        centers=pad(plain.centers, 9.0),
+    )
+    want = F._scores(None, plain, t, q, BUDGETS, 1, score=score)
+    got = F._scores(None, padded, pad(t, 5.0), pad(q, 0.5), BUDGETS, 1, score=score)
+    # float32 sums over the same real points, the padded slot weighted by 0: a few ulps
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-7)
