@@ -9,9 +9,10 @@ each; REFINES: comma-separated refinement passes; SNAP: 0/1 (any frame); FRAMES:
 ``ood_gt``); any: every object at its ``frame.random_frame`` with 16 yaw hypotheses (rows
 ``*_anyframe``). Moved part placed / untouched kept, one motion.
 SCORE: the hypothesis score of the any-frame rows (``frame.SCORES``; default ``motion``).
+Environment ``HYPOTHESES``: the yaw hypotheses of the any-frame rows (default 16).
 """
 
-import dataclasses, sys, time, warnings
+import dataclasses, os, sys, time, warnings
 
 warnings.filterwarnings("ignore")
 import numpy as np
@@ -33,6 +34,8 @@ split, ck, sets, n, refines, snap = (
 frames = sys.argv[7].split(",") if len(sys.argv) > 7 else ["given", "any"]
 score = sys.argv[8] if len(sys.argv) > 8 else "motion"  # predict_any_frame(score=)
 scored = f" score {score}" if len(sys.argv) > 8 else ""
+K = int(os.environ.get("HYPOTHESES", "16"))  # yaw hypotheses of the any-frame rows
+scored += f" K {K}" if K != 16 else ""
 config = dataclasses.replace(  # gt and ood_gt only, built in this process (no main guard)
     presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
 )
@@ -57,7 +60,7 @@ for name in sets.split(","):
                 batch,
                 raw.budgets,
                 16,
-                hypotheses=16,
+                hypotheses=K,
                 seed=run.test_seed(config, name.startswith("ood")),
                 modes=("one",),
                 refine=r,
