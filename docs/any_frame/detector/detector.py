@@ -145,6 +145,6 @@ if __name__ == "__main__":
             pickle.dump(jax.device_get(params), f)
         accs = [h.get("accuracy") for h in hist if h.get("accuracy") is not None]
         print(
-            f"trained {steps} steps in {time.time() - t0:.0f}s; accuracy first/last 50 rows: "
+            f"trained {steps} steps in {time.time() - t0:.0f}s; training accuracy over the first / last 50 steps: "
             f"{np.mean(accs[:5]):.3f} / {np.mean(accs[-5:]):.3f}"
         )

@@ -96,7 +96,6 @@ for name in sets.split(","):
     for fr in frames.split(","):
         for rule in RULES:
             RULE["rule"] = rule
-            E.keep_one_motion.clear_cache() if hasattr(E.keep_one_motion, "clear_cache") else None
             jax.clear_caches()
             t0 = time.time()
             if fr == "given":
