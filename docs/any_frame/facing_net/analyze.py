@@ -18,7 +18,10 @@ def rows(dump, facing):
     n, K = succ.shape
     lp = f["tta"]
     idx = np.arange(n)
-    out = {"oracle (best of 16)": succ.max(1).mean(), "residual + second pass (shipped)": succ[idx, score.argmin(1)].mean()}
+    out = {
+        "oracle (best of 16)": succ.max(1).mean(),
+        "residual + second pass (shipped)": succ[idx, score.argmin(1)].mean(),
+    }
     out["nearest the facing (truth)"] = succ[idx, f["truth"]].mean()
     out["learned facing alone"] = succ[idx, lp.argmax(1)].mean()
     for m in (2, 3, 4, 6):

@@ -87,7 +87,9 @@ def facing_loss(model, params, batch, rng):
     lp = jax.nn.log_softmax(logits, -1)
     ce = -jnp.take_along_axis(lp, label[:, None], -1)[:, 0]
     acc = (logits.argmax(-1) == label).astype(jnp.float32)
-    near = (jnp.abs((logits.argmax(-1) - label + BINS // 2) % BINS - BINS // 2) <= 1).astype(jnp.float32)
+    near = (jnp.abs((logits.argmax(-1) - label + BINS // 2) % BINS - BINS // 2) <= 1).astype(
+        jnp.float32
+    )
     return ce.mean(), {"accuracy": acc.mean(), "within_one": near.mean()}
 
 

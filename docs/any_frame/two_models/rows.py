@@ -49,9 +49,19 @@ for name in sets.split(","):
     for s in range(0, count, 16):
         chunk = repair.RepairBatch(*(f[s : s + 16] for f in batch))
         frames = [F.random_frame(seed + s + i) for i in range(chunk.points.shape[0])]
-        framed = repair.stack([F.to_frame(repair.RepairBatch(*(f[i] for f in chunk)), fr, B) for i, fr in enumerate(frames)])
+        framed = repair.stack(
+            [
+                F.to_frame(repair.RepairBatch(*(f[i] for f in chunk)), fr, B)
+                for i, fr in enumerate(frames)
+            ]
+        )
         pred = F.predict_any_frame(predict_c, framed, B, hypotheses=16, snap=snap, score=score)
-        canon = repair.stack([F.to_frame(repair.RepairBatch(*(f[i] for f in framed)), fr, B) for i, fr in enumerate(pred.frames)])
+        canon = repair.stack(
+            [
+                F.to_frame(repair.RepairBatch(*(f[i] for f in framed)), fr, B)
+                for i, fr in enumerate(pred.frames)
+            ]
+        )
         t2, q2 = predict_p(canon)
         for label, (t, q, frs) in (
             ("choice model's poses", (pred.translations, pred.quaternions, None)),
@@ -64,8 +74,18 @@ for name in sets.split(","):
                     ti, qi = F.poses_from_frame(ti, qi, frs[i])
                 back.append(F.poses_from_frame(ti, qi, fr))
             tb, qb = np.stack([b[0] for b in back]), np.stack([b[1] for b in back])
-            tm, qm = repair.keep_one_motion(*(jnp.asarray(x) for x in (chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers)), jnp.asarray(tb), jnp.asarray(qb))
+            tm, qm = repair.keep_one_motion(
+                *(
+                    jnp.asarray(x)
+                    for x in (chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers)
+                ),
+                jnp.asarray(tb),
+                jnp.asarray(qb),
+            )
             rows[label].append(batch_metrics(chunk, np.asarray(tm), np.asarray(qm)))
     for label, got in rows.items():
         m = {k: _nanmean(np.concatenate([r[k] for r in got])) for k in got[0]}
-        print(f"{split} {name} n={count} any frame, snap {snap}, score {score}, {label}: moved {m['moved_success']:.4f} untouched {m['untouched_success']:.4f} ({time.time() - t0:.0f} s)", flush=True)
+        print(
+            f"{split} {name} n={count} any frame, snap {snap}, score {score}, {label}: moved {m['moved_success']:.4f} untouched {m['untouched_success']:.4f} ({time.time() - t0:.0f} s)",
+            flush=True,
+        )
