@@ -29,6 +29,31 @@ from repair_jax.checkpoint import load_checkpoint
 from repair_jax.nn.part_graph import MLP, GraphConv, PointNet, edge_geometry
 
 
+def part_graph_trunk(m, points, point_mask, part_mask, centers, adjacency):
+    """``(h [..., P, node_dim], feat [..., P, feature_dim], centers)``: the node features of
+    :class:`repair_jax.nn.part_graph.PartGraphPose`'s trunk (its layer names, so a pose
+    checkpoint's trunk loads), built inside module ``m``'s compact call (``m.feature_dim``,
+    ``m.backbone``, ``m.node_dim``, ``m.graph_layers``); ``centers`` masked."""
+    point_mask = point_mask & part_mask[..., None]
+    local = jnp.where(point_mask[..., None], points - centers[..., None, :], 0.0)
+    feat = PointNet(features=(*m.backbone, m.feature_dim), name="pointnet")(local, point_mask)
+    centers = jnp.where(part_mask[..., None], centers, 0.0)
+    h = nn.relu(nn.Dense(m.node_dim, name="embed")(jnp.concatenate([feat, centers], -1)))
+    h = jnp.where(part_mask[..., None], h, 0.0)
+    ctx = jnp.max(jnp.where(part_mask[..., None], h, -jnp.inf), axis=-2, keepdims=True)
+    ctx = jnp.where(jnp.any(part_mask, -1)[..., None, None], ctx, 0.0)
+    h = nn.relu(
+        nn.Dense(m.node_dim, name="context")(
+            jnp.concatenate([h, jnp.broadcast_to(ctx, h.shape)], -1)
+        )
+    )
+    h = jnp.where(part_mask[..., None], h, 0.0)
+    edges = edge_geometry(jnp.where(point_mask[..., None], points, 0.0), point_mask, centers)
+    for i in range(m.graph_layers):
+        h = GraphConv(m.node_dim, name=f"graph_{i}")(h, adjacency, part_mask, edges)
+    return h, feat, centers
+
+
 class DamageDetector(nn.Module):
     """``[..., P]`` logits of "this segment is the damaged one" (padding: -1e9)."""
 
@@ -40,25 +65,7 @@ class DamageDetector(nn.Module):
 
     @nn.compact
     def __call__(self, points, point_mask, part_mask, centers, adjacency):
-        point_mask = point_mask & part_mask[..., None]
-        local = jnp.where(point_mask[..., None], points - centers[..., None, :], 0.0)
-        feat = PointNet(features=(*self.backbone, self.feature_dim), name="pointnet")(
-            local, point_mask
-        )
-        centers = jnp.where(part_mask[..., None], centers, 0.0)
-        h = nn.relu(nn.Dense(self.node_dim, name="embed")(jnp.concatenate([feat, centers], -1)))
-        h = jnp.where(part_mask[..., None], h, 0.0)
-        ctx = jnp.max(jnp.where(part_mask[..., None], h, -jnp.inf), axis=-2, keepdims=True)
-        ctx = jnp.where(jnp.any(part_mask, -1)[..., None, None], ctx, 0.0)
-        h = nn.relu(
-            nn.Dense(self.node_dim, name="context")(
-                jnp.concatenate([h, jnp.broadcast_to(ctx, h.shape)], -1)
-            )
-        )
-        h = jnp.where(part_mask[..., None], h, 0.0)
-        edges = edge_geometry(jnp.where(point_mask[..., None], points, 0.0), point_mask, centers)
-        for i in range(self.graph_layers):
-            h = GraphConv(self.node_dim, name=f"graph_{i}")(h, adjacency, part_mask, edges)
+        h, feat, _ = part_graph_trunk(self, points, point_mask, part_mask, centers, adjacency)
         h = jnp.concatenate([h, jnp.where(part_mask[..., None], feat, 0.0)], -1)
         logit = MLP(self.hidden, (0.0,), name="detect_head")(h)[..., 0]
         return jnp.where(part_mask, logit, -1e9)

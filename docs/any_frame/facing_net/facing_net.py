@@ -25,12 +25,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from docs.any_frame.detector.detector import part_graph_trunk
 from experiments.repair import presets
 from experiments.repair.data import training_arrays
 from repair_jax import repair, train
 from repair_jax.checkpoint import load_checkpoint
 from repair_jax.data import shapes
-from repair_jax.nn.part_graph import MLP, GraphConv, PointNet, edge_geometry
+from repair_jax.nn.part_graph import MLP
 from repair_jax.repair import frame as F
 
 BINS = 16
@@ -48,25 +49,7 @@ class FacingNet(nn.Module):
 
     @nn.compact
     def __call__(self, points, point_mask, part_mask, centers, adjacency):
-        point_mask = point_mask & part_mask[..., None]
-        local = jnp.where(point_mask[..., None], points - centers[..., None, :], 0.0)
-        feat = PointNet(features=(*self.backbone, self.feature_dim), name="pointnet")(
-            local, point_mask
-        )
-        centers = jnp.where(part_mask[..., None], centers, 0.0)
-        h = nn.relu(nn.Dense(self.node_dim, name="embed")(jnp.concatenate([feat, centers], -1)))
-        h = jnp.where(part_mask[..., None], h, 0.0)
-        ctx = jnp.max(jnp.where(part_mask[..., None], h, -jnp.inf), axis=-2, keepdims=True)
-        ctx = jnp.where(jnp.any(part_mask, -1)[..., None, None], ctx, 0.0)
-        h = nn.relu(
-            nn.Dense(self.node_dim, name="context")(
-                jnp.concatenate([h, jnp.broadcast_to(ctx, h.shape)], -1)
-            )
-        )
-        h = jnp.where(part_mask[..., None], h, 0.0)
-        edges = edge_geometry(jnp.where(point_mask[..., None], points, 0.0), point_mask, centers)
-        for i in range(self.graph_layers):
-            h = GraphConv(self.node_dim, name=f"graph_{i}")(h, adjacency, part_mask, edges)
+        h, _, centers = part_graph_trunk(self, points, point_mask, part_mask, centers, adjacency)
         h = jnp.concatenate([h, centers], -1)
         pooled = jnp.max(jnp.where(part_mask[..., None], h, -jnp.inf), axis=-2)
         mean = jnp.sum(jnp.where(part_mask[..., None], h, 0.0), -2) / jnp.maximum(
