@@ -1,4 +1,3 @@
-# ruff: noqa: E402, E501
 """A damage-detection head: which segment was damaged? (issue 14, Deliver 3; a probe).
 
 A second network, the part-graph trunk of :class:`repair_jax.nn.part_graph.PartGraphPose`
@@ -102,7 +101,11 @@ def init_from_pose(model, pose_params, batch):
 
 def config_for(split: str):
     return dataclasses.replace(
-        presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
+        presets.anyframe(),
+        split=split,
+        workers=1,
+        coacd_test_objects=0,
+        crease_test_objects=0,
     )
 
 
@@ -121,24 +124,32 @@ def train_detector(split, pose_ckpt, steps, out, lr=5e-4):
     model = DamageDetector()
     pose_params = load_checkpoint(pose_ckpt)[1]
     params = init_from_pose(model, pose_params, sampler(0))
+    config = {"detector": split, "pose": str(pose_ckpt), "steps": steps}
+    params, history = fit_probe(model, detector_loss, params, sampler, steps, out, config, lr)
+    return model, params, history
+
+
+def fit_probe(model, loss, params, batch_fn, steps, out, config, lr=5e-4):
+    """``(params, history)``: ``steps`` Adam steps of ``loss`` from ``params`` (warm-up 50, cosine,
+    clipped at 1), checkpointed every 250 in ``out`` (a killed run resumes), logged every 10."""
     opt = train.make_optimizer(
         lr, schedule="warmup_cosine", total_steps=steps, warmup_steps=50, clip_norm=1.0
     )
-    step = train.make_train_step(model, detector_loss, opt)
+    step = train.make_train_step(model, loss, opt)
     state = train.create_train_state(params, opt)
     state, history = train.fit(
         train_step=step,
         state=state,
-        batch_fn=sampler,
+        batch_fn=batch_fn,
         rng=jax.random.key(1),
         num_steps=steps,
         workdir=str(out),
         checkpoint_every=250,
         log_every=10,
         progress=False,
-        config={"detector": split, "pose": str(pose_ckpt), "steps": steps},
+        config=config,
     )
-    return model, state.params, history
+    return state.params, history
 
 
 if __name__ == "__main__":

@@ -1,4 +1,3 @@
-# ruff: noqa: E402, E501
 """A learned facing: which yaw hypothesis faces the object the way the generators do? (issue 14, a probe).
 
 A second network, the part-graph trunk of :class:`repair_jax.nn.part_graph.PartGraphPose` (same
@@ -12,7 +11,7 @@ yaw uniform in [-180, 180) degrees: the label is that yaw, free, no pose label.
     PYTHONPATH=. python docs/any_frame/facing_net/facing_net.py eval LABEL N SEED0 OUT/facing_params.pkl OUT.npz
 """
 
-import dataclasses
+import functools
 import pickle
 import sys
 import time
@@ -25,10 +24,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from docs.any_frame.detector.detector import part_graph_trunk
-from experiments.repair import presets
+from docs.any_frame.detector.detector import (
+    config_for,
+    fit_probe,
+    init_from_pose,
+    part_graph_trunk,
+)
 from experiments.repair.data import training_arrays
-from repair_jax import repair, train
+from repair_jax import repair
 from repair_jax.checkpoint import load_checkpoint
 from repair_jax.data import shapes
 from repair_jax.nn.part_graph import MLP
@@ -76,12 +79,6 @@ def facing_loss(model, params, batch, rng):
     return ce.mean(), {"accuracy": acc.mean(), "within_one": near.mean()}
 
 
-def config_for(split: str):
-    return dataclasses.replace(
-        presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
-    )
-
-
 def facing_batches(sampler):
     """``batch_fn(step) -> ((model inputs), yaw bins [B])``: the sampler's examples (one damaged
     part) at a yaw uniform in [-180, 180) degrees, the bin of that yaw as the label."""
@@ -95,15 +92,6 @@ def facing_batches(sampler):
         return tuple(jnp.asarray(x) for x in repair.model_inputs(ex)), jnp.asarray(label)
 
     return batch_fn
-
-
-def init_from_pose(model, pose_params, inputs):
-    fresh = model.init(jax.random.key(0), *inputs)
-    p = dict(fresh["params"])
-    for name in list(p):
-        if name in pose_params["params"] and name != "facing_head":
-            p[name] = pose_params["params"][name]
-    return {"params": p}
 
 
 def train_facing(split, pose_ckpt, steps, out, lr=5e-4):
@@ -121,30 +109,21 @@ def train_facing(split, pose_ckpt, steps, out, lr=5e-4):
     batch_fn = facing_batches(sampler)
     model = FacingNet()
     pose_params = load_checkpoint(pose_ckpt)[1]
-    params = init_from_pose(model, pose_params, batch_fn(0)[0])
-    opt = train.make_optimizer(
-        lr, schedule="warmup_cosine", total_steps=steps, warmup_steps=50, clip_norm=1.0
-    )
-    step = train.make_train_step(model, facing_loss, opt)
-    state = train.create_train_state(params, opt)
-    state, history = train.fit(
-        train_step=step,
-        state=state,
-        batch_fn=batch_fn,
-        rng=jax.random.key(1),
-        num_steps=steps,
-        workdir=str(out),
-        checkpoint_every=250,
-        log_every=10,
-        progress=False,
-        config={"facing": split, "pose": str(pose_ckpt), "steps": steps},
-    )
-    return model, state.params, history
+    params = init_from_pose(model, pose_params, sampler(0))  # shapes only: the trunk, a fresh head
+    config = {"facing": split, "pose": str(pose_ckpt), "steps": steps}
+    params, history = fit_probe(model, facing_loss, params, batch_fn, steps, out, config, lr)
+    return model, params, history
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _log_probs(model, params, *inputs):
+    return jax.nn.log_softmax(model.apply(params, *inputs), -1)
 
 
 def hypothesis_logp(model, params, stacked, chunk=64):
-    """``[B', BINS]`` log-probabilities of the facing bins of every stacked example."""
-    apply = jax.jit(lambda p, *x: jax.nn.log_softmax(model.apply(p, *x), -1))
+    """``[B', BINS]`` log-probabilities of the facing bins of every stacked example (``stacked``:
+    padded objects ``points [B', P, N, 3]`` ...; chunks of ``chunk``, the last padded by repeats)."""
+    apply = functools.partial(_log_probs, model)
     inputs = [np.asarray(x) for x in repair.model_inputs(stacked)]
     out = []
     for s in range(0, inputs[0].shape[0], chunk):
@@ -154,6 +133,15 @@ def hypothesis_logp(model, params, stacked, chunk=64):
             part = [np.concatenate([x, np.repeat(x[-1:], pad, 0)]) for x in part]
         out.append(np.asarray(apply(params, *part))[: chunk - pad])
     return np.concatenate(out)
+
+
+def hypothesis_votes(lp):
+    """``[n, K]`` every hypothesis frame's vote that hypothesis ``k`` faces the object, averaged:
+    ``lp [n, K, K]`` the facing-bin log-probabilities in each of the ``K`` hypothesis frames (frame
+    ``f`` turned from the facing by bin ``b`` means hypothesis ``(f - b) mod K`` faces it)."""
+    K = lp.shape[1]
+    frames = np.arange(K)
+    return np.stack([lp[:, frames, (frames - k) % K].mean(1) for k in range(K)], 1)
 
 
 def evaluate(label, n, seed0, params_path, out, K=16):
@@ -171,18 +159,15 @@ def evaluate(label, n, seed0, params_path, out, K=16):
     ]
     frames = [F.random_frame(seed0 + i) for i in range(n)]
     moved = repair.stack([F.to_frame(e, fr, B) for e, fr in zip(exs, frames, strict=True)])
-    examples, cfr = F.canonical_batches(moved, F.yaw_hypotheses(K), B)
+    hyp = F.yaw_hypotheses(K)
+    examples, _ = F.canonical_batches(moved, hyp, B)
     st = repair.RepairBatch(*(np.stack(f) for f in zip(*examples, strict=True)))
     lp = hypothesis_logp(model, params, st).reshape(n, K, BINS)
     yaw = np.array([f.yaw for f in frames])
-    hyp = F.yaw_hypotheses(K)
     off = (yaw[:, None] + hyp[None, :] + np.pi) % (2 * np.pi) - np.pi  # [n, K] turn from facing
     truth = np.abs(off).argmin(1)
     own = lp[:, :, 0]
-    j = np.arange(K)
-    tta = np.stack(
-        [lp[:, np.arange(K), (np.arange(K) - jj) % K].mean(1) for jj in j], 1
-    )  # [n, K]: every frame's vote for hypothesis jj
+    tta = hypothesis_votes(lp)
     for name, s in (("own frame", own), ("all frames", tta)):
         pick = s.argmax(1)
         d = np.abs((pick - truth + K // 2) % K - K // 2)

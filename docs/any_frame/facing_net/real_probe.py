@@ -1,4 +1,3 @@
-# ruff: noqa: E402, E501
 """Real meshes: does the learned facing choose the hypothesis better? (counts only)
 
     PYTHONPATH=. python docs/any_frame/facing_net/real_probe.py CLASS CHECKPOINT DATA SEEDS FACING_PARAMS
@@ -17,7 +16,11 @@ warnings.filterwarnings("ignore")
 import jax.numpy as jnp
 import numpy as np
 
-from docs.any_frame.facing_net.facing_net import FacingNet, hypothesis_logp
+from docs.any_frame.facing_net.facing_net import (
+    FacingNet,
+    hypothesis_logp,
+    hypothesis_votes,
+)
 from experiments.real_meshes import manifest as M
 from experiments.real_meshes import run as R
 from experiments.real_meshes.presets import RealMeshConfig
@@ -26,13 +29,19 @@ from repair_jax.machine import machine_description
 from repair_jax.repair import frame as F
 from repair_jax.repair.inference import Repairer
 
-cls, ck, data, seeds, fparams = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
+cls, ck, data, seeds, fparams = (
+    sys.argv[1],
+    sys.argv[2],
+    sys.argv[3],
+    int(sys.argv[4]),
+    sys.argv[5],
+)
 K = 16
 with open(fparams, "rb") as f:
     fp = pickle.load(f)
 fnet = FacingNet()
 raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")
-predict = lambda b: raw._predict(b, raw._apply_holding_all)  # noqa: E731
+predict = lambda b: raw._predict(b, raw._apply_holding_all)
 print(f"# {cls}, {ck}, {seeds} damages per object; {machine_description()}")
 total = {}
 for e in (e for e in M.read_manifest(data) if e.label == cls):
@@ -49,7 +58,7 @@ for e in (e for e in M.read_manifest(data) if e.label == cls):
     sec = np.asarray(F.second_pass_motion(predict, st, th, qh, raw.budgets)).reshape(n, K)
     kt, kq = map(np.asarray, repair.keep_one_motion(*fields, jnp.asarray(th), jnp.asarray(qh)))
     lp = hypothesis_logp(fnet, fp, st).reshape(n, K, -1)
-    tta = np.stack([lp[:, np.arange(K), (np.arange(K) - j) % K].mean(1) for j in range(K)], 1)
+    tta = hypothesis_votes(lp)
     succ = np.zeros((n, K))
     for i in range(n):
         one = repair.RepairBatch(*(f[i : i + 1] for f in batch))

@@ -1,4 +1,3 @@
-# ruff: noqa: E402, E501
 """A redundant part is one whose removal makes the object look whole (issue 14, Deliver 3; a probe).
 
     PYTHONPATH=. python docs/any_frame/leave_out/rows.py SPLIT CHECKPOINT SETS N OUT.npz
@@ -68,33 +67,52 @@ def score_variants(predict, st, budgets):
     return kt, kq, moving, res + sec, made
 
 
-if __name__ == "__main__":
-    split, ck, sets, n, out = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5]
+def setup(split, ck):
+    """``(config, test sets, raw repairer, predict)`` of a probe on ``split``'s held-out sets
+    with checkpoint ``ck`` (its raw poses, every segment, one pass); prints the machine."""
     config = dataclasses.replace(
-        presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
+        presets.anyframe(),
+        split=split,
+        workers=1,
+        coacd_test_objects=0,
+        crease_test_objects=0,
     )
-    t0 = time.time()
     print(machine_description(), ck, flush=True)
     tests = run.test_sets(config, "cache", progress=False)
     raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")
-    predict = lambda b: raw._predict(b, raw._apply)  # noqa: E731
+    return config, tests, raw, lambda b: raw._predict(b, raw._apply)
+
+
+def scored_on_whole(batch, owner, left, kt, kq):
+    """``(moved placed [V], untouched kept [V])`` of each variant's one-motion poses ``kt [V, P,
+    3]``, ``kq [V, P, 4]`` on its whole object ``batch[owner[v]]``, the hidden segment
+    ``left[v]`` (-1: none) at its own pose."""
+    kt, kq = np.array(kt), np.array(kq)
+    for v in np.flatnonzero(left >= 0):
+        kt[v, left[v]] = 0.0
+        kq[v, left[v]] = IDENTITY
+    full = repair.RepairBatch(*(np.asarray(f)[owner] for f in batch))
+    m = repair.batch_metrics(full, kt, kq)
+    return np.asarray(m["moved_success"], float), np.asarray(m["untouched_success"], float)
+
+
+if __name__ == "__main__":
+    split, ck, sets, n, out = (
+        sys.argv[1],
+        sys.argv[2],
+        sys.argv[3],
+        int(sys.argv[4]),
+        sys.argv[5],
+    )
+    t0 = time.time()
+    config, tests, raw, predict = setup(split, ck)
     saved = {}
     for name in sets.split(","):
         batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in tests[name]))
         count = batch.points.shape[0]
         st, owner, left = variants(batch, raw.budgets)
         kt, kq, moving, motion, made = score_variants(predict, st, raw.budgets)
-        kq = kq.copy()
-        kt = kt.copy()
-        for v in np.flatnonzero(left >= 0):  # the left-out segment keeps its pose
-            kt[v, left[v]] = 0.0
-            kq[v, left[v]] = IDENTITY
-        full = repair.RepairBatch(*(np.asarray(f)[owner] for f in batch))
-        m = repair.batch_metrics(full, kt, kq)
-        succ, kept = (
-            np.asarray(m["moved_success"], float),
-            np.asarray(m["untouched_success"], float),
-        )
+        succ, kept = scored_on_whole(batch, owner, left, kt, kq)
         decisive = motion / (made + F.DECISIVE_EPS)
         plain_seg = {
             i: np.flatnonzero(moving[v])
@@ -129,7 +147,12 @@ if __name__ == "__main__":
             {
                 f"{name}_{k}": v
                 for k, v in dict(
-                    owner=owner, left=left, succ=succ, kept=kept, motion=motion, made=made
+                    owner=owner,
+                    left=left,
+                    succ=succ,
+                    kept=kept,
+                    motion=motion,
+                    made=made,
                 ).items()
             }
         )

@@ -1,4 +1,3 @@
-# ruff: noqa: E402, E501
 """Per-segment motions of every leave-one-out variant, for a comparison on common segments.
 
     PYTHONPATH=. python docs/any_frame/leave_out/segments.py SPLIT CHECKPOINT SETS N OUT.npz
@@ -12,7 +11,6 @@ hides segment j when, on the segments both variants see (all but j), the variant
 second-pass motion falls under ``tau`` times the object's as is, and its repair moves something.
 """
 
-import dataclasses
 import sys
 import time
 import warnings
@@ -36,22 +34,13 @@ def per_segment(points, point_mask, part_mask, centers, t, q):
 
 
 def collect(split, ck, sets, n, out):
-    from docs.any_frame.leave_out.rows import IDENTITY, variants
-    from experiments.repair import presets, run
+    from docs.any_frame.leave_out.rows import scored_on_whole, setup, variants
     from repair_jax import repair
-    from repair_jax.machine import machine_description
     from repair_jax.repair.evaluate import one_motion_segments
-    from repair_jax.repair.inference import Repairer
     from repair_jax.repair.refine import repaired_batch
 
-    config = dataclasses.replace(
-        presets.anyframe(), split=split, workers=1, coacd_test_objects=0, crease_test_objects=0
-    )
     t0 = time.time()
-    print(machine_description(), ck, flush=True)
-    tests = run.test_sets(config, "cache", progress=False)
-    raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")
-    predict = lambda b: raw._predict(b, raw._apply)  # noqa: E731
+    _, tests, raw, predict = setup(split, ck)
     saved = {}
     for name in sets.split(","):
         batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in tests[name]))
@@ -66,11 +55,7 @@ def collect(split, ck, sets, n, out):
         second, _ = per_segment(
             again.points, again.point_mask, again.part_mask, again.centers, t2, q2
         )
-        for v in np.flatnonzero(left >= 0):
-            kt[v, left[v]] = 0.0
-            kq[v, left[v]] = IDENTITY
-        full = repair.RepairBatch(*(np.asarray(f)[owner] for f in batch))
-        m = repair.batch_metrics(full, kt, kq)
+        succ, untouched = scored_on_whole(batch, owner, left, kt, kq)
         saved.update(
             {
                 f"{name}_{k}": v
@@ -81,8 +66,8 @@ def collect(split, ck, sets, n, out):
                     second=second,
                     kept=kept,
                     count=count,
-                    succ=np.asarray(m["moved_success"], float),
-                    untouched=np.asarray(m["untouched_success"], float),
+                    succ=succ,
+                    untouched=untouched,
                 ).items()
             }
         )
@@ -93,43 +78,56 @@ def collect(split, ck, sets, n, out):
     np.savez(out, **saved)
 
 
+def common_ratios(g):
+    """``(ratio [V], made [V])``: each hiding variant's residual + second-pass motion over its
+    object's as is, both on the segments the variant sees (all but the hidden one), and the mean
+    motion its repair makes there (as-is variants: ratio inf)."""
+    ratio, made = np.full(len(g["left"]), np.inf), np.zeros(len(g["left"]))
+    motion = g["first"] * ~g["kept"] + g["second"]  # [V, P] what each segment is still asked
+    for v in np.flatnonzero(g["left"] >= 0):
+        vs = np.flatnonzero(g["owner"] == g["owner"][v])
+        base = vs[g["left"][vs] < 0][0]
+        w = g["count"][base] * (g["count"][base] > 0)
+        w[g["left"][v]] = 0
+        total = max(w.sum(), 1)
+        made[v] = float((g["first"][v] * g["kept"][v] * w).sum() / total)
+        ratio[v] = float((motion[v] * w).sum() / total) / max(
+            float((motion[base] * w).sum() / total), 1e-9
+        )
+    return ratio, made
+
+
 def analyze(path):
     d = np.load(path)
     sets = sorted({k.rsplit("_", 1)[0] for k in d.files if k.endswith("_owner")})
     for name in sets:
         g = {
             k: d[f"{name}_{k}"]
-            for k in ("owner", "left", "first", "second", "kept", "count", "succ", "untouched")
+            for k in (
+                "owner",
+                "left",
+                "first",
+                "second",
+                "kept",
+                "count",
+                "succ",
+                "untouched",
+            )
         }
+        ratio, made = common_ratios(g)
         objects = np.unique(g["owner"])
         for tau in (1.0, 0.8, 0.6, 0.5, 0.4, 0.3, 0.2):
             for floor in (0.0, 0.01, 0.02):
-                placed, kept, hidden = [], [], 0
+                chosen = []
                 for i in objects:
                     vs = np.flatnonzero(g["owner"] == i)
                     base = vs[g["left"][vs] < 0][0]
-                    best, best_ratio = base, tau
-                    for v in vs:
-                        j = g["left"][v]
-                        if j < 0:
-                            continue
-                        common = g["count"][base] > 0
-                        common[j] = False
-                        w = g["count"][base] * common
-
-                        def score(u, w=w, g=g):
-                            r = g["first"][u] * ~g["kept"][u] + g["second"][u]
-                            return float((r * w).sum() / max(w.sum(), 1))
-
-                        made = float((g["first"][v] * g["kept"][v] * w).sum() / max(w.sum(), 1))
-                        ratio = score(v) / max(score(base), 1e-9)
-                        if made > floor and ratio < best_ratio:
-                            best, best_ratio = v, ratio
-                    hidden += best != base
-                    placed.append(g["succ"][best])
-                    kept.append(g["untouched"][best])
+                    ok = vs[(made[vs] > floor) & (ratio[vs] < tau)]
+                    chosen.append(ok[np.argmin(ratio[ok])] if ok.size else base)
+                chosen = np.array(chosen)
+                hidden = int(np.sum(g["left"][chosen] >= 0))
                 print(
-                    f"{name} tau {tau} floor {floor}: moved {np.mean(placed):.4f} untouched {np.nanmean(kept):.4f} hidden {hidden}/{len(objects)}"
+                    f"{name} tau {tau} floor {floor}: moved {np.mean(g['succ'][chosen]):.4f} untouched {np.nanmean(g['untouched'][chosen]):.4f} hidden {hidden}/{len(objects)}"
                 )
 
 
