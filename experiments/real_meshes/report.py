@@ -161,14 +161,52 @@ def _frame_cells(s: dict) -> str:
     )
 
 
+def misses(rep: dict, frame: str) -> dict:
+    """The examples of one object in one frame whose moved part was not placed, by cause:
+    ``{"other_part": n, "imprecise": n, "nothing_moved": n, "pairs": {"damaged -> moved": n}}``
+    (the repair moved another segment than the damaged one, moved the damaged one short of its
+    place, or moved nothing); empty where the run recorded no attribution."""
+    scores = rep.get(frame) or {}
+    if "moved_segment" not in scores:
+        return {}
+    names = rep.get("segment_names")
+    name = lambda k: names[k] if names and k is not None else str(k)  # noqa: E731
+    out = {"other_part": 0, "imprecise": 0, "nothing_moved": 0, "pairs": {}}
+    for ok, dam, mov in zip(
+        scores["moved_success"], scores["damaged_segment"], scores["moved_segment"], strict=True
+    ):
+        if ok == 1.0:
+            continue
+        if mov is None:
+            out["nothing_moved"] += 1
+        elif mov == dam:
+            out["imprecise"] += 1
+        else:
+            out["other_part"] += 1
+            pair = f"{name(dam)} -> {name(mov)}"
+            out["pairs"][pair] = out["pairs"].get(pair, 0) + 1
+    return out
+
+
+def _misses_cell(m: dict) -> str:
+    """``misses`` in words: ``"3 imprecise, 2 other part (leg_0 -> back 2)"``."""
+    if not m:
+        return "-"
+    words = [f"{m[k]} {k.replace('_', ' ')}" for k in ("imprecise", "nothing_moved") if m[k]]
+    if m["other_part"]:
+        top = sorted(m["pairs"].items(), key=lambda kv: -kv[1])[:2]
+        words.append(f"{m['other_part']} other part ({', '.join(f'{p} {n}' for p, n in top)})")
+    return ", ".join(words) or "none"
+
+
 def repair_tables(rows: list[dict], summary: dict) -> str:
     head = "| moved placed | identity placed | untouched kept | examples "
     lines = ["| class | frame | objects " + head + "|", "|---|---|---" + "|---" * 4 + "|"]
     for label, frames in summary["repair"].items():
         for frame, s in frames.items():
             lines.append(f"| {label} | {frame} | {s['objects']} | {_frame_cells(s)} |")
-    lines += ["", "| object | class | frame " + head + "| errors |"]
-    lines.append("|---|---|---" + "|---" * 5 + "|")
+    lines += ["", "| object | class | frame " + head + "| misses | errors |"]
+    lines.append("|---|---|---" + "|---" * 6 + "|")
     for r in rows:
         rep = r.get("repair")
         if not rep:
@@ -178,6 +216,7 @@ def repair_tables(rows: list[dict], summary: dict) -> str:
             s = summary["repair_objects"][r["name"]][frame]
             lines.append(
                 f"| {r['name']} | {repair_group(r)} | {frame} | {_frame_cells(s)} | "
+                f"{_cell(_misses_cell(misses(rep, frame)), 120)} | "
                 f"{_cell(errors, 120) if errors else '-'} |"
             )
     return "\n".join(lines) + "\n"
@@ -220,7 +259,9 @@ def results_markdown(results: dict) -> str:
         f"random yaw about z, scale log-uniform in {cfg['scale_range']} and offset up to "
         f"{cfg['max_offset']} applied to the model's input, poses mapped back before scoring. "
         "Placed: part Chamfer under "
-        f"{threshold}; identity: no repair.\n\n" + repair_tables(rows, summary)
+        f"{threshold}; identity: no repair. Misses: the examples not placed, by cause (the "
+        "repair moved the damaged part short of its place: imprecise; another part: other part, "
+        "damaged -> moved).\n\n" + repair_tables(rows, summary)
     )
 
 

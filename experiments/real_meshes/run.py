@@ -138,15 +138,45 @@ def checkpoint_damage(repairer) -> DamageConfig:
     return DamageConfig(**damage) if damage else DamageConfig()
 
 
+#: A segment counts as moved by a repair, or by the damage, when one of its points moves
+#: farther than this (normalised units, objects of extent 1; the damage moves a part by 0.1 or
+#: turns it by 15 degrees at least).
+MOVED_TOL = 1e-4
+
+
+def _largest_motion(points, moved, mask) -> list[int | None]:
+    """Per example of ``[B, P, N, 3]`` clouds, the segment whose points moved the farthest
+    (``None`` where none moved more than :data:`MOVED_TOL`)."""
+    gap = np.where(mask, np.linalg.norm(np.asarray(moved) - np.asarray(points), axis=-1), 0.0)
+    per_segment = gap.max(-1)
+    best = per_segment.argmax(-1)
+    return [int(k) if per_segment[i, k] > MOVED_TOL else None for i, k in enumerate(best)]
+
+
+def attribution(batch: repair.RepairBatch, translation, quaternion) -> dict[str, list]:
+    """Which segment the damage moved and which one the repair moved, per example of a stacked
+    batch (``damaged_segment`` / ``moved_segment``: ``[B]`` segment indices, None for none), so
+    that a miss reads as the right part placed imprecisely or another part moved."""
+    mask = np.asarray(batch.point_mask & batch.part_mask[..., None])
+    repaired = geometry.apply_pose_about(
+        jnp.asarray(batch.points), jnp.asarray(batch.centers), translation, quaternion
+    )
+    return {
+        "damaged_segment": _largest_motion(batch.points, batch.target, mask),
+        "moved_segment": _largest_motion(batch.points, repaired, mask),
+    }
+
+
 def frame_scores(batch: repair.RepairBatch, translation, quaternion) -> dict[str, list]:
     """Per-example :data:`REPAIR_METRICS` of a stacked batch and its poses (``[B, P, 3]``,
-    ``[B, P, 4]``), and the identity's ``identity_moved_success``: ``{name: [B] list}`` (NaN
-    where an example has no such parts)."""
+    ``[B, P, 4]``), the identity's ``identity_moved_success`` (NaN where an example has no such
+    parts) and the :func:`attribution`: ``{name: [B] list}``."""
     m = repair.batch_metrics(batch, translation, quaternion)
     t0, q0 = identity_poses(jnp.asarray(batch.part_mask))
     ident = repair.batch_metrics(batch, t0, q0)
     out = {k: np.asarray(m[k], np.float64).tolist() for k in REPAIR_METRICS}
     out["identity_moved_success"] = np.asarray(ident["moved_success"], np.float64).tolist()
+    out.update(attribution(batch, translation, quaternion))
     return out
 
 
@@ -174,6 +204,9 @@ def repair_scores(obj, repairer, config: RealMeshConfig) -> tuple[dict, dict | N
     {metric: [S]}, "moved": {...}, "moved_frames": [...]}, figure data or None)``."""
     examples, seeds, errors = repair_examples(obj, repairer, config)
     row = {"seeds": seeds, "errors": {str(s): e for s, e in errors.items()}}
+    # gt segments are the parts in order unless the budget merged some (then no names).
+    real = {int(ex.part_mask.sum()) for ex in examples}
+    row["segment_names"] = list(obj.part_names) if real == {obj.num_parts} else None
     if not examples:
         return row, None
     batch = repair.stack(examples)

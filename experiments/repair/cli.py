@@ -124,6 +124,19 @@ def _parser() -> argparse.ArgumentParser:
         help="training: this share of examples damaged only slightly (0-15 degrees, 0-0.075), "
         "as a refinement pass sees them",
     )
+    p.add_argument(
+        "--extra-damage",
+        type=float,
+        default=None,
+        help="training: each further part is damaged too with this probability (the tests "
+        "damage one part)",
+    )
+    p.add_argument(
+        "--damaged-weight",
+        type=float,
+        default=None,
+        help="training: a damaged segment's loss weighs 1 + this against 1 for an undamaged one",
+    )
     p.add_argument("--no-progress", action="store_true")
     dist = p.add_argument_group(
         "several processes or hosts (jax.distributed; every process runs the same command)"
@@ -190,6 +203,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error(f"--frame-jitter-deg must be in [0, 180], got {args.frame_jitter_deg}")
     if args.fine_damage is not None and not 0 <= args.fine_damage <= 1:
         p.error(f"--fine-damage must be in [0, 1], got {args.fine_damage}")
+    if args.extra_damage is not None and not 0 <= args.extra_damage <= 1:
+        p.error(f"--extra-damage must be in [0, 1], got {args.extra_damage}")
+    if args.damaged_weight is not None and not args.damaged_weight >= 0:
+        p.error(f"--damaged-weight must be >= 0, got {args.damaged_weight}")
     return args
 
 
@@ -217,6 +234,8 @@ def main(argv=None) -> dict:
         train_objects=args.train_objects,
         ood_train_objects=args.ood_train_objects,
         fine_damage=args.fine_damage,
+        damaged_weight=args.damaged_weight,
+        extra_damage=args.extra_damage,
         base_steps=args.base_steps,
         coacd_test_objects=args.coacd_test_objects,
         crease_test_objects=args.crease_test_objects,

@@ -106,6 +106,9 @@ class RepairConfig:
     # Training only: the share of examples damaged only slightly (repair_jax.repair.sampler's
     # FINE_DAMAGE, 0-15 degrees and 0-0.075), what a refinement pass shows the model.
     fine_damage: float = 0.0
+    # Training only: a damaged segment's loss weighs 1 + this (repair_jax.repair.repair_loss);
+    # the misses of the any-frame fine-tunes are parts moved short of their place.
+    damaged_weight: float = 0.0
     # A fine-tune from scratch in one command: with no init_checkpoint, the main model first
     # trains this many steps as the default preset trains it (the generator's frame, the base
     # variety, no redundant parts, the default learning rate and warm-up; ``train_<kind>_base/``,
@@ -208,7 +211,11 @@ def train_model(
         clip_norm=1.0,
     )
     step = train.make_train_step(
-        model, repair.repair_loss(config.loss, object_weight=config.object_weight), opt
+        model,
+        repair.repair_loss(
+            config.loss, object_weight=config.object_weight, damaged_weight=config.damaged_weight
+        ),
+        opt,
     )
     state = train.create_train_state(params, opt)
     eval_fn = None
@@ -315,6 +322,8 @@ def base_config(config: RepairConfig) -> RepairConfig:
         variety="base",
         ood_train_objects=0,
         fine_damage=0.0,
+        damaged_weight=plain.damaged_weight,
+        extra_damage=plain.extra_damage,
         base_steps=0,
     )
 

@@ -7,9 +7,26 @@ import jax.numpy as jnp
 from repair_jax import geometry, losses
 from repair_jax.repair.prepare import RepairBatch, model_inputs
 
+# A segment counts as damaged when one of its points lies farther than this from its target
+# (frame units, objects of extent about 1; the protocol's damage moves a part by 0.1 or turns it
+# by 15 degrees at least, so an undamaged segment, whose points are its targets, is at 0).
+DAMAGE_TOL = 1e-4
+
+
+def damaged_segments(batch: RepairBatch) -> jnp.ndarray:
+    """``[..., P] bool``: the real segments whose damaged points differ from their targets."""
+    pmask = batch.point_mask & batch.part_mask[..., None]
+    gap = jnp.linalg.norm(batch.points - batch.target, axis=-1)
+    return jnp.max(jnp.where(pmask, gap, 0.0), axis=-1) > DAMAGE_TOL
+
 
 def repair_loss(
-    name: str = "chamfer", *, object_weight: float = 0.0, object_points: int = 64, **distance_kwargs
+    name: str = "chamfer",
+    *,
+    object_weight: float = 0.0,
+    object_points: int = 64,
+    damaged_weight: float = 0.0,
+    **distance_kwargs,
 ):
     """The reconstruction loss ``loss_fn(model, params, batch, rng) -> (loss, metrics)``.
 
@@ -17,8 +34,10 @@ def repair_loss(
     (``points``/``target [B, P, N, 3] float32``, ``point_mask [B, P, N] bool``,
     ``part_mask [B, P] bool``); ``loss`` is a scalar.
 
-    ``loss = mean over real segments of D(repaired segment, undamaged segment)
-    + object_weight * D(repaired object, undamaged object)`` with ``D`` Chamfer (``"chamfer"``)
+    ``loss = weighted mean over real segments of D(repaired segment, undamaged segment)
+    + object_weight * D(repaired object, undamaged object)``, a segment weighing
+    ``1 + damaged_weight`` when it is damaged (:func:`damaged_segments`: its points are not its
+    targets, known from the training pair itself) and 1 otherwise with ``D`` Chamfer (``"chamfer"``)
     or Sinkhorn EMD (``"emd"``); the object term uses the first ``object_points`` slots of every
     segment (slots are in random order) to stay cheap. No pose label is used.
     """
@@ -33,6 +52,8 @@ def repair_loss(
         pmask = batch.point_mask & batch.part_mask[..., None]
         per_part = dist(repaired, batch.target, pmask, pmask)  # [B, P]
         w = batch.part_mask.astype(per_part.dtype)
+        if damaged_weight:
+            w = w * (1.0 + damaged_weight * damaged_segments(batch).astype(w.dtype))
         part_term = jnp.sum(per_part * w) / jnp.maximum(jnp.sum(w), 1.0)
         loss = part_term
         metrics = {"part_loss": part_term}

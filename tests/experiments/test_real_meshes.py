@@ -241,6 +241,25 @@ def test_frame_scores_count_placed_and_kept_parts_on_a_hand_made_case():
     assert (summary["examples"], summary["placed"], summary["untouched_kept"]) == (2, 0.5, 1.0)
 
 
+def test_misses_tell_an_imprecise_repair_from_another_part_moved():
+    """The damaged part 1 repaired exactly (placed), half-way (imprecise), not at all (nothing
+    moved), and part 0 moved instead (other part, named by the object's part names)."""
+    batch, fix = _two_part_batch()
+    t, q = _identity()
+    exact, half, other = t.copy(), t.copy(), t.copy()
+    exact[1], half[1], other[0] = fix, fix / 2, (0.0, 0.0, 0.5)
+    poses = np.stack([exact, half, t, other])
+    s = run.frame_scores(repair.stack(4 * [batch]), poses, np.stack(4 * [q]))
+    assert s["damaged_segment"] == [1, 1, 1, 1]
+    assert s["moved_segment"] == [1, 1, None, 0]
+    assert s["moved_success"] == [1.0, 0.0, 0.0, 0.0]
+    rep = {"loaded": s, "segment_names": ["seat", "leg_0"]}
+    m = report.misses(rep, "loaded")
+    assert m == {"other_part": 1, "imprecise": 1, "nothing_moved": 1, "pairs": {"leg_0 -> seat": 1}}
+    assert report._misses_cell(m) == "1 imprecise, 1 nothing moved, 1 other part (leg_0 -> seat 1)"
+    assert report.misses({"loaded": _scores(1.0)}, "loaded") == {}  # a run without attribution
+
+
 def test_moved_frame_round_trip_equals_mapping_the_points_back():
     batch, _ = _two_part_batch()
     yaw, scale, offset = 1.1, 3.7, np.array([4.0, -12.0, 7.5])

@@ -6,7 +6,7 @@ import numpy as np
 import optax
 import pytest
 
-from repair_jax import geometry, objects, repair
+from repair_jax import geometry, losses, objects, repair
 from repair_jax.data import datasets, shapes
 from repair_jax.data.damage import DamageConfig
 from repair_jax.nn.part_graph import PartGraphPose
@@ -155,6 +155,37 @@ def test_loss_is_zero_at_the_true_poses_and_not_at_identity(stored):
     assert float(true_loss) < 1e-6
     assert float(id_loss) > 1e-3
     assert set(metrics) == {"part_loss", "object_loss"}
+
+
+def test_damaged_weight_weighs_the_damaged_segments(stored):
+    """``damaged_weight`` finds the damaged segments from the pair itself (points against
+    targets) and weighs their per-segment losses ``1 + damaged_weight`` in the mean."""
+    from repair_jax.repair.loss import damaged_segments
+
+    batch = repair.DamageSampler(stored, 2, 0, DamageConfig(), extra_damage=0.3)(0)
+    found = np.asarray(damaged_segments(batch))
+    moved = np.zeros_like(found)
+    for b in range(2):
+        ex = repair.RepairBatch(*(np.asarray(f)[b] for f in batch))
+        moved[b, _moved_segments(ex)] = True
+    np.testing.assert_array_equal(found, moved)
+    assert found.sum() >= 2 and (batch.part_mask & ~found).sum() >= 2
+    t = jnp.zeros(batch.centers.shape)
+    q = jnp.tile(jnp.array([1.0, 0, 0, 0]), (*t.shape[:-1], 1))
+    pm = batch.point_mask & batch.part_mask[..., None]
+    per_part = np.nan_to_num(
+        np.asarray(losses.chamfer_distance_batched(batch.points, batch.target, pm, pm))
+    )
+    real = np.asarray(batch.part_mask)
+    for w in (0.0, 3.0):
+        loss_fn = repair.repair_loss("chamfer", damaged_weight=w)
+        loss, _ = loss_fn(_FixedPoses(t, q), None, batch, None)
+        weights = real * (1.0 + w * found)
+        expected = (per_part * weights).sum() / weights.sum()
+        np.testing.assert_allclose(float(loss), expected, rtol=1e-5)
+    # Undamaged segments have zero loss at identity: weighting the damaged ones raises the mean.
+    plain, _ = repair.repair_loss("chamfer")(_FixedPoses(t, q), None, batch, None)
+    assert float(loss) > 1.5 * float(plain)
 
 
 @pytest.mark.slow
