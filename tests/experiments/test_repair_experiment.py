@@ -215,6 +215,22 @@ def test_refine_flag_reaches_the_config(monkeypatch, tmp_path):
     assert PRESETS["default"].refine is None
 
 
+def test_training_flags_reach_the_config(monkeypatch, tmp_path):
+    """``--damaged-weight W`` and ``--extra-damage P`` set the training's loss weight and extra
+    damage; without them the preset's values (0 and 0.5) stay."""
+    from experiments.repair import cli
+
+    seen = []
+    monkeypatch.setattr(cli, "run", lambda config, *a, **k: seen.append(config) or {})
+    (tmp_path / "results.md").write_text("")
+    for argv, want in (
+        ([], (0.0, 0.5)),
+        (["--damaged-weight", "3", "--extra-damage", "0.15"], (3.0, 0.15)),
+    ):
+        cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
+        assert (seen[-1].damaged_weight, seen[-1].extra_damage) == want
+
+
 def test_snap_flag_reaches_the_config(monkeypatch, tmp_path):
     """``--snap`` / ``--no-snap`` set the any-frame rows' snapping; without either the config
     leaves it to ``run`` (the checkpoint's ``inference.snap``, as ``Repairer``)."""
@@ -277,6 +293,11 @@ def test_base_stage_is_the_default_training_then_the_finetune_starts_from_it(mon
         assert [c[2] for c in calls] == [f"train_{kind}"]
     obtain(dataclasses.replace(config, base_steps=0))
     assert [c[2] for c in calls] == ["train_graph"]
+    # the fine-tune's own training flags stay out of the base stage
+    weighted = dataclasses.replace(config, damaged_weight=3.0, extra_damage=0.15)
+    obtain(weighted)
+    (base, *_), (fine, *_) = calls
+    assert dataclasses.replace(base, **evaluation) == plain and fine is weighted
 
 
 def test_results_name_the_base_stage_only_where_one_ran():

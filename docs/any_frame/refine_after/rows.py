@@ -14,6 +14,7 @@ one motion; PASSES a comma list (0 is the shipped pipeline).
 """
 
 import dataclasses
+import os
 import sys
 import time
 import warnings
@@ -29,6 +30,8 @@ from repair_jax.repair.inference import Repairer
 from repair_jax.repair.refine import refine_poses
 
 ORIGINAL = F.predict_any_frame
+# CONTRACTION=c in the environment: the refinement's contraction bound instead of the caller's.
+CONTRACTION = float(os.environ["CONTRACTION"]) if os.environ.get("CONTRACTION") else None
 
 
 def after_choice(
@@ -46,9 +49,8 @@ def after_choice(
         ],
     )
     t, q = predict(framed)  # the chosen hypothesis' poses, again
-    t, q, kept = refine_poses(
-        predict, framed, t, q, budgets, passes=refine, contraction=contraction
-    )
+    bound = contraction if CONTRACTION is None else CONTRACTION
+    t, q, kept = refine_poses(predict, framed, t, q, budgets, passes=refine, contraction=bound)
     back = [F.poses_from_frame(t[i], q[i], fr) for i, fr in enumerate(pred.frames)]
     return F.AnyFramePrediction(
         np.stack([b[0] for b in back]),
@@ -92,6 +94,6 @@ if __name__ == "__main__":
                 score=raw.score,
             )["one"]
             print(
-                f"{split} {name} n={batch.points.shape[0]} any, snap {raw.snap} score {raw.score}, {p} passes after the choice: moved {m['moved_success']:.4f} untouched {m['untouched_success']:.4f} ({time.time() - t0:.0f} s)",
+                f"{split} {name} n={batch.points.shape[0]} any, snap {raw.snap} score {raw.score}, {p} passes after the choice (contraction {CONTRACTION or F.DEFAULT_CONTRACTION}): moved {m['moved_success']:.4f} untouched {m['untouched_success']:.4f} ({time.time() - t0:.0f} s)",
                 flush=True,
             )
