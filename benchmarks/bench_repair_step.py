@@ -15,7 +15,10 @@ Variants (same run, same batch): the full step (model + part Chamfer + object te
 without edge features, the forward pass alone, and the edge geometry alone, so the share of
 each piece is measured rather than guessed. The peer row is the same step with the PointNet's
 fused dense max pool looping over one part at a time (``models.POOL_POINTS_PER_STEP = 1``, the
-previous code) instead of about 1024 points per step; the ratio is printed.
+previous code) instead of about 1024 points per step; the ratio is printed. The packed rows
+run the per-part PointNet over the batch's real parts only (``PartGraphPose(part_budget=B x
+real parts)``, :func:`repair_jax.nn.part_graph.packed_rows`); their GFLOP/s count every padded
+slot as the others do, so their "real parts only" figure is the useful rate.
 """
 
 from __future__ import annotations
@@ -87,8 +90,13 @@ def main(argv=None) -> None:
     loss_fn = repair.repair_loss(base.loss, object_weight=base.object_weight)
     inputs = repair.model_inputs(b)
 
-    def step_time(config: RepairConfig) -> float:
-        model = build_model(model_spec(config, "graph"))
+    def spec(config: RepairConfig, **model_kwargs) -> dict:
+        spec = model_spec(config, "graph")
+        spec["kwargs"].update(model_kwargs)
+        return spec
+
+    def step_time(config: RepairConfig, **model_kwargs) -> float:
+        model = build_model(spec(config, **model_kwargs))
         params = model.init(jax.random.key(0), *inputs)
         opt = make_optimizer(1e-3, clip_norm=1.0)
         step = make_train_step(model, loss_fn, opt)
@@ -100,8 +108,8 @@ def main(argv=None) -> None:
 
         return best_time(run, repeats=args.repeats, min_time=0.0)
 
-    def forward_time(config: RepairConfig) -> float:
-        model = build_model(model_spec(config, "graph"))
+    def forward_time(config: RepairConfig, **model_kwargs) -> float:
+        model = build_model(spec(config, **model_kwargs))
         params = model.init(jax.random.key(0), *inputs)
         apply = jax.jit(model.apply)
         return best_time(
@@ -114,6 +122,8 @@ def main(argv=None) -> None:
     edges = jax.jit(edge_geometry)
     edge_args = (jnp.where(pm[..., None], jnp.asarray(b.points), 0.0), pm, jnp.asarray(b.centers))
     default_step = step_time(base)
+    budget = args.batch * args.real_parts  # every real part of the batch, and no padded slot
+    packed_step = step_time(base, part_budget=budget)
     saved = models.POOL_POINTS_PER_STEP
     models.POOL_POINTS_PER_STEP = 1  # read when the step is traced: one part per pool step
     try:
@@ -123,12 +133,14 @@ def main(argv=None) -> None:
     rows = [
         ("train step (model + part/object Chamfer)", default_step, 3 * fwd),
         ("  peer: same, pool one part per step", one_part_step, 3 * fwd),
+        (f"train step, PointNet packed (part_budget {budget})", packed_step, 3 * fwd),
         (
             "train step, no edge features",
             step_time(dataclasses.replace(base, edge_features=False)),
             3 * fwd,
         ),
         ("forward only", forward_time(base), fwd),
+        ("forward only, PointNet packed", forward_time(base, part_budget=budget), fwd),
         (
             "edge geometry alone",
             best_time(
@@ -150,6 +162,7 @@ def main(argv=None) -> None:
             line += f"  [real parts only {useful:.1f} GFLOP/s]"
         print(line, flush=True)
     print(f"ratio: pool one part per step / default = {one_part_step / default_step:.2f}x")
+    print(f"ratio: default / PointNet packed = {default_step / packed_step:.2f}x")
 
 
 if __name__ == "__main__":

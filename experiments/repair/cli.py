@@ -137,6 +137,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="training: a damaged segment's loss weighs 1 + this against 1 for an undamaged one",
     )
+    p.add_argument(
+        "--part-budget",
+        type=positive_int,
+        default=None,
+        help="run the per-part PointNet over at most this many real parts of a batch, packed "
+        "(faster where objects have few parts: mugs); more real parts run over every slot",
+    )
     p.add_argument("--no-progress", action="store_true")
     dist = p.add_argument_group(
         "several processes or hosts (jax.distributed; every process runs the same command)"
@@ -236,6 +243,7 @@ def main(argv=None) -> dict:
         fine_damage=args.fine_damage,
         damaged_weight=args.damaged_weight,
         extra_damage=args.extra_damage,
+        part_budget=args.part_budget,
         base_steps=args.base_steps,
         coacd_test_objects=args.coacd_test_objects,
         crease_test_objects=args.crease_test_objects,

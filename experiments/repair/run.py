@@ -109,6 +109,9 @@ class RepairConfig:
     # Training only: a damaged segment's loss weighs 1 + this (repair_jax.repair.repair_loss);
     # the misses of the any-frame fine-tunes are parts moved short of their place.
     damaged_weight: float = 0.0
+    # The part graph's per-part PointNet over at most this many real parts of a batch, packed
+    # (repair_jax.nn.part_graph.PartGraphPose(part_budget=)); None: over every padded slot.
+    part_budget: int | None = None
     # A fine-tune from scratch in one command: with no init_checkpoint, the main model first
     # trains this many steps as the default preset trains it (the generator's frame, the base
     # variety, no redundant parts, the default learning rate and warm-up; ``train_<kind>_base/``,
@@ -147,6 +150,7 @@ def model_spec(config: RepairConfig, kind: str) -> dict:
                 node_dim=config.node_dim,
                 graph_layers=layers,
                 edge_features=config.edge_features,
+                **({"part_budget": config.part_budget} if config.part_budget else {}),
             ),
         }
     if kind == "global":

@@ -131,6 +131,27 @@ def edge_geometry(
     return jnp.concatenate([rel, gap[..., None], vec], axis=-1)
 
 
+def packed_rows(fn, x: jax.Array, mask: jax.Array, rows: jax.Array, budget: int) -> jax.Array:
+    """``fn(x, mask)`` of the rows marked ``rows``, run over ``budget`` rows instead of all.
+
+    Args:
+      fn: a row-wise function ``fn([R, N, 3], [R, N]) -> [R, F]`` (each output row depends on
+        its input row only, an all-masked row gives zeros), e.g. a :class:`PointNet`.
+      x: ``[R, N, 3]``; mask: ``[R, N]`` bool; rows: ``[R]`` bool, the rows wanted (at most
+        ``budget`` of them: the caller checks; rows past the budget are dropped).
+
+    Returns:
+      ``[R, F]``: ``fn`` of every wanted row, zeros elsewhere (what ``fn`` gives a masked row).
+    """
+    r = rows.shape[0]
+    (idx,) = jnp.nonzero(rows, size=budget, fill_value=r)  # the wanted rows, then r (none)
+    valid = idx < r
+    idx = jnp.minimum(idx, r - 1)
+    out = fn(x[idx], mask[idx] & valid[:, None])
+    out = jnp.where(valid[:, None], out, 0.0)
+    return jnp.zeros((r, out.shape[-1]), out.dtype).at[idx].add(out)
+
+
 class PartGraphPose(nn.Module):
     """Per-part PointNet, graph convolutions over the part graph, per-part pose heads.
 
@@ -150,6 +171,10 @@ class PartGraphPose(nn.Module):
       part_skip: the pose heads see the part's own PointNet feature beside its graph feature.
         Without it, the context and graph layers wash out the part's shape and, in our short
         probes, rotations were not learned at all.
+      part_budget: run the per-part PointNet, nearly all of the FLOPs, over the input's real
+        parts only, packed into this many rows (:func:`packed_rows`) instead of every padded
+        slot; an input with more real parts than that runs over every slot, as with None (the
+        default). The parameters and, up to float rounding, the outputs are the same either way.
     """
 
     feature_dim: int = 256
@@ -161,6 +186,7 @@ class PartGraphPose(nn.Module):
     rotation: str = "6d"
     edge_features: bool = False
     part_skip: bool = True
+    part_budget: int | None = None
 
     @nn.compact
     def __call__(
@@ -185,9 +211,7 @@ class PartGraphPose(nn.Module):
         """
         point_mask = point_mask & part_mask[..., None]
         local = jnp.where(point_mask[..., None], points - centers[..., None, :], 0.0)
-        feat = PointNet(features=(*self.backbone, self.feature_dim), name="pointnet")(
-            local, point_mask
-        )  # [..., P, F]
+        feat = self._part_features(local, point_mask, part_mask)  # [..., P, F]
         centers = jnp.where(part_mask[..., None], centers, 0.0)
         h = nn.relu(
             nn.Dense(self.node_dim, name="embed")(jnp.concatenate([feat, centers], axis=-1))
@@ -219,6 +243,25 @@ class PartGraphPose(nn.Module):
             jnp.where(part_mask[..., None], t, 0.0),
             jnp.where(part_mask[..., None], q, identity),
         )
+
+    def _part_features(self, local, point_mask, part_mask):
+        """The PointNet feature ``[..., P, F]`` of every part slot (zeros for a padded one)."""
+        features = (*self.backbone, self.feature_dim)
+        if self.part_budget is None or self.part_budget >= part_mask.size:
+            return PointNet(features=features, name="pointnet")(local, point_mask)
+        n = local.shape[-2]
+        flat = (local.reshape(-1, n, 3), point_mask.reshape(-1, n), part_mask.reshape(-1))
+
+        def packed(mdl, x, m, rows):
+            net = PointNet(features=features, name="pointnet")
+            return packed_rows(net, x, m, rows, self.part_budget)
+
+        def every_slot(mdl, x, m, rows):
+            return PointNet(features=features, name="pointnet")(x, m)
+
+        fits = jnp.sum(flat[2]) <= self.part_budget
+        feat = nn.cond(fits, packed, every_slot, self, *flat)
+        return feat.reshape(*part_mask.shape, feat.shape[-1])
 
 
 class GlobalPose(nn.Module):

@@ -217,7 +217,8 @@ def test_refine_flag_reaches_the_config(monkeypatch, tmp_path):
 
 def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     """``--damaged-weight W`` and ``--extra-damage P`` set the training's loss weight and extra
-    damage; without them the preset's values (0 and 0.5) stay."""
+    damage; without them the preset's values (0 and 0.5) stay; ``--part-budget K`` reaches the
+    model spec (and a run without it writes the spec it always wrote)."""
     from experiments.repair import cli
 
     seen = []
@@ -229,6 +230,9 @@ def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     ):
         cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
         assert (seen[-1].damaged_weight, seen[-1].extra_damage) == want
+    cli.main(["--preset", "smoke", "--out", str(tmp_path), "--part-budget", "24"])
+    assert repair_run.model_spec(seen[-1], "graph")["kwargs"]["part_budget"] == 24
+    assert "part_budget" not in repair_run.model_spec(seen[0], "graph")["kwargs"]  # as before
 
 
 def test_snap_flag_reaches_the_config(monkeypatch, tmp_path):

@@ -164,3 +164,46 @@ def test_graph_conv_aggregation_of_a_repeated_neighbour(aggregate):
     assert np.all(np.asarray(padded[3:]) == 0)
     with pytest.raises(ValueError, match="aggregate"):
         GraphConv(8, aggregate="sum").init(jax.random.PRNGKey(0), x, adj, np.ones(4, bool))
+
+
+# Reordered float32 sums: a dot product of n <= 256 terms computed in another order differs by
+# at most about n * eps = 256 * 6e-8 = 1.5e-5 relative, and the model stacks about six such
+# layers; 1e-4 relative covers that on any machine (here the two paths agree to the bit).
+PACKED_RTOL = 1e-4
+
+
+@pytest.mark.parametrize("budget", [7, 8, 6])  # 7 real parts: exactly, one spare row, too few
+def test_packed_pointnet_is_the_dense_model(jit_apply, init_params, batch, budget):
+    """``part_budget`` runs the PointNet over the real parts only: the same parameters, the same
+    poses and gradients; with more real parts than the budget, every slot (the dense path)."""
+    dense = PartGraphPose(edge_features=True, **SMALL)
+    packed = PartGraphPose(edge_features=True, part_budget=budget, **SMALL)
+    params = _perturbed(init_params(dense, *batch))
+    assert jax.tree.structure(init_params(packed, *batch)) == jax.tree.structure(params)
+    dense_out, packed_out = jit_apply(dense)(params, *batch), jit_apply(packed)(params, *batch)
+    for a, b in zip(dense_out, packed_out, strict=True):
+        np.testing.assert_allclose(b, a, rtol=PACKED_RTOL, atol=1e-6)
+
+    def grads(model):
+        return jax.grad(lambda p: jnp.sum(model.apply(p, *batch)[0] ** 2))(params)
+
+    for a, b in zip(jax.tree.leaves(grads(dense)), jax.tree.leaves(grads(packed)), strict=True):
+        np.testing.assert_allclose(b, a, rtol=PACKED_RTOL, atol=1e-6)
+
+
+def test_packed_rows_runs_the_wanted_rows_only():
+    from repair_jax.nn.part_graph import packed_rows
+
+    x = jnp.arange(5 * 2 * 3, dtype=jnp.float32).reshape(5, 2, 3)
+    mask = jnp.ones((5, 2), bool)
+    rows = jnp.array([False, True, False, True, True])
+    seen = []
+
+    def fn(xs, ms):
+        seen.append(xs.shape[0])
+        return jnp.where(ms[:, :1], xs.sum(1), 0.0)  # [R, 3], zeros for a masked row
+
+    out = packed_rows(fn, x, mask, rows, budget=4)
+    want = jnp.where(rows[:, None], x.sum(1), 0.0)
+    np.testing.assert_array_equal(out, want)
+    assert seen == [4]  # four rows run, not five
