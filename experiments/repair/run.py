@@ -260,11 +260,24 @@ def _process_batch_fn(sampler: repair.DamageSampler, mesh: jax.sharding.Mesh):
     return lambda step: sampler(step, rows)
 
 
+#: Model settings that change how a model runs and not its parameters: a fine-tune may set them
+#: differently from the checkpoint it starts from.
+COMPUTE_ONLY = ("part_budget",)
+
+
 def _init_params(checkpoint, spec: dict):
-    """The parameters of ``checkpoint`` to fine-tune; its model must be ``spec``."""
+    """The parameters of ``checkpoint`` to fine-tune; its model must be ``spec`` (but for
+    :data:`COMPUTE_ONLY` settings, which change how it runs, not its parameters)."""
     loaded = load_checkpoint(checkpoint)
     got = loaded[3].get("model") or {}
-    if got and json.loads(json.dumps(got)) != json.loads(json.dumps(spec)):
+
+    def architecture(s: dict) -> dict:
+        s = json.loads(json.dumps(s))
+        for key in COMPUTE_ONLY:
+            s.get("kwargs", {}).pop(key, None)
+        return s
+
+    if got and architecture(got) != architecture(spec):
         raise ValueError(
             f"init_checkpoint {checkpoint}: its model {got} is not the config's model {spec}"
         )

@@ -3,6 +3,7 @@
 import dataclasses
 import json
 
+import jax
 import numpy as np
 import pytest
 
@@ -316,3 +317,15 @@ def test_results_name_the_base_stage_only_where_one_ran():
     )
     for other in (tuned.to_json(), {**cfg, "base_steps": 0}):
         assert report._training_words(other).startswith("Training: 1500 steps x batch 16")
+
+
+def test_a_finetune_may_pack_where_its_checkpoint_did_not():
+    """``--init-checkpoint`` checks the model's architecture: ``part_budget`` (how the model runs)
+    may differ from the checkpoint's, a width may not."""
+    config = dataclasses.replace(PRESETS["anyframe"], split="mugs")
+    spec = repair_run.model_spec(dataclasses.replace(config, part_budget=64), "graph")
+    params = repair_run._init_params("mugs", spec)
+    assert jax.tree.leaves(params)
+    wider = repair_run.model_spec(dataclasses.replace(config, feature_dim=128), "graph")
+    with pytest.raises(ValueError, match="is not the config's model"):
+        repair_run._init_params("mugs", wider)
