@@ -91,9 +91,10 @@ def main(argv=None) -> None:
     inputs = repair.model_inputs(b)
 
     def spec(config: RepairConfig, **model_kwargs) -> dict:
-        spec = model_spec(config, "graph")
-        spec["kwargs"].update(model_kwargs)
-        return spec
+        """The graph model's spec with ``model_kwargs`` added (e.g. ``part_budget``)."""
+        out = model_spec(config, "graph")
+        out["kwargs"].update(model_kwargs)
+        return out
 
     def step_time(config: RepairConfig, **model_kwargs) -> float:
         model = build_model(spec(config, **model_kwargs))

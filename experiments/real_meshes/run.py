@@ -43,6 +43,7 @@ from repair_jax.data.damage import DamageConfig
 from repair_jax.metrics import PART_CD_THRESHOLD
 from repair_jax.nn.part_graph import identity_poses
 from repair_jax.repair import frame as frame_lib
+from repair_jax.repair.loss import DAMAGE_TOL
 
 #: The shipped checkpoint of each class.
 CHECKPOINTS = {"chair": "chairs", "table": "tables", "mug": "mugs"}
@@ -139,9 +140,9 @@ def checkpoint_damage(repairer) -> DamageConfig:
 
 
 #: A segment counts as moved by a repair, or by the damage, when one of its points moves
-#: farther than this (normalised units, objects of extent 1; the damage moves a part by 0.1 or
-#: turns it by 15 degrees at least).
-MOVED_TOL = 1e-4
+#: farther than this: the training loss's damage tolerance (normalised units, objects of
+#: extent 1; the damage moves a part by 0.1 or turns it by 15 degrees at least).
+MOVED_TOL = DAMAGE_TOL
 
 
 def _largest_motion(points, moved, mask) -> list[int | None]:

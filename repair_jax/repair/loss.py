@@ -37,9 +37,10 @@ def repair_loss(
     ``loss = weighted mean over real segments of D(repaired segment, undamaged segment)
     + object_weight * D(repaired object, undamaged object)``, a segment weighing
     ``1 + damaged_weight`` when it is damaged (:func:`damaged_segments`: its points are not its
-    targets, known from the training pair itself) and 1 otherwise with ``D`` Chamfer (``"chamfer"``)
-    or Sinkhorn EMD (``"emd"``); the object term uses the first ``object_points`` slots of every
-    segment (slots are in random order) to stay cheap. No pose label is used.
+    targets, known from the training pair itself) and 1 otherwise; ``D`` is Chamfer
+    (``"chamfer"``) or Sinkhorn EMD (``"emd"``); the object term uses the first
+    ``object_points`` slots of every segment (slots are in random order) to stay cheap. No pose
+    label is used.
     """
     dist = losses.distance_fn(
         name, losses.SinkhornSettings(**distance_kwargs) if distance_kwargs else None

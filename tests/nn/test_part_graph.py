@@ -41,10 +41,14 @@ def test_identity_at_init_and_shapes(jit_apply, init_params, batch, rotation):
     np.testing.assert_allclose(q, qi, atol=1e-6)
 
 
-@pytest.mark.parametrize("edge_features", [False, True])
-def test_padded_parts_and_points_do_not_matter(jit_apply, init_params, batch, edge_features):
+@pytest.mark.parametrize(
+    "edge_features, part_budget", [(False, None), (True, None), (True, 8)]
+)  # 8: the PointNet packed over the 7 real parts
+def test_padded_parts_and_points_do_not_matter(
+    jit_apply, init_params, batch, edge_features, part_budget
+):
     points, point_mask, part_mask, centers, adjacency = batch
-    model = PartGraphPose(edge_features=edge_features, **SMALL)
+    model = PartGraphPose(edge_features=edge_features, part_budget=part_budget, **SMALL)
     params = _perturbed(init_params(model, *batch))
     t, q = jit_apply(model)(params, *batch)
     garbage = jnp.where(point_mask[..., None], points, 1e3)
@@ -98,8 +102,9 @@ def test_graph_edges_change_the_prediction(jit_apply, init_params, batch):
     np.testing.assert_allclose(a, b, atol=1e-6)
 
 
-def test_jit_equals_no_jit(init_params, batch):
-    model = PartGraphPose(edge_features=True, **SMALL)
+@pytest.mark.parametrize("part_budget", [None, 8])
+def test_jit_equals_no_jit(init_params, batch, part_budget):
+    model = PartGraphPose(edge_features=True, part_budget=part_budget, **SMALL)
     params = _perturbed(init_params(model, *batch))
     eager = model.apply(params, *batch)
     jitted = jax.jit(model.apply)(params, *batch)
