@@ -144,6 +144,12 @@ def _parser() -> argparse.ArgumentParser:
         help="run the per-part PointNet over at most this many real parts of a batch, packed "
         "(faster where objects have few parts: mugs); more real parts run over every slot",
     )
+    p.add_argument(
+        "--graph-aggregate",
+        choices=("mean", "max"),
+        default=None,
+        help="how the part graph's layers pool their neighbours' messages (shipped: mean)",
+    )
     p.add_argument("--no-progress", action="store_true")
     dist = p.add_argument_group(
         "several processes or hosts (jax.distributed; every process runs the same command)"
@@ -244,6 +250,7 @@ def main(argv=None) -> dict:
         damaged_weight=args.damaged_weight,
         extra_damage=args.extra_damage,
         part_budget=args.part_budget,
+        graph_aggregate=args.graph_aggregate,
         base_steps=args.base_steps,
         coacd_test_objects=args.coacd_test_objects,
         crease_test_objects=args.crease_test_objects,

@@ -112,6 +112,9 @@ class RepairConfig:
     # The part graph's per-part PointNet over at most this many real parts of a batch, packed
     # (repair_jax.nn.part_graph.PartGraphPose(part_budget=)); None: over every padded slot.
     part_budget: int | None = None
+    # How the part graph's layers pool their neighbours' messages (PartGraphPose(aggregate=)):
+    # "mean" (the shipped checkpoints) or "max".
+    graph_aggregate: str = "mean"
     # A fine-tune from scratch in one command: with no init_checkpoint, the main model first
     # trains this many steps as the default preset trains it (the generator's frame, the base
     # variety, no redundant parts, the default learning rate and warm-up; ``train_<kind>_base/``,
@@ -151,6 +154,11 @@ def model_spec(config: RepairConfig, kind: str) -> dict:
                 graph_layers=layers,
                 edge_features=config.edge_features,
                 **({"part_budget": config.part_budget} if config.part_budget else {}),
+                **(
+                    {"aggregate": config.graph_aggregate}
+                    if config.graph_aggregate != "mean"
+                    else {}
+                ),
             ),
         }
     if kind == "global":

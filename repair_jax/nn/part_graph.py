@@ -171,6 +171,10 @@ class PartGraphPose(nn.Module):
       part_skip: the pose heads see the part's own PointNet feature beside its graph feature.
         Without it, the context and graph layers wash out the part's shape and, in our short
         probes, rotations were not learned at all.
+      aggregate: how each :class:`GraphConv` layer pools its neighbours' messages: ``"mean"``
+        (the shipped checkpoints) or ``"max"`` (a neighbour that repeats another's message, a
+        redundant leg beside its twin, changes nothing; and a part's nearest contact is not
+        averaged away by the number of parts). No parameter depends on it.
       part_budget: run the per-part PointNet, nearly all of the FLOPs, over the input's real
         parts only, packed into this many rows (:func:`packed_rows`) instead of every padded
         slot; an input with more real parts than that runs over every slot, as with None (the
@@ -186,6 +190,7 @@ class PartGraphPose(nn.Module):
     rotation: str = "6d"
     edge_features: bool = False
     part_skip: bool = True
+    aggregate: str = "mean"
     part_budget: int | None = None
 
     @nn.compact
@@ -232,7 +237,9 @@ class PartGraphPose(nn.Module):
                 jnp.where(point_mask[..., None], points, 0.0), point_mask, centers
             )
         for i in range(self.graph_layers):
-            h = GraphConv(self.node_dim, name=f"graph_{i}")(h, adjacency, part_mask, edges)
+            h = GraphConv(self.node_dim, aggregate=self.aggregate, name=f"graph_{i}")(
+                h, adjacency, part_mask, edges
+            )
         if self.part_skip:
             h = jnp.concatenate([h, jnp.where(part_mask[..., None], feat, 0.0)], axis=-1)
         t = MLP(self.hidden, (0.0, 0.0, 0.0), name="translation_head")(h)

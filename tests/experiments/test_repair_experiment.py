@@ -218,8 +218,9 @@ def test_refine_flag_reaches_the_config(monkeypatch, tmp_path):
 
 def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     """``--damaged-weight W`` and ``--extra-damage P`` set the training's loss weight and extra
-    damage; without them the preset's values (0 and 0.5) stay; ``--part-budget K`` reaches the
-    model spec (and a run without it writes the spec it always wrote)."""
+    damage; without them the preset's values (0 and 0.5) stay; ``--part-budget K`` and
+    ``--graph-aggregate max`` reach the model spec (and a run without them writes the spec it
+    always wrote)."""
     from experiments.repair import cli
 
     seen = []
@@ -234,6 +235,9 @@ def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     cli.main(["--preset", "smoke", "--out", str(tmp_path), "--part-budget", "24"])
     assert repair_run.model_spec(seen[-1], "graph")["kwargs"]["part_budget"] == 24
     assert "part_budget" not in repair_run.model_spec(seen[0], "graph")["kwargs"]  # as before
+    cli.main(["--preset", "smoke", "--out", str(tmp_path), "--graph-aggregate", "max"])
+    assert repair_run.model_spec(seen[-1], "graph")["kwargs"]["aggregate"] == "max"
+    assert "aggregate" not in repair_run.model_spec(seen[0], "graph")["kwargs"]
 
 
 def test_snap_flag_reaches_the_config(monkeypatch, tmp_path):

@@ -171,6 +171,31 @@ def test_graph_conv_aggregation_of_a_repeated_neighbour(aggregate):
         GraphConv(8, aggregate="sum").init(jax.random.PRNGKey(0), x, adj, np.ones(4, bool))
 
 
+@pytest.mark.parametrize("aggregate", ["mean", "max"])
+def test_a_duplicated_part_moves_no_other_pose_with_max_aggregation(
+    jit_apply, init_params, batch, aggregate
+):
+    """``PartGraphPose(aggregate="max")``, one graph layer: an exact copy of part 1 in a free
+    slot (a redundant leg beside its twin) leaves every other part's pose as it was, since its
+    messages, edges and context repeat part 1's; with the mean they weigh twice and the poses
+    change. (A second layer would pass on what the copy changed in part 1 itself.)"""
+    points, point_mask, part_mask, centers, adjacency = (np.asarray(a) for a in batch)
+    model = PartGraphPose(edge_features=True, aggregate=aggregate, graph_layers=1, **SMALL)
+    params = _perturbed(init_params(model, *batch))
+    t, q = jit_apply(model)(params, *batch)
+    dup = [a.copy() for a in (points, point_mask, part_mask, centers)]
+    for a in dup:
+        a[0, 4] = a[0, 1]  # object 0's free slot 4 repeats its part 1
+    t2, q2 = jit_apply(model)(params, dup[0], dup[1], dup[2], dup[3], adjacency)
+    others = [0, 2, 3]
+    same = np.allclose(t2[0, others], t[0, others], atol=1e-5) and np.allclose(
+        q2[0, others], q[0, others], atol=1e-5
+    )
+    assert same == (aggregate == "max")
+    np.testing.assert_allclose(t2[1], t[1], atol=1e-6)  # the other object is untouched
+    np.testing.assert_allclose(t2[0, 4], t2[0, 1], atol=1e-5)  # the copy is posed as its twin
+
+
 # Reordered float32 sums: a dot product of n <= 256 terms computed in another order differs by
 # at most about n * eps = 256 * 6e-8 = 1.5e-5 relative, and the model stacks about six such
 # layers; 1e-4 relative covers that on any machine (here the two paths agree to the bit).
