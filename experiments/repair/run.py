@@ -136,6 +136,17 @@ class RepairConfig:
         return json.loads(json.dumps(dataclasses.asdict(self)))
 
 
+def _non_default_graph_kwargs(config: RepairConfig) -> dict:
+    """The part graph's settings that differ from the model's defaults; a spec names them only
+    then, so the specs (and checkpoints) of runs that leave them alone stay as they were."""
+    out = {}
+    if config.part_budget:
+        out["part_budget"] = config.part_budget
+    if config.graph_aggregate != "mean":
+        out["aggregate"] = config.graph_aggregate
+    return out
+
+
 def model_spec(config: RepairConfig, kind: str) -> dict:
     """``{"class", "kwargs"}`` of a model kind (``"graph"``, ``"nograph"`` or ``"global"``)."""
     common = dict(
@@ -153,12 +164,7 @@ def model_spec(config: RepairConfig, kind: str) -> dict:
                 node_dim=config.node_dim,
                 graph_layers=layers,
                 edge_features=config.edge_features,
-                **({"part_budget": config.part_budget} if config.part_budget else {}),
-                **(
-                    {"aggregate": config.graph_aggregate}
-                    if config.graph_aggregate != "mean"
-                    else {}
-                ),
+                **_non_default_graph_kwargs(config),
             ),
         }
     if kind == "global":

@@ -42,13 +42,16 @@ def test_identity_at_init_and_shapes(jit_apply, init_params, batch, rotation):
 
 
 @pytest.mark.parametrize(
-    "edge_features, part_budget", [(False, None), (True, None), (True, 8)]
+    "edge_features, part_budget, aggregate",
+    [(False, None, "mean"), (True, None, "mean"), (True, 8, "mean"), (True, None, "max")],
 )  # 8: the PointNet packed over the 7 real parts
 def test_padded_parts_and_points_do_not_matter(
-    jit_apply, init_params, batch, edge_features, part_budget
+    jit_apply, init_params, batch, edge_features, part_budget, aggregate
 ):
     points, point_mask, part_mask, centers, adjacency = batch
-    model = PartGraphPose(edge_features=edge_features, part_budget=part_budget, **SMALL)
+    model = PartGraphPose(
+        edge_features=edge_features, part_budget=part_budget, aggregate=aggregate, **SMALL
+    )
     params = _perturbed(init_params(model, *batch))
     t, q = jit_apply(model)(params, *batch)
     garbage = jnp.where(point_mask[..., None], points, 1e3)
@@ -102,9 +105,9 @@ def test_graph_edges_change_the_prediction(jit_apply, init_params, batch):
     np.testing.assert_allclose(a, b, atol=1e-6)
 
 
-@pytest.mark.parametrize("part_budget", [None, 8])
-def test_jit_equals_no_jit(init_params, batch, part_budget):
-    model = PartGraphPose(edge_features=True, part_budget=part_budget, **SMALL)
+@pytest.mark.parametrize("part_budget, aggregate", [(None, "mean"), (8, "mean"), (None, "max")])
+def test_jit_equals_no_jit(init_params, batch, part_budget, aggregate):
+    model = PartGraphPose(edge_features=True, part_budget=part_budget, aggregate=aggregate, **SMALL)
     params = _perturbed(init_params(model, *batch))
     eager = model.apply(params, *batch)
     jitted = jax.jit(model.apply)(params, *batch)
@@ -186,7 +189,7 @@ def test_a_duplicated_part_moves_no_other_pose_with_max_aggregation(
     dup = [a.copy() for a in (points, point_mask, part_mask, centers)]
     for a in dup:
         a[0, 4] = a[0, 1]  # object 0's free slot 4 repeats its part 1
-    t2, q2 = jit_apply(model)(params, dup[0], dup[1], dup[2], dup[3], adjacency)
+    t2, q2 = jit_apply(model)(params, *dup, adjacency)
     others = [0, 2, 3]
     same = np.allclose(t2[0, others], t[0, others], atol=1e-5) and np.allclose(
         q2[0, others], q[0, others], atol=1e-5
