@@ -35,6 +35,7 @@ from experiments.args import (
 from experiments.repair.presets import PRESETS
 from experiments.repair.run import run
 from repair_jax.data.variety import VARIETIES
+from repair_jax.repair.facing import FACING_PRIORS
 from repair_jax.repair.frame import SCORES
 
 
@@ -99,6 +100,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="any-frame rows: how the yaw hypotheses are compared (default: the checkpoint's "
         "inference.score, else motion)",
+    )
+    p.add_argument(
+        "--facing-prior",
+        choices=FACING_PRIORS,
+        default=None,
+        help="any-frame rows: rule out the hypotheses that turn the object's top side off -y "
+        "(top; default: the checkpoint's inference.facing_prior, else none)",
     )
     p.add_argument("--variety", choices=VARIETIES, default=None, help="generator variety")
     p.add_argument("--train-objects", type=positive_int, default=None)
@@ -243,6 +251,7 @@ def main(argv=None) -> dict:
         refine=args.refine,
         snap=args.snap,
         score=args.score,
+        facing_prior=args.facing_prior,
         variety=args.variety,
         train_objects=args.train_objects,
         ood_train_objects=args.ood_train_objects,

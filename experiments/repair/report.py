@@ -40,6 +40,8 @@ def _snap_line(cfg: dict) -> str:
         return ""
     score = cfg.get("score") or "motion"
     scored = "" if score == "motion" else f" Hypotheses compared by the `{score}` score."
+    if (cfg.get("facing_prior") or "none") != "none":
+        scored += f" Facing prior `{cfg['facing_prior']}` (`predict_any_frame(facing_prior=...)`)."
     if cfg.get("snap"):
         return (
             "Any-frame rows: the chosen yaw hypothesis against the five yaws of the minimum-area "

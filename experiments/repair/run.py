@@ -32,7 +32,7 @@ from repair_jax.data.damage import DamageConfig
 from repair_jax.nn.part_graph import identity_poses
 from repair_jax.parts import Budgets
 from repair_jax.repair import frame as frame_lib
-from repair_jax.repair.facing import resolve_snap
+from repair_jax.repair.facing import resolve_facing_prior, resolve_snap
 from repair_jax.repair.inference import predictor
 from repair_jax.repair.refine import refined_predictor, resolve_passes
 
@@ -95,6 +95,10 @@ class RepairConfig:
     # (repair_jax.repair.frame.SCORES); None: as repair_jax.Repairer (the checkpoint's
     # inference.score, else "motion"), resolved in run() and recorded so.
     score: str | None = None
+    # Any-frame rows of the main model: a facing read off the geometry that rules hypotheses out
+    # (repair_jax.repair.facing.FACING_PRIORS); None: as repair_jax.Repairer (the checkpoint's
+    # inference.facing_prior, else "none"), resolved in run() and recorded so.
+    facing_prior: str | None = None
     # Start from this checkpoint's parameters (a shipped name or a folder) instead of a random
     # initialisation: a fine-tune. Its model must be the config's.
     init_checkpoint: str | None = None
@@ -458,6 +462,7 @@ def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
             refine=config.refine,
             snap=bool(config.snap),
             score=config.score,
+            facing_prior=config.facing_prior,
         )
         for mode, metrics in got.items():
             models[modes[mode]][row] = metrics
@@ -505,6 +510,7 @@ def run(
         refine=resolve_passes(config.refine, recorded),
         snap=resolve_snap(config.snap, recorded),
         score=frame_lib.resolve_score(config.score, recorded),
+        facing_prior=resolve_facing_prior(config.facing_prior, recorded),
     )
     trains = [
         k for k in config.models if k != "identity" and not (loaded and k == config.models[0])

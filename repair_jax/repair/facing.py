@@ -148,3 +148,96 @@ def checked_snap(snap) -> bool:
     if not isinstance(snap, (bool, np.bool_)):
         raise ValueError(f"snap must be True, False or None (the checkpoint's), got {snap!r}")
     return bool(snap)
+
+
+#: ``predict_any_frame(facing_prior=...)``: ``"none"``, or ``"top"``: the highest quarter of
+#: the object's height sits on its back side (a chair's back), which the models' frame puts
+#: at -y; a hypothesis whose frame turns that side more than :data:`TOP_WINDOW_DEG` off -y is
+#: ruled out (measured for the shipped ``chairs``: ``docs/any_frame/facing_prior/``).
+FACING_PRIORS = ("none", "top")
+#: The prior of a checkpoint whose config records no ``inference.facing_prior``.
+DEFAULT_FACING_PRIOR = "none"
+#: ``"top"``: the points above this fraction of the cloud's height are its top.
+TOP_FRACTION = 0.75
+#: ``"top"`` rules nothing out unless the top's centroid is off the whole cloud's (in x/y) by at
+#: least this fraction of the points' RMS x/y distance from their centroid (a stool's or a
+#: table's top is centred: no side to read).
+TOP_MIN_OFFSET = 0.25
+#: ``"top"``: half a quarter turn, so that the prior decides between quarter turns (the
+#: mistake it is for) and leaves finer choices to the score.
+TOP_WINDOW_DEG = 45.0
+#: Added to the score of a ruled-out hypothesis (the scores are mean motions in the frame's
+#: units, under 1 for any repair of an object of extent 1): it loses to every hypothesis kept,
+#: and if every one is ruled out the score still ranks them.
+PRIOR_PENALTY = 1.0e3
+
+
+def top_side(points, point_mask, part_mask) -> tuple[np.ndarray, np.ndarray]:
+    """Where an object's top sits, seen from above.
+
+    Args:
+      points: ``[B, P, N, 3]`` padded objects (z up); point_mask: ``[B, P, N]``; part_mask:
+        ``[B, P]``.
+
+    Returns:
+      ``angle [B]``: the direction (degrees in ``(-180, 180]``, 0 along -y, positive towards
+      +x) of the x/y offset of the centroid of the points above :data:`TOP_FRACTION` of the
+      cloud's height from the centroid of all its points; ``offset [B]``: that offset's length
+      over the points' RMS x/y distance from their centroid (turn, scale and offset invariant).
+    """
+    p = np.asarray(points, np.float64)
+    real = np.asarray(point_mask, bool) & np.asarray(part_mask, bool)[..., None]
+    p = p.reshape(p.shape[0], -1, 3)
+    real = real.reshape(real.shape[0], -1)
+    z = p[..., 2]
+    lo = np.where(real, z, np.inf).min(1, keepdims=True)
+    hi = np.where(real, z, -np.inf).max(1, keepdims=True)
+    top = real & (z >= lo + TOP_FRACTION * (hi - lo))
+
+    def centroid(mask):  # padding is never read: np.where, not a product (NaN * 0 is NaN)
+        total = np.where(mask[..., None], p[..., :2], 0.0).sum(1)
+        return total / np.maximum(mask.sum(1), 1)[:, None]
+
+    middle = centroid(real)
+    v = centroid(top) - middle
+    # The RMS x/y distance of the points from their centroid: a size no turn changes.
+    d2 = np.where(real, ((p[..., :2] - middle[:, None]) ** 2).sum(-1), 0.0)
+    radius = np.sqrt(d2.sum(1) / np.maximum(real.sum(1), 1))
+    radius = np.maximum(radius, 1e-12)
+    return np.degrees(np.arctan2(v[:, 0], -v[:, 1])), np.linalg.norm(v, axis=1) / radius
+
+
+def facing_prior_penalty(stacked, facing_prior: str) -> np.ndarray:
+    """``[B']`` what ``facing_prior`` adds to the hypothesis scores of ``stacked`` (padded
+    objects, each in one hypothesis' frame): 0, or :data:`PRIOR_PENALTY` for a hypothesis
+    ruled out (``"top"``: its :func:`top_side` offset at least :data:`TOP_MIN_OFFSET` and its
+    angle more than :data:`TOP_WINDOW_DEG` off -y)."""
+    count = np.asarray(stacked.points).shape[0]
+    if checked_facing_prior(facing_prior) == "none":
+        return np.zeros(count)
+    angle, offset = top_side(stacked.points, stacked.point_mask, stacked.part_mask)
+    out = (offset >= TOP_MIN_OFFSET) & (np.abs(angle) > TOP_WINDOW_DEG)
+    return np.where(out, PRIOR_PENALTY, 0.0)
+
+
+def checked_facing_prior(facing_prior) -> str:
+    """``Repairer(facing_prior=...)``: None gives :data:`DEFAULT_FACING_PRIOR`; a name of
+    :data:`FACING_PRIORS` is kept; anything else is a ``ValueError`` naming the valid ones."""
+    if facing_prior is None:
+        return DEFAULT_FACING_PRIOR
+    if not isinstance(facing_prior, str) or facing_prior not in FACING_PRIORS:
+        raise ValueError(
+            f"facing_prior must be one of {FACING_PRIORS} or None (the checkpoint's), "
+            f"got {facing_prior!r}"
+        )
+    return facing_prior
+
+
+def resolve_facing_prior(facing_prior, config: dict | None) -> str:
+    """A model's facing prior: ``facing_prior`` when given (checked), else its checkpoint
+    ``config``'s ``inference.facing_prior``, else :data:`DEFAULT_FACING_PRIOR`."""
+    if facing_prior is None:
+        recorded = ((config or {}).get("inference") or {}).get("facing_prior")
+        if recorded is not None:
+            return checked_facing_prior(recorded)
+    return checked_facing_prior(facing_prior)

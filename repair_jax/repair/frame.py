@@ -32,7 +32,7 @@ import numpy as np
 from repair_jax import geometry
 from repair_jax import parts as parts_lib
 from repair_jax.repair.evaluate import keep_one_motion, one_motion_segments
-from repair_jax.repair.facing import SNAPPED_YAWS, snapped_yaws
+from repair_jax.repair.facing import SNAPPED_YAWS, checked_facing_prior, snapped_yaws
 from repair_jax.repair.mirror import mirror_repair
 from repair_jax.repair.refine import (
     DEFAULT_CONTRACTION,
@@ -283,6 +283,7 @@ def predict_any_frame(
     mirror: bool = False,
     reframe: bool = False,
     score: str = "motion",
+    facing_prior: str = "none",
 ) -> AnyFramePrediction:
     """Poses for objects at any position, scale and turn about z, by yaw hypotheses.
 
@@ -317,21 +318,22 @@ def predict_any_frame(
       reframe: every refinement pass predicts in the :func:`bbox_frame` of the partly repaired
         object itself (:func:`reframed`), not of the damaged cloud it came from.
       score: how hypotheses (and snapped yaws) are compared, one of :data:`SCORES`.
+      facing_prior: one of :data:`~repair_jax.repair.facing.FACING_PRIORS`: ``"top"`` rules
+        out the hypotheses (and snapped yaws) that turn the object's top side off -y.
 
     Returns:
       :class:`AnyFramePrediction`.
     """
     if passes not in (1, 2):
         raise ValueError(f"predict_any_frame: passes must be 1 or 2, got {passes!r}")
-    score = checked_score(score)
+    score, prior = checked_score(score), checked_facing_prior(facing_prior)
     count = np.asarray(batch.points).shape[0]
     yaws = yaw_hypotheses(hypotheses)
     examples, frames = canonical_batches(batch, yaws, budgets, up=up)
     stacked = _stack(batch, examples)
     t, q = predict(stacked)
-    scores = _scores(
-        predict, stacked, t, q, budgets, passes if len(frames) > count else 1, score=score
-    )
+    passes_here = passes if len(frames) > count else 1
+    scores = _scores(predict, stacked, t, q, budgets, passes_here, score=score, facing_prior=prior)
     scores = scores.reshape(count, -1)
     picked = np.arange(count) * scores.shape[1] + np.argmin(scores, axis=1)
     t, q = np.asarray(t)[picked], np.asarray(q)[picked]
@@ -355,6 +357,7 @@ def predict_any_frame(
             contraction,
             again,
             score=score,
+            facing_prior=prior,
         )
     elif refine:
         t, q, kept = refine_poses(
@@ -387,6 +390,7 @@ def _snapped(
     again,
     *,
     score,
+    facing_prior,
 ):
     """``(t, q, kept, frames)`` of :func:`predict_any_frame`'s ``snap``: each object's chosen
     hypothesis (``chosen_batch``, poses ``t, q`` in frames ``chosen``) against the five
@@ -423,7 +427,16 @@ def _snapped(
             again, stacked, ct, cq, budgets, passes=refine, contraction=contraction
         )
         final = keep_refined(ct, cq, kept)
-    value = _scores(predict, stacked, *final, budgets, passes, first=first, score=score)
+    value = _scores(
+        predict,
+        stacked,
+        *final,
+        budgets,
+        passes,
+        first=first,
+        score=score,
+        facing_prior=facing_prior,
+    )
     value = value.reshape(len(chosen), per)
     best = np.arange(len(chosen)) * per + np.argmin(value, axis=1)
     kept = None if kept is None else np.asarray(kept)[best]
@@ -496,6 +509,7 @@ def evaluate_any_frame(
     mirror: bool = False,
     reframe: bool = False,
     score: str = "motion",
+    facing_prior: str = "none",
 ) -> dict[str, dict[str, float]]:
     """Mean repair metrics of ``batch`` (a stacked :class:`~repair_jax.repair.RepairBatch` in the
     generator's frame) when every object is given in its :func:`random_frame` (``seed + i``):
@@ -515,7 +529,7 @@ def evaluate_any_frame(
       refine: refinement passes on the chosen hypothesis (:func:`predict_any_frame`, with
         ``contraction``); mode ``"one"`` then keeps the refined segments.
       snap: :func:`predict_any_frame`'s ``snap``; mirror: its ``mirror``; reframe: its
-        ``reframe``; score: its ``score``.
+        ``reframe``; score: its ``score``; facing_prior: its ``facing_prior``.
 
     Returns:
       ``{mode: {metric: mean, "count": B}}``.
@@ -549,6 +563,7 @@ def evaluate_any_frame(
             mirror=mirror,
             reframe=reframe,
             score=score,
+            facing_prior=facing_prior,
         )
         back = [
             poses_from_frame(pred.translations[i], pred.quaternions[i], fr)

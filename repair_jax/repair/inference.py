@@ -50,7 +50,12 @@ from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint 
 )
 from repair_jax.data import sampling
 from repair_jax.repair.evaluate import keep_one_motion
-from repair_jax.repair.facing import checked_snap, resolve_snap
+from repair_jax.repair.facing import (
+    checked_facing_prior,
+    checked_snap,
+    resolve_facing_prior,
+    resolve_snap,
+)
 from repair_jax.repair.frame import checked_score, resolve_score
 from repair_jax.repair.inputs import check_cloud, check_meshes, checked_objects, describe
 from repair_jax.repair.prepare import SampledObject, check_segmentation, prepare_parts
@@ -158,6 +163,9 @@ class Repairer:
       score: for ``"any"``, how the yaw hypotheses are compared (one of
         :data:`repair_jax.repair.frame.SCORES`). None: the checkpoint's ``inference.score``,
         else :data:`~repair_jax.repair.frame.DEFAULT_SCORE`.
+      facing_prior: for ``"any"``, a facing read off the geometry that rules hypotheses out
+        (one of :data:`repair_jax.repair.facing.FACING_PRIORS`). None: the checkpoint's
+        ``inference.facing_prior``, else ``"none"``.
     """
 
     def __init__(
@@ -174,12 +182,14 @@ class Repairer:
         refine: int | None = None,
         snap: bool | None = None,
         score: str | None = None,
+        facing_prior: str | None = None,
     ):
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
         self.refine = resolve_passes(refine, config)
         self.snap = resolve_snap(snap, config)
         self.score = resolve_score(score, config)
+        self.facing_prior = resolve_facing_prior(facing_prior, config)
         self.model, self.params, self.budgets = model, params, budgets
         self.batch_size = _checked_batch_size(batch_size)
         self.config = config or {}
@@ -201,6 +211,7 @@ class Repairer:
         refine: int | None = None,
         snap: bool | None = None,
         score: str | None = None,
+        facing_prior: str | None = None,
     ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
         _checked_batch_size(batch_size)  # before loading
@@ -208,6 +219,7 @@ class Repairer:
         checked_passes(refine)
         checked_snap(snap)
         checked_score(score)
+        checked_facing_prior(facing_prior)
         model, params, budgets, config = load_checkpoint(name_or_path)
         return cls(
             model,
@@ -221,6 +233,7 @@ class Repairer:
             refine=refine,
             snap=snap,
             score=score,
+            facing_prior=facing_prior,
         )
 
     def predict_poses(self, batch) -> tuple[np.ndarray, np.ndarray]:
@@ -288,6 +301,7 @@ class Repairer:
             refine=self.refine,
             snap=self.snap,
             score=self.score,
+            facing_prior=self.facing_prior,
         )
         t, q = pred.translations, pred.quaternions
         # Held segments keep the exact identity (mapped back, it rounds to 1 - 6e-8).

@@ -17,6 +17,7 @@ import numpy as np
 from repair_jax import geometry
 from repair_jax import parts as parts_lib
 from repair_jax.repair.evaluate import keep_one_motion
+from repair_jax.repair.facing import facing_prior_penalty
 from repair_jax.repair.refine import mean_motion, repaired_batch
 
 #: ``predict_any_frame(score=...)``: ``"motion"``, a hypothesis' residual plus second-pass
@@ -94,13 +95,22 @@ def second_pass_motion(predict, stacked, translation, quaternion, budgets: parts
 
 
 def hypothesis_scores(
-    predict, stacked, t, q, budgets, passes: int, first=None, score: str = "motion"
+    predict,
+    stacked,
+    t,
+    q,
+    budgets,
+    passes: int,
+    first=None,
+    score: str = "motion",
+    facing_prior: str = "none",
 ) -> np.ndarray:
     """``[B']`` the hypothesis score of poses ``(t [B', P, 3], q [B', P, 4])`` of ``stacked``
     (padded objects, ``points [B', P, N, 3]``): :func:`residual_motion`
     (``first``: of these first-pass poses instead), plus with ``passes=2`` the
     :func:`second_pass_motion` of ``(t, q)``; ``score="decisive"``: divided by the mean motion
-    the one-motion repair of the first-pass poses makes plus :data:`DECISIVE_EPS`."""
+    the one-motion repair of the first-pass poses makes plus :data:`DECISIVE_EPS`; plus
+    :func:`~repair_jax.repair.facing.facing_prior_penalty` of ``facing_prior``."""
     ft, fq = (jnp.asarray(t), jnp.asarray(q)) if first is None else map(jnp.asarray, first)
     fields = (stacked.points, stacked.point_mask, stacked.part_mask, stacked.centers)
     pts, pm, km, c = (jnp.asarray(x) for x in fields)
@@ -111,4 +121,4 @@ def hypothesis_scores(
         kt, kq = keep_one_motion(pts, pm, km, c, ft, fq)
         made = np.asarray(mean_motion(pts, pm & km[..., None], c, kt, kq))
         value = value / (made + DECISIVE_EPS)
-    return value
+    return value + facing_prior_penalty(stacked, facing_prior)

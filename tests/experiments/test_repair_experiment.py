@@ -333,3 +333,20 @@ def test_a_finetune_may_pack_where_its_checkpoint_did_not():
     wider = repair_run.model_spec(dataclasses.replace(config, feature_dim=128), "graph")
     with pytest.raises(ValueError, match="is not the config's model"):
         repair_run._init_params("mugs", wider)
+
+
+def test_facing_prior_flag_reaches_the_config(monkeypatch, tmp_path):
+    """``--facing-prior`` sets the any-frame rows' prior; without it the config leaves it to
+    ``run`` (the checkpoint's ``inference.facing_prior``, as ``Repairer``)."""
+    from experiments.repair import cli
+
+    seen = []
+    monkeypatch.setattr(cli, "run", lambda config, *a, **k: seen.append(config) or {})
+    (tmp_path / "results.md").write_text("")
+    for argv, want in (
+        ([], None),
+        (["--facing-prior", "top"], "top"),
+        (["--facing-prior", "none"], "none"),
+    ):
+        cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
+        assert seen[-1].facing_prior == want
