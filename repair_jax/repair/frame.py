@@ -212,7 +212,8 @@ class AnyFramePrediction(NamedTuple):
         in the input's frame, about the input's centres.
       frames: the chosen :class:`Frame` of every object (with ``snap``, possibly a snapped
         yaw rather than one of the hypotheses).
-      scores: ``[B, H]`` the residual motion of every hypothesis (its frame's units).
+      scores: ``[B, H]`` every hypothesis' score (its frame's units; a hypothesis the
+        ``facing_prior`` rules out carries :data:`~repair_jax.repair.facing.PRIOR_PENALTY`).
       kept: ``[B, P] bool`` the segments the one-motion prior kept of the chosen poses, whose
         poses were refined (None without ``refine``).
     """
