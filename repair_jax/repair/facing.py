@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from repair_jax.repair.choices import checked_name, resolve_recorded
+
 #: How many yaws :func:`snapped_yaws` gives.
 SNAPPED_YAWS = 5
 #: ``snapped_yaws`` needs this many points in the cloud it aligns to; with fewer it uses the
@@ -133,11 +135,7 @@ def resolve_snap(snap, config: dict | None) -> bool:
     """Whether a model's any-frame prediction snaps (``predict_any_frame(snap=...)``): ``snap``
     when given (checked), else its checkpoint ``config``'s ``inference.snap``, else
     :data:`DEFAULT_SNAP`."""
-    if snap is None:
-        recorded = ((config or {}).get("inference") or {}).get("snap")
-        if recorded is not None:
-            return checked_snap(recorded)
-    return checked_snap(snap)
+    return resolve_recorded(snap, config, "snap", checked_snap)
 
 
 def checked_snap(snap) -> bool:
@@ -223,21 +221,10 @@ def facing_prior_penalty(stacked, facing_prior: str) -> np.ndarray:
 def checked_facing_prior(facing_prior) -> str:
     """``Repairer(facing_prior=...)``: None gives :data:`DEFAULT_FACING_PRIOR`; a name of
     :data:`FACING_PRIORS` is kept; anything else is a ``ValueError`` naming the valid ones."""
-    if facing_prior is None:
-        return DEFAULT_FACING_PRIOR
-    if not isinstance(facing_prior, str) or facing_prior not in FACING_PRIORS:
-        raise ValueError(
-            f"facing_prior must be one of {FACING_PRIORS} or None (the checkpoint's), "
-            f"got {facing_prior!r}"
-        )
-    return facing_prior
+    return checked_name(facing_prior, FACING_PRIORS, DEFAULT_FACING_PRIOR, "facing_prior")
 
 
 def resolve_facing_prior(facing_prior, config: dict | None) -> str:
     """A model's facing prior: ``facing_prior`` when given (checked), else its checkpoint
     ``config``'s ``inference.facing_prior``, else :data:`DEFAULT_FACING_PRIOR`."""
-    if facing_prior is None:
-        recorded = ((config or {}).get("inference") or {}).get("facing_prior")
-        if recorded is not None:
-            return checked_facing_prior(recorded)
-    return checked_facing_prior(facing_prior)
+    return resolve_recorded(facing_prior, config, "facing_prior", checked_facing_prior)

@@ -21,6 +21,7 @@ import numpy as np
 
 from repair_jax import geometry
 from repair_jax import parts as parts_lib
+from repair_jax.repair.choices import resolve_recorded
 from repair_jax.repair.evaluate import one_motion_segments
 
 #: Refinement passes of a checkpoint whose config records no ``inference.refine`` (the
@@ -205,11 +206,7 @@ def resolve_passes(refine, config: dict | None) -> int:
     """The refinement passes of a model: ``refine`` when given (checked), else its checkpoint
     ``config``'s ``inference.refine`` (a shipped checkpoint records there the choice its
     measurements made, ``docs/any_frame/refine/``), else :data:`DEFAULT_REFINE_PASSES`."""
-    if refine is None:
-        recorded = ((config or {}).get("inference") or {}).get("refine")
-        if recorded is not None:
-            return checked_passes(recorded)
-    return checked_passes(refine)
+    return resolve_recorded(refine, config, "refine", checked_passes)
 
 
 def checked_passes(refine) -> int:

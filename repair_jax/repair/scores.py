@@ -16,6 +16,7 @@ import numpy as np
 
 from repair_jax import geometry
 from repair_jax import parts as parts_lib
+from repair_jax.repair.choices import checked_name, resolve_recorded
 from repair_jax.repair.evaluate import keep_one_motion
 from repair_jax.repair.facing import facing_prior_penalty
 from repair_jax.repair.refine import mean_motion, repaired_batch
@@ -37,22 +38,14 @@ DEFAULT_SCORE = "motion"
 def checked_score(score) -> str:
     """``Repairer(score=...)``: None gives :data:`DEFAULT_SCORE`; a name of :data:`SCORES` is
     kept; anything else is a ``ValueError`` naming the valid ones."""
-    if score is None:
-        return DEFAULT_SCORE
-    if not isinstance(score, str) or score not in SCORES:
-        raise ValueError(f"score must be one of {SCORES} or None (the checkpoint's), got {score!r}")
-    return score
+    return checked_name(score, SCORES, DEFAULT_SCORE, "score")
 
 
 def resolve_score(score, config: dict | None) -> str:
     """How a model's hypotheses are scored (``predict_any_frame(score=...)``): ``score`` when
     given (checked), else its checkpoint ``config``'s ``inference.score``, else
     :data:`DEFAULT_SCORE`."""
-    if score is None:
-        recorded = ((config or {}).get("inference") or {}).get("score")
-        if recorded is not None:
-            return checked_score(recorded)
-    return checked_score(score)
+    return resolve_recorded(score, config, "score", checked_score)
 
 
 def residual_motion(points, point_mask, part_mask, centers, translation, quaternion):

@@ -66,6 +66,15 @@ def test_top_side_ignores_padding(chair):
         ).astype(np.float32)
     )
     assert _side(junk) == pytest.approx(_side(chair), abs=1e-6)
+    # An extra part slot under a False part mask, its points marked real: padded == unpadded.
+    b = repair.stack([chair])
+    slot = np.full((1, 1, *b.points.shape[2:]), 50.0, np.float32)
+    angle, offset = facing.top_side(
+        np.concatenate([b.points, slot], 1),
+        np.concatenate([b.point_mask, np.ones(slot.shape[:3], bool)], 1),
+        np.concatenate([b.part_mask, np.zeros((1, 1), bool)], 1),
+    )
+    assert (float(angle[0]), float(offset[0])) == pytest.approx(_side(chair), abs=1e-9)
 
 
 def test_the_penalty_rules_out_a_quarter_turn_not_a_small_one(chair):
