@@ -538,7 +538,10 @@ def run(
 
 
 def _save_params(workdir: Path, spec: dict, params, config: RepairConfig) -> None:
-    """Keep the final parameters as a repair checkpoint beside the training folder."""
+    """Keep the final parameters as a repair checkpoint beside the training folder, with the
+    inference choices this run evaluates it with (``inference``: ``config``'s resolved
+    ``refine``, ``snap``, ``score``, ``facing_prior``), so that ``Repairer.from_pretrained`` of
+    it repairs as its ``results.md`` reports."""
     path = workdir.parent / f"checkpoint_{workdir.name.removeprefix('train_')}"
     if path.exists():
         import shutil
@@ -549,5 +552,16 @@ def _save_params(workdir: Path, spec: dict, params, config: RepairConfig) -> Non
         model_spec=spec,
         params=params,
         budgets=config.budgets,
-        extra={"repair_config": config.to_json()},
+        extra={"repair_config": config.to_json(), "inference": inference_choices(config)},
     )
+
+
+def inference_choices(config: RepairConfig) -> dict:
+    """The ``inference`` block of a checkpoint this run trains: the any-frame choices of
+    ``repair_jax.Repairer`` as ``config`` records them (resolved in :func:`run`)."""
+    return {
+        "refine": config.refine,
+        "snap": config.snap,
+        "score": config.score,
+        "facing_prior": config.facing_prior,
+    }

@@ -191,6 +191,14 @@ def test_anyframe_finetune_starts_from_the_checkpoint_and_adds_rows(tmp_path):
     assert graph["gt_anyframe"]["count"] == 2 and graph["gt_so3"]["count"] == 2
     assert res["config"]["snap"] is True
     assert "minimum-area" in (tmp_path / "tuned" / "results.md").read_text()
+    # Each checkpoint records the inference choices its run evaluated it with, and a Repairer of
+    # it repairs that way: the first run's default snap (False), the fine-tune's given True.
+    for folder, snap in (("first", False), ("tuned", True)):
+        ckpt = tmp_path / folder / "checkpoint_graph"
+        recorded = json.loads((ckpt / "config.json").read_text())["inference"]
+        assert recorded == {"refine": 1, "snap": snap, "score": "motion", "facing_prior": "none"}
+        rep = inference.Repairer.from_pretrained(ckpt)
+        assert (rep.refine, rep.snap, rep.facing_prior) == (1, snap, "none")
     # learning rate 0: the fine-tune starts from (and keeps) the first run's parameters
     assert graph["gt"] == first_metrics(first)
     wider = dataclasses.replace(tuned, feature_dim=base.feature_dim * 2)
