@@ -16,7 +16,8 @@ def main():
     fine = dataclasses.replace(presets.anyframe(), split="chairs", graph_aggregate="max")
     for name, cfg in [("base", base_config(fine)), ("fine-tune", fine)]:
         cfg = dataclasses.replace(cfg, steps=steps, checkpoint_every=10**6)
-        arrays = training_arrays(cfg, "cache", progress=False)
+        # the experiment's own dataset cache (run() reads cache/datasets): nothing built twice
+        arrays = training_arrays(cfg, "cache/datasets", progress=False)
         wd = f"/tmp/s21/tp_{name}"
         shutil.rmtree(wd, ignore_errors=True)
         t0 = time.perf_counter()
