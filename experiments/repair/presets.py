@@ -89,7 +89,7 @@ def anyframe() -> RepairConfig:
     generator's frame; ``--base-steps N`` to change, the shipped ``tables`` and ``mugs`` used
     2000), then fine-tunes it 1500 steps. ``--init-checkpoint CHECKPOINT`` fine-tunes a model
     you already have instead (no base stage). Times: ``docs/any_frame/from_scratch/``. The
-    shipped ``chairs`` adds ``--graph-aggregate max --steps 4500 --train-objects 1024 --variety
+    shipped ``chairs`` adds ``--graph-aggregate max --steps 6000 --train-objects 1024 --variety
     real3 --snap --facing-prior top`` (about 37 min on 2 cores, ``docs/any_frame/longer/``).
 
     Training objects of the ``"real"`` generator variety (split backs, posts to the floor,
