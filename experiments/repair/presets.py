@@ -86,11 +86,13 @@ def anyframe() -> RepairConfig:
         python -m experiments.repair --split chairs --preset anyframe
 
     trains the part graph 4000 steps as the default preset does (``train_graph_base/``, the
-    generator's frame; ``--base-steps N`` to change, the shipped ``tables`` and ``mugs`` used
+    generator's frame; ``--base-steps N`` to change, the shipped ``tables`` used
     2000), then fine-tunes it 1500 steps. ``--init-checkpoint CHECKPOINT`` fine-tunes a model
     you already have instead (no base stage). Times: ``docs/any_frame/from_scratch/``. The
     shipped ``chairs`` adds ``--graph-aggregate max --steps 6000 --train-objects 1024 --variety
-    real3 --snap --facing-prior top`` (about 37 min on 2 cores, ``docs/any_frame/longer/``).
+    real3 --snap --facing-prior top`` (about 37 min on 2 cores, ``docs/any_frame/longer/``), the
+    shipped ``mugs`` ``--graph-aggregate max --steps 4500 --train-objects 1024`` (about 28 min,
+    ``docs/any_frame/mugs_max/``).
 
     Training objects of the ``"real"`` generator variety (split backs, posts to the floor,
     office bases, stools, board tops, handle shapes, merges and splits), 128 more with redundant

@@ -8,14 +8,14 @@ average. Counts the pure translations (rotation under 0.5 degrees) and the damag
 under 3 degrees, with the ceilings they give, and the shipped `mugs`' moved part placed on the
 ambiguous (tilt under 3 degrees) and the other damages, the score up to a rigid motion beside.
 
-    PYTHONPATH=. python docs/any_frame/upright/ceiling.py N [REAL_SEEDS]
+    PYTHONPATH=. [CHECKPOINT=DIR] python docs/any_frame/upright/ceiling.py N [REAL_SEEDS]
 
 N held-out `gt` mugs (the anyframe preset's test set) as given and in the evaluation's random
 frames; with REAL_SEEDS, also every mug of ``../shared/real_meshes`` with known parts, damaged
 by that many seeds of `experiments.real_meshes` (as loaded and moved).
 """
 
-import dataclasses, sys, time, warnings
+import dataclasses, os, sys, time, warnings
 
 warnings.filterwarnings("ignore")
 sys.path.insert(0, "docs/any_frame/precision")
@@ -78,9 +78,9 @@ def predicted(rep, batch):
 
 
 t0 = time.time()
-print(machine_description(), f"tilt threshold {TILT_DEG} degrees", flush=True)
+print(machine_description(), f"tilt threshold {TILT_DEG} degrees", os.environ.get("CHECKPOINT", "mugs"), flush=True)
 n = int(sys.argv[1])
-rep = Repairer.from_pretrained("mugs", moved_parts="one")
+rep = Repairer.from_pretrained(os.environ.get("CHECKPOINT", "mugs"), moved_parts="one")
 config, batch = gt_batch("mugs", n)
 tilts = damage_tilts(batch)
 report(
