@@ -78,7 +78,12 @@ def predicted(rep, batch):
 
 
 t0 = time.time()
-print(machine_description(), f"tilt threshold {TILT_DEG} degrees", os.environ.get("CHECKPOINT", "mugs"), flush=True)
+print(
+    machine_description(),
+    f"tilt threshold {TILT_DEG} degrees",
+    os.environ.get("CHECKPOINT", "mugs"),
+    flush=True,
+)
 n = int(sys.argv[1])
 rep = Repairer.from_pretrained(os.environ.get("CHECKPOINT", "mugs"), moved_parts="one")
 config, batch = gt_batch("mugs", n)
