@@ -333,14 +333,17 @@ def test_results_name_the_base_stage_only_where_one_ran():
 
 def test_a_finetune_may_pack_where_its_checkpoint_did_not():
     """``--init-checkpoint`` checks the model's architecture: ``part_budget`` (how the model runs)
-    may differ from the checkpoint's, a width may not."""
-    config = dataclasses.replace(PRESETS["anyframe"], split="mugs")
+    may differ from the checkpoint's, a width or the graph aggregation may not (the shipped
+    ``mugs`` takes the max over neighbours)."""
+    config = dataclasses.replace(PRESETS["anyframe"], split="mugs", graph_aggregate="max")
     spec = repair_run.model_spec(dataclasses.replace(config, part_budget=64), "graph")
     params = repair_run._init_params("mugs", spec)
     assert jax.tree.leaves(params)
     wider = repair_run.model_spec(dataclasses.replace(config, feature_dim=128), "graph")
-    with pytest.raises(ValueError, match="is not the config's model"):
-        repair_run._init_params("mugs", wider)
+    mean = repair_run.model_spec(dataclasses.replace(config, graph_aggregate="mean"), "graph")
+    for other in (wider, mean):
+        with pytest.raises(ValueError, match="is not the config's model"):
+            repair_run._init_params("mugs", other)
 
 
 def test_facing_prior_flag_reaches_the_config(monkeypatch, tmp_path):
