@@ -1,8 +1,7 @@
 """Mugs scored up to a motion of the whole object (issue 14): ``shape_success_rigid`` beside
-the moved-part score, for the shipped generator-frame ``mugs`` and a fine-tune (a checkpoint
-folder), on the first objects of the held-out ``gt`` test set of ``experiments.repair``
-(cached under ``cache/``), one-motion prior; ``--set ood_gt`` scores the held-out mugs with
-extra handles instead.
+the moved-part score, for each checkpoint given (a shipped name or a folder), on the first
+objects of the held-out ``gt`` test set of ``experiments.repair`` (cached under ``cache/``),
+one-motion prior; ``--set ood_gt`` scores the held-out mugs with extra handles instead.
 
     python docs/any_frame/mugs_rigid.py mugs /tmp/af/runs/mugs_final/checkpoint_graph --objects 64
     python docs/any_frame/mugs_rigid.py mugs --set ood_gt --objects 64
@@ -35,8 +34,8 @@ def main():
     config = dataclasses.replace(
         presets.PRESETS["anyframe"], split="mugs", coacd_test_objects=0, crease_test_objects=0
     )
-    gt = repair_run.test_sets(config, args.cache, progress=False)[args.set]
-    batch = repair.RepairBatch(*(f[: args.objects] for f in gt))
+    test_set = repair_run.test_sets(config, args.cache, progress=False)[args.set]
+    batch = repair.RepairBatch(*(f[: args.objects] for f in test_set))
     for ck in args.checkpoints:
         t0 = time.perf_counter()
         raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")

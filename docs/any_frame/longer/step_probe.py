@@ -1,8 +1,8 @@
 # ruff: noqa
 """Train-step time of the chairs anyframe model: points per part and part budget."""
 
-import dataclasses, sys, time
-import jax, numpy as np
+import dataclasses, sys
+import jax
 
 sys.path.insert(0, ".")
 from benchmarks.bench_repair_step import synthetic_batch

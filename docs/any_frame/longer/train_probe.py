@@ -1,7 +1,7 @@
 # ruff: noqa
 """Wall time per training step of train_model (chairs anyframe fine-tune config), no eval."""
 
-import dataclasses, sys, time, shutil
+import dataclasses, sys, tempfile, time
 
 sys.path.insert(0, ".")
 from experiments.repair import presets
@@ -18,8 +18,7 @@ def main():
         cfg = dataclasses.replace(cfg, steps=steps, checkpoint_every=10**6)
         # the experiment's own dataset cache (run() reads cache/datasets): nothing built twice
         arrays = training_arrays(cfg, "cache/datasets", progress=False)
-        wd = f"/tmp/s21/tp_{name}"
-        shutil.rmtree(wd, ignore_errors=True)
+        wd = tempfile.mkdtemp(prefix=f"train_probe_{name}_")  # a fresh run: nothing resumed
         t0 = time.perf_counter()
         _, _, hist = train_model(cfg, "graph", arrays, wd, progress=False)
         dt = time.perf_counter() - t0

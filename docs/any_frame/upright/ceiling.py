@@ -78,14 +78,10 @@ def predicted(rep, batch):
 
 
 t0 = time.time()
-print(
-    machine_description(),
-    f"tilt threshold {TILT_DEG} degrees",
-    os.environ.get("CHECKPOINT", "mugs"),
-    flush=True,
-)
+checkpoint = os.environ.get("CHECKPOINT", "mugs")
+print(machine_description(), f"tilt threshold {TILT_DEG} degrees", checkpoint, flush=True)
 n = int(sys.argv[1])
-rep = Repairer.from_pretrained(os.environ.get("CHECKPOINT", "mugs"), moved_parts="one")
+rep = Repairer.from_pretrained(checkpoint, moved_parts="one")
 config, batch = gt_batch("mugs", n)
 tilts = damage_tilts(batch)
 report(
