@@ -30,6 +30,7 @@ from experiments.args import (
 )
 from experiments.real_meshes.manifest import ManifestError, read_manifest
 from experiments.real_meshes.presets import PRESETS
+from repair_jax.repair.facing import FACING_PRIORS
 
 #: The backends ``--methods`` takes (``gt`` is the ground truth itself: nothing to score).
 METHODS = ("crease", "coacd", "auto")
@@ -55,6 +56,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="snap the repairers' yaw to minimum-area rectangles (default: each checkpoint's "
         "recorded choice)",
+    )
+    p.add_argument(
+        "--facing-prior",
+        choices=FACING_PRIORS,
+        default=None,
+        help="rule out the repairers' yaw hypotheses that turn the object's facing off the "
+        "models' (default: each checkpoint's recorded choice)",
     )
     p.add_argument(
         "--checkpoint",
@@ -123,6 +131,7 @@ def main(argv=None) -> dict:
         figures=False if args.no_figures else None,
         refine=args.refine,
         snap=args.snap,
+        facing_prior=args.facing_prior,
         checkpoints=args.checkpoints,
     )
     if args.segmented_parts is not None:

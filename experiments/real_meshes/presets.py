@@ -30,6 +30,8 @@ class RealMeshConfig:
         checkpoint's recorded ``inference.refine``).
       snap: the repairers' snapping (``repair_jax.Repairer(snap=...)``; None: each checkpoint's
         recorded ``inference.snap``).
+      facing_prior: the repairers' facing prior (``repair_jax.Repairer(facing_prior=...)``; None:
+        each checkpoint's recorded ``inference.facing_prior``).
       checkpoints: ``((class, checkpoint), ...)``: repair these classes with these checkpoints
         (a shipped name or a checkpoint folder) instead of the shipped ones.
       segmented_parts: an object of one piece (unknown parts) is repaired on the parts this
@@ -48,6 +50,7 @@ class RealMeshConfig:
     figures: bool = True
     refine: int | None = None
     snap: bool | None = None
+    facing_prior: str | None = None
     checkpoints: tuple[tuple[str, str], ...] = ()
     segmented_parts: str | None = "crease"
 

@@ -313,18 +313,26 @@ def _segmented(obj, row: dict, config: RealMeshConfig):
 
 class _Repairers(dict):
     """The class checkpoints (the shipped ones, or ``checkpoints``: ``{class: checkpoint}``),
-    loaded on first use (``moved_parts="one"``, ``refine``, ``snap``)."""
+    loaded on first use (``moved_parts="one"``, ``refine``, ``snap``, ``facing_prior``)."""
 
     def __init__(
-        self, refine: int | None = None, snap: bool | None = None, checkpoints: dict | None = None
+        self,
+        refine: int | None = None,
+        snap: bool | None = None,
+        checkpoints: dict | None = None,
+        facing_prior: str | None = None,
     ):
         super().__init__()
-        self.refine, self.snap = refine, snap
+        self.refine, self.snap, self.facing_prior = refine, snap, facing_prior
         self.checkpoints = {**CHECKPOINTS, **(checkpoints or {})}
 
     def __missing__(self, label: str):
         self[label] = repair.Repairer.from_pretrained(
-            self.checkpoints[label], moved_parts="one", refine=self.refine, snap=self.snap
+            self.checkpoints[label],
+            moved_parts="one",
+            refine=self.refine,
+            snap=self.snap,
+            facing_prior=self.facing_prior,
         )
         return self[label]
 
@@ -374,7 +382,10 @@ def run(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    repairers, rows = _Repairers(config.refine, config.snap, dict(config.checkpoints)), []
+    repairers = _Repairers(
+        config.refine, config.snap, dict(config.checkpoints), config.facing_prior
+    )
+    rows = []
     for i, entry in enumerate(entries, 1):
         row, figure = evaluate_object(entry, config, repairers)
         rows.append(row)

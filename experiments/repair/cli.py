@@ -106,10 +106,18 @@ def _parser() -> argparse.ArgumentParser:
         choices=FACING_PRIORS,
         default=None,
         help="any-frame rows: rule out the hypotheses that turn the object's top side off -y "
-        "(top; default: the checkpoint's inference.facing_prior, else none)",
+        "(top) or every segment off its body away from +x (handle); default: the checkpoint's "
+        "inference.facing_prior, else none",
     )
     p.add_argument("--variety", choices=VARIETIES, default=None, help="generator variety")
     p.add_argument("--train-objects", type=positive_int, default=None)
+    p.add_argument(
+        "--points-per-part",
+        type=positive_int,
+        default=None,
+        help="point slots per part of the padded objects (training, test sets and the "
+        "checkpoint's budgets; shipped: 256)",
+    )
     p.add_argument("--coacd-test-objects", type=non_negative_int, default=None)
     p.add_argument("--crease-test-objects", type=non_negative_int, default=None)
     p.add_argument(
@@ -254,6 +262,7 @@ def main(argv=None) -> dict:
         facing_prior=args.facing_prior,
         variety=args.variety,
         train_objects=args.train_objects,
+        points_per_part=args.points_per_part,
         ood_train_objects=args.ood_train_objects,
         fine_damage=args.fine_damage,
         damaged_weight=args.damaged_weight,

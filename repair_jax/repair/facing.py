@@ -151,8 +151,11 @@ def checked_snap(snap) -> bool:
 #: ``predict_any_frame(facing_prior=...)``: ``"none"``, or ``"top"``: the highest quarter of
 #: the object's height sits on its back side (a chair's back), which the models' frame puts
 #: at -y; a hypothesis whose frame turns that side more than :data:`TOP_WINDOW_DEG` off -y is
-#: ruled out (measured for the shipped ``chairs``: ``docs/any_frame/facing_prior/``).
-FACING_PRIORS = ("none", "top")
+#: ruled out (measured for the shipped ``chairs``: ``docs/any_frame/facing_prior/``); or
+#: ``"handle"``: a mug's handle sits off its body, which the models' frame puts at +x; a
+#: hypothesis that leaves every segment off the body more than :data:`HANDLE_WINDOW_DEG` off +x
+#: is ruled out (:func:`handle_sides`; measured for ``mugs``: ``docs/any_frame/handle_prior/``).
+FACING_PRIORS = ("none", "top", "handle")
 #: The prior of a checkpoint whose config records no ``inference.facing_prior``.
 DEFAULT_FACING_PRIOR = "none"
 #: ``"top"``: the points above this fraction of the cloud's height are its top.
@@ -168,6 +171,11 @@ TOP_WINDOW_DEG = 45.0
 #: units, under 1 for any repair of an object of extent 1): it loses to every hypothesis kept,
 #: and if every one is ruled out the score still ranks them.
 PRIOR_PENALTY = 1.0e3
+#: ``"handle"``: a segment is off the body when its x/y centroid is this fraction of the body's
+#: RMS x/y radius from the body's (a mug's bottom or rim is centred on it: no side to read).
+HANDLE_MIN_OFFSET = 0.5
+#: ``"handle"``: a hypothesis is kept when some segment off the body is within this angle of +x.
+HANDLE_WINDOW_DEG = 45.0
 
 
 def top_side(points, point_mask, part_mask) -> tuple[np.ndarray, np.ndarray]:
@@ -205,14 +213,58 @@ def top_side(points, point_mask, part_mask) -> tuple[np.ndarray, np.ndarray]:
     return np.degrees(np.arctan2(v[:, 0], -v[:, 1])), np.linalg.norm(v, axis=1) / radius
 
 
+def handle_sides(points, point_mask, part_mask) -> tuple[np.ndarray, np.ndarray]:
+    """Where the segments off an object's body sit, seen from above.
+
+    The body is the segment whose points spread most (RMS 3-D distance from its centroid: a turn
+    about any axis keeps it). Every other segment is seen from the body's x/y centroid.
+
+    Args:
+      points: ``[B, P, N, 3]`` padded objects (z up); point_mask: ``[B, P, N]``; part_mask:
+        ``[B, P]``.
+
+    Returns:
+      ``angle [B, P]``: each segment's direction from the body (degrees in ``(-180, 180]``, 0
+      along +x, positive towards +y; 0 for the body and padding); ``offset [B, P]``: its x/y
+      distance from the body over the body's RMS x/y radius (0 for the body and for padding).
+      Turn, scale and offset invariant.
+    """
+    p = np.asarray(points, np.float64)
+    real = np.asarray(point_mask, bool) & np.asarray(part_mask, bool)[..., None]
+    count = real.sum(-1)  # [B, P]
+    # Padding is never read: np.where, not a product (NaN * 0 is NaN).
+    centre = np.where(real[..., None], p, 0.0).sum(-2) / np.maximum(count, 1)[..., None]
+    d = p - centre[..., None, :]
+    spread = np.where(real, (d**2).sum(-1), 0.0).sum(-1) / np.maximum(count, 1)
+    spread = np.where(count > 0, spread, -1.0)
+    body = np.argmax(spread, axis=1)  # [B]
+    rows = np.arange(p.shape[0])
+    radius2 = np.where(real[rows, body], (d[rows, body, :, :2] ** 2).sum(-1), 0.0).sum(-1)
+    radius = np.maximum(np.sqrt(radius2 / np.maximum(count[rows, body], 1)), 1e-12)
+    v = centre[..., :2] - centre[rows, body, None, :2]  # [B, P, 2]
+    off = np.where(count > 0, np.linalg.norm(v, axis=-1) / radius[:, None], 0.0)
+    off[rows, body] = 0.0
+    angle = np.where(off > 0, np.degrees(np.arctan2(v[..., 1], v[..., 0])), 0.0)
+    return angle, off
+
+
 def facing_prior_penalty(stacked, facing_prior: str) -> np.ndarray:
     """``[B']`` what ``facing_prior`` adds to the hypothesis scores of ``stacked`` (padded
     objects, each in one hypothesis' frame): 0, or :data:`PRIOR_PENALTY` for a hypothesis
     ruled out (``"top"``: its :func:`top_side` offset at least :data:`TOP_MIN_OFFSET` and its
-    angle more than :data:`TOP_WINDOW_DEG` off -y)."""
+    angle more than :data:`TOP_WINDOW_DEG` off -y; ``"handle"``: some segment of
+    :func:`handle_sides` at least :data:`HANDLE_MIN_OFFSET` off the body, and none of those
+    within :data:`HANDLE_WINDOW_DEG` of +x)."""
     count = np.asarray(stacked.points).shape[0]
-    if checked_facing_prior(facing_prior) == "none":
+    prior = checked_facing_prior(facing_prior)
+    if prior == "none":
         return np.zeros(count)
+    if prior == "handle":
+        angle, offset = handle_sides(stacked.points, stacked.point_mask, stacked.part_mask)
+        off_body = offset >= HANDLE_MIN_OFFSET
+        near = off_body & (np.abs(angle) <= HANDLE_WINDOW_DEG)
+        out = off_body.any(1) & ~near.any(1)  # nothing off the body: nothing ruled out
+        return np.where(out, PRIOR_PENALTY, 0.0)
     angle, offset = top_side(stacked.points, stacked.point_mask, stacked.part_mask)
     out = (offset >= TOP_MIN_OFFSET) & (np.abs(angle) > TOP_WINDOW_DEG)
     return np.where(out, PRIOR_PENALTY, 0.0)

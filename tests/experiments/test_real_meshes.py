@@ -156,6 +156,20 @@ def test_checkpoint_flag_replaces_the_class_checkpoint_and_keeps_the_others(tmp_
     assert report._checkpoint_words({}) == "shipped checkpoint"
 
 
+def test_facing_prior_flag_reaches_the_repairers(tmp_path):
+    """``--facing-prior handle`` is what every class's repairer is loaded with; without it each
+    checkpoint's recorded prior (the shipped ``chairs``: ``top``)."""
+    entries = [{"name": "m", "file": "m.obj", "class": "mug", "up_axis": "y", "parts": "none"}]
+    data = _dataset(tmp_path / "d", entries, {"m.obj": MUG})
+    argv = ["--data", str(data), "--out", str(tmp_path / "out")]
+    for flags, want in (([], "top"), (["--facing-prior", "handle"], "handle")):
+        args = cli.parse_args(argv + flags)
+        repairers = run._Repairers(facing_prior=args.facing_prior)
+        assert repairers["chair"].facing_prior == want
+    with pytest.raises(SystemExit):
+        cli.parse_args(argv + ["--facing-prior", "back"])
+
+
 def test_segmentation_score_of_the_parts_themselves_is_ari_one():
     gt = np.repeat([0, 1, 2], 20)
     relabelled = np.repeat([5, 3, 9], 20)  # the same partition under other names

@@ -246,6 +246,9 @@ def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     cli.main(["--preset", "smoke", "--out", str(tmp_path), "--graph-aggregate", "max"])
     assert repair_run.model_spec(seen[-1], "graph")["kwargs"]["aggregate"] == "max"
     assert "aggregate" not in repair_run.model_spec(seen[0], "graph")["kwargs"]
+    cli.main(["--preset", "smoke", "--out", str(tmp_path), "--points-per-part", "16"])
+    assert seen[-1].budgets.points_per_part == 16  # training, test sets and the checkpoint
+    assert seen[0].points_per_part == PRESETS["smoke"].points_per_part
 
 
 def test_snap_flag_reaches_the_config(monkeypatch, tmp_path):
