@@ -38,15 +38,23 @@ def main():
     for s in range(0, n, 16):
         chunk = RepairBatch(*(f[s : s + 16] for f in batch))
         frames = [F.random_frame(seed + s + i) for i in range(chunk.points.shape[0])]
-        one = [F.to_frame(RepairBatch(*(f[i] for f in chunk)), fr, raw.budgets) for i, fr in enumerate(frames)]
+        one = [
+            F.to_frame(RepairBatch(*(f[i] for f in chunk)), fr, raw.budgets)
+            for i, fr in enumerate(frames)
+        ]
         framed = RepairBatch(*(np.stack(f) for f in zip(*one)))
         pred = F.predict_any_frame(
             raw.predict_poses, framed, raw.budgets, hypotheses=16, facing_prior=prior
         )
-        back = [F.poses_from_frame(pred.translations[i], pred.quaternions[i], fr) for i, fr in enumerate(frames)]
+        back = [
+            F.poses_from_frame(pred.translations[i], pred.quaternions[i], fr)
+            for i, fr in enumerate(frames)
+        ]
         t = np.stack([b[0] for b in back])
         q = np.stack([b[1] for b in back])
-        tm, qm = keep_one_motion(chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers, t, q)
+        tm, qm = keep_one_motion(
+            chunk.points, chunk.point_mask, chunk.part_mask, chunk.centers, t, q
+        )
         m = batch_metrics(chunk, np.asarray(tm), np.asarray(qm))
         angle, offset = handle_sides(chunk.points, chunk.point_mask, chunk.part_mask)
         for i, (fr, ch) in enumerate(zip(frames, pred.frames)):
