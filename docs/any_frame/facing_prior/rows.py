@@ -1,5 +1,6 @@
 # ruff: noqa
-# any-frame rows through the library's facing_prior (validation with SEED=6000, test with SEED=0)
+# any-frame rows through the library's facing_prior (validation with SEED=6000, test with SEED=0;
+# PPP: points per part of the test sets, the checkpoint's budgets, default 256)
 import dataclasses, os, sys, time, warnings
 
 warnings.filterwarnings("ignore")
@@ -15,6 +16,7 @@ config = dataclasses.replace(
     split=split,
     seed=seed,
     workers=1,
+    points_per_part=int(os.environ.get("PPP", "256")),
     coacd_test_objects=0,
     crease_test_objects=0,
 )
