@@ -86,6 +86,10 @@ def test_handle_sides_ignore_padding(mug):
     want = facing.handle_sides(*mug)
     for a, b in zip(got, want, strict=True):
         np.testing.assert_array_equal(a, b)
+    # Padded to 2 slots (no padding) or 4: the same sides on the real slots.
+    tight = tuple(x[:, :2] for x in mug)
+    for a, b in zip(facing.handle_sides(*tight), want, strict=True):
+        np.testing.assert_array_equal(a, b[:, :2])
 
 
 def _penalty(obj, yaws):
