@@ -127,6 +127,12 @@ def _parser() -> argparse.ArgumentParser:
         help="also train on this many objects with redundant parts (left in place)",
     )
     p.add_argument(
+        "--coacd-train-objects",
+        type=non_negative_int,
+        default=None,
+        help="also train on this many objects segmented by CoACD",
+    )
+    p.add_argument(
         "--base-steps",
         type=non_negative_int,
         default=None,
@@ -264,6 +270,7 @@ def main(argv=None) -> dict:
         train_objects=args.train_objects,
         points_per_part=args.points_per_part,
         ood_train_objects=args.ood_train_objects,
+        coacd_train_objects=args.coacd_train_objects,
         fine_damage=args.fine_damage,
         damaged_weight=args.damaged_weight,
         extra_damage=args.extra_damage,

@@ -26,18 +26,24 @@ FORMAT = "repair-testset-v1"
 def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
     """The stored training objects (built once, cached) as arrays for the DamageSampler: the
     ``train_objects`` plain ones, then ``ood_train_objects`` with redundant parts (which the
-    sampler damages like any part, and otherwise leaves in place)."""
+    sampler damages like any part, and otherwise leaves in place), then ``coacd_train_objects``
+    segmented by CoACD (other objects again)."""
     # Stored with the full graph whatever config.adjacency (the sampler recomputes the graph).
     b = dataclasses.replace(config.budgets, adjacency="full")
     parts = []
-    for count, ood in ((config.train_objects, False), (config.ood_train_objects, True)):
+    sets = (
+        (config.train_objects, False, config.train_segmentation, 0),
+        (config.ood_train_objects, True, config.train_segmentation, 2000),
+        (config.coacd_train_objects, False, "coacd", 4000),
+    )
+    for count, ood, segmentation, offset in sets:
         if not count:
             continue
         folder = datasets.build_dataset(
             config.split,
             count,
-            config.seed + (2000 if ood else 0),  # other objects than the plain ones
-            config.train_segmentation,
+            config.seed + offset,  # other objects than the plain ones
+            segmentation,
             b,
             cache_dir=cache_dir,
             workers=config.workers,

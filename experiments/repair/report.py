@@ -57,11 +57,17 @@ def _base_words(cfg: dict) -> str:
     return f"{cfg['base_steps']} steps as the default preset trains, then a fine-tune of "
 
 
+def _coacd_words(cfg: dict) -> str:
+    count = cfg.get("coacd_train_objects") or 0
+    return f" and {count} segmented by CoACD" if count else ""
+
+
 def _training_words(cfg: dict) -> str:
     return (
         f"Training: {_base_words(cfg)}{cfg['steps']} steps x batch {cfg['batch_size']}, "
         f"{cfg['loss']} loss, {cfg['train_objects']} stored objects ({cfg['train_segmentation']}"
-        f" segmentation) damaged afresh every step; budgets {cfg['max_parts']} parts x "
+        f" segmentation){_coacd_words(cfg)} damaged afresh every step; budgets {cfg['max_parts']}"
+        " parts x "
         f"{cfg['points_per_part']} points. "
     )
 

@@ -107,6 +107,9 @@ class RepairConfig:
     # Training objects with redundant parts (the OOD variants' extra legs or handles), left in
     # place unless drawn as the damaged part: a redundant part is not damage.
     ood_train_objects: int = 0
+    # Training objects segmented by CoACD (``segment.config_for``), not ``train_segmentation``:
+    # the segments a user's automatic segmentation gives, which are not the generators' parts.
+    coacd_train_objects: int = 0
     # Training only: the share of examples damaged only slightly (repair_jax.repair.sampler's
     # FINE_DAMAGE, 0-15 degrees and 0-0.075), what a refinement pass shows the model.
     fine_damage: float = 0.0
@@ -356,6 +359,7 @@ def base_config(config: RepairConfig) -> RepairConfig:
         frame_jitter_deg=None,
         variety="base",
         ood_train_objects=0,
+        coacd_train_objects=0,
         fine_damage=0.0,
         damaged_weight=plain.damaged_weight,
         extra_damage=plain.extra_damage,

@@ -249,6 +249,8 @@ def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     cli.main(["--preset", "smoke", "--out", str(tmp_path), "--points-per-part", "16"])
     assert seen[-1].budgets.points_per_part == 16  # training, test sets and the checkpoint
     assert seen[0].points_per_part == PRESETS["smoke"].points_per_part
+    cli.main(["--preset", "smoke", "--out", str(tmp_path), "--coacd-train-objects", "8"])
+    assert (seen[-1].coacd_train_objects, seen[0].coacd_train_objects) == (8, 0)
 
 
 def test_snap_flag_reaches_the_config(monkeypatch, tmp_path):
@@ -314,10 +316,40 @@ def test_base_stage_is_the_default_training_then_the_finetune_starts_from_it(mon
     obtain(dataclasses.replace(config, base_steps=0))
     assert [c[2] for c in calls] == ["train_graph"]
     # the fine-tune's own training flags stay out of the base stage
-    weighted = dataclasses.replace(config, damaged_weight=3.0, extra_damage=0.15)
+    weighted = dataclasses.replace(
+        config, damaged_weight=3.0, extra_damage=0.15, coacd_train_objects=4
+    )
     obtain(weighted)
     (base, *_), (fine, *_) = calls
     assert dataclasses.replace(base, **evaluation) == plain and fine is weighted
+
+
+def test_training_arrays_append_coacd_segmented_objects(tmp_path):
+    """``coacd_train_objects`` appends that many other objects, segmented by CoACD, after the
+    plain ones: the same arrays as their own CoACD dataset, and segments that are not the parts."""
+    from repair_jax.data import datasets
+
+    config = dataclasses.replace(
+        PRESETS["smoke"], split="chairs", workers=1, train_objects=1, coacd_train_objects=2
+    )
+    arrays = repair_data.training_arrays(config, tmp_path, progress=False)
+    plain = repair_data.training_arrays(
+        dataclasses.replace(config, coacd_train_objects=0), tmp_path, progress=False
+    )
+    b = dataclasses.replace(config.budgets, adjacency="full")
+    folder = datasets.build_dataset(
+        "chairs", 2, config.seed + 4000, "coacd", b, cache_dir=tmp_path, workers=1, progress=False
+    )
+    coacd = datasets.load_dataset(folder)._asdict() | datasets.load_dataset_extras(folder)
+    assert set(arrays) == set(coacd)
+    for key, value in arrays.items():
+        np.testing.assert_array_equal(value[:1], plain[key], err_msg=key)
+        np.testing.assert_array_equal(value[1:], coacd[key], err_msg=key)
+    assert not np.array_equal(coacd["cloud_seg_ids"], coacd["cloud_gt_ids"])
+    from experiments.repair import report
+
+    assert "and 2 segmented by CoACD" in report._training_words(config.to_json())
+    assert "CoACD" not in report._training_words(PRESETS["smoke"].to_json())
 
 
 def test_results_name_the_base_stage_only_where_one_ran():
