@@ -1,6 +1,7 @@
 # ruff: noqa
 # any-frame rows through the library's facing_prior (validation with SEED=6000, test with SEED=0;
-# PPP: points per part of the test sets, the checkpoint's budgets, default 256)
+# PPP: points per part of the test sets, the checkpoint's budgets, default 256; COACD: CoACD
+# test objects, for the set coacd, default 0)
 import dataclasses, os, sys, time, warnings
 
 warnings.filterwarnings("ignore")
@@ -17,7 +18,7 @@ config = dataclasses.replace(
     seed=seed,
     workers=1,
     points_per_part=int(os.environ.get("PPP", "256")),
-    coacd_test_objects=0,
+    coacd_test_objects=int(os.environ.get("COACD", "0")),
     crease_test_objects=0,
 )
 print(machine_description(), ck, f"seed {seed} facing_prior {prior}", flush=True)
