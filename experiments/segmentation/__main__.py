@@ -1,3 +1,7 @@
-from experiments.segmentation.cli import main
+from experiments.malloc import reexec_with_hugetlb
+
+reexec_with_hugetlb()
+
+from experiments.segmentation.cli import main  # noqa: E402
 
 main()
