@@ -16,7 +16,8 @@ checkpoint written before checksums existed (no ``params_sha256``) still loads, 
 :class:`CheckpointError` naming the key.
 
 Checkpoints shipped with the package live in ``repair_jax/checkpoints/<name>/`` and load by name
-(:func:`available_checkpoints`). The resumable training state of :mod:`repair_jax.train` raises
+(:func:`available_checkpoints`); a retired name in :data:`SHIPPED_ALIASES` loads the checkpoint that
+replaced it. The resumable training state of :mod:`repair_jax.train` raises
 :class:`CheckpointError` too. Inference on a loaded checkpoint is
 :class:`repair_jax.repair.Repairer`.
 """
@@ -43,6 +44,10 @@ from repair_jax.parts import Budgets
 FORMAT = "repair-jax-checkpoint-v1"
 SHIPPED_DIR = Path(__file__).resolve().parent / "checkpoints"
 _MODELS = {"PartGraphPose": PartGraphPose, "GlobalPose": GlobalPose}
+#: Retired shipped names and the shipped checkpoint each one now loads. ``chairs_coacd`` (the
+#: ``chairs`` recipe with 256 CoACD-segmented training objects) became ``chairs`` itself once its
+#: training fit the 45-minute budget (2026-12-25, ``docs/any_frame/coacd_mix/``): the same weights.
+SHIPPED_ALIASES = {"chairs_coacd": "chairs"}
 
 
 class CheckpointError(ValueError):
@@ -169,7 +174,10 @@ def save_checkpoint(
 
 
 def resolve_checkpoint(name_or_path: str | os.PathLike) -> Path:
-    """A shipped checkpoint's folder by name, or the given folder."""
+    """A shipped checkpoint's folder by name (or retired name, :data:`SHIPPED_ALIASES`), or the
+    given folder."""
+    if not (Path(name_or_path) / "config.json").is_file():
+        name_or_path = SHIPPED_ALIASES.get(str(name_or_path), name_or_path)
     return resolve_folder(
         name_or_path, SHIPPED_DIR, available_checkpoints, ("repair checkpoint", "checkpoint")
     )

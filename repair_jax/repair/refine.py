@@ -25,7 +25,7 @@ from repair_jax.repair.choices import resolve_recorded
 from repair_jax.repair.evaluate import one_motion_segments
 
 #: Refinement passes of a checkpoint whose config records no ``inference.refine`` (the
-#: shipped ``tables`` records 6; ``chairs``, ``chairs_coacd`` and ``mugs`` record 0, measured:
+#: shipped ``tables`` records 6; ``chairs`` and ``mugs`` record 0, measured:
 #: ``docs/any_frame/refine/``).
 DEFAULT_REFINE_PASSES = 0
 #: :func:`refine_poses`' default ``contraction``: a round whose correction is larger than the

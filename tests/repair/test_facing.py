@@ -147,7 +147,7 @@ def test_resolve_snap_and_the_shipped_choices():
     from repair_jax.checkpoint import SHIPPED_DIR
 
     # What docs/any_frame/snap/ measured: chairs and tables gain, mugs lose.
-    want = {"chairs": True, "tables": True, "mugs": False, "chairs_coacd": True}
+    want = {"chairs": True, "tables": True, "mugs": False}
     for name, snap in want.items():
         config = json.loads((SHIPPED_DIR / name / "config.json").read_text())
         assert facing.resolve_snap(None, config) is snap, name

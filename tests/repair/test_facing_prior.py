@@ -134,12 +134,12 @@ def test_facing_prior_must_be_a_known_name(bad):
 
 def test_resolve_facing_prior_and_the_shipped_choices():
     """Given, else the checkpoint's ``inference.facing_prior``, else ``"none"``; the shipped
-    ``chairs`` and ``chairs_coacd`` record ``"top"`` (``docs/any_frame/facing_prior/``), the
+    ``chairs`` records ``"top"`` (``docs/any_frame/facing_prior/``), the
     others nothing."""
     assert facing.resolve_facing_prior(None, None) == facing.DEFAULT_FACING_PRIOR == "none"
     assert facing.resolve_facing_prior(None, {"inference": {"facing_prior": "top"}}) == "top"
     assert facing.resolve_facing_prior("none", {"inference": {"facing_prior": "top"}}) == "none"
-    want = {"chairs": "top", "tables": "none", "mugs": "none", "chairs_coacd": "top"}
+    want = {"chairs": "top", "tables": "none", "mugs": "none"}
     for name, prior in want.items():
         config = json.loads((SHIPPED_DIR / name / "config.json").read_text())
         assert facing.resolve_facing_prior(None, config) == prior, name

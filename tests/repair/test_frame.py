@@ -330,7 +330,7 @@ def test_resolve_score_and_the_shipped_choices():
     assert F.resolve_score(None, None) == F.DEFAULT_SCORE == "motion"
     assert F.resolve_score(None, {"inference": {"score": "decisive"}}) == "decisive"
     assert F.resolve_score("motion", {"inference": {"score": "decisive"}}) == "motion"
-    want = {"chairs": "motion", "tables": "decisive", "mugs": "motion", "chairs_coacd": "motion"}
+    want = {"chairs": "motion", "tables": "decisive", "mugs": "motion"}
     for name, score in want.items():
         config = json.loads((SHIPPED_DIR / name / "config.json").read_text())
         assert F.resolve_score(None, config) == score, name

@@ -166,7 +166,7 @@ def test_shipped_checkpoints_record_their_measured_passes():
 
     from repair_jax.checkpoint import SHIPPED_DIR
 
-    want = {"tables": 6, "chairs": 0, "chairs_coacd": 0, "mugs": 0}
+    want = {"tables": 6, "chairs": 0, "mugs": 0}
     for name, passes in want.items():
         config = json.loads((SHIPPED_DIR / name / "config.json").read_text())
         assert R.resolve_passes(None, config) == passes, name
