@@ -176,21 +176,26 @@ def save_checkpoint(
 def resolve_checkpoint(name_or_path: str | os.PathLike) -> Path:
     """A shipped checkpoint's folder by name (or retired name, :data:`SHIPPED_ALIASES`), or the
     given folder."""
-    if not (Path(name_or_path) / "config.json").is_file():
-        name_or_path = SHIPPED_ALIASES.get(str(name_or_path), name_or_path)
     return resolve_folder(
-        name_or_path, SHIPPED_DIR, available_checkpoints, ("repair checkpoint", "checkpoint")
+        name_or_path,
+        SHIPPED_DIR,
+        available_checkpoints,
+        ("repair checkpoint", "checkpoint"),
+        aliases=SHIPPED_ALIASES,
     )
 
 
-def resolve_folder(name_or_path, shipped_dir: Path, available, what: tuple[str, str]) -> Path:
-    """``name_or_path`` if it is a folder with ``config.json``, else ``shipped_dir / name`` if
-    that is one; else :class:`CheckpointError` naming ``what`` (``(kind, shipped kind)``) and
-    ``available()``, the shipped names."""
+def resolve_folder(
+    name_or_path, shipped_dir: Path, available, what: tuple[str, str], aliases=None
+) -> Path:
+    """``name_or_path`` if it is a folder with ``config.json``, else ``shipped_dir / name`` (a
+    retired name mapped through ``aliases`` first) if that is one; else :class:`CheckpointError`
+    naming ``what`` (``(kind, shipped kind)``) and ``available()``, the shipped names."""
     p = Path(name_or_path)
     if (p / "config.json").is_file():
         return p.absolute()
-    shipped = shipped_dir / str(name_or_path)
+    name = str(name_or_path)
+    shipped = shipped_dir / (aliases or {}).get(name, name)
     if (shipped / "config.json").is_file():
         return shipped
     raise CheckpointError(

@@ -68,6 +68,23 @@ def test_glibc_version_is_a_pair_or_none():
         assert len(version) == 2 and version >= (2, 0)
 
 
+@pytest.mark.parametrize(
+    "text, version",
+    [("glibc 2.36", (2, 36)), ("glibc 2.35.1", (2, 35)), ("glibc x.y", None), ("", None)],
+)
+def test_glibc_version_parses_confstr(monkeypatch, text, version):
+    monkeypatch.setattr(malloc.os, "confstr", lambda name: text)
+    assert malloc.glibc_version() == version
+
+
+def test_glibc_version_off_glibc(monkeypatch):
+    def missing(name):
+        raise ValueError(name)  # what os.confstr raises for a name the platform lacks
+
+    monkeypatch.setattr(malloc.os, "confstr", missing)
+    assert malloc.glibc_version() is None
+
+
 CHILD = (
     "import os, sys; print('start', flush=True); "
     "from experiments.malloc import reexec_with_hugetlb; reexec_with_hugetlb(); "
