@@ -30,6 +30,7 @@ from experiments.args import (
 )
 from experiments.real_meshes.manifest import ManifestError, read_manifest
 from experiments.real_meshes.presets import PRESETS
+from repair_jax.repair.evaluate import ONE_MOTIONS
 from repair_jax.repair.facing import FACING_PRIORS
 
 #: The backends ``--methods`` takes (``gt`` is the ground truth itself: nothing to score).
@@ -63,6 +64,14 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="rule out the repairers' yaw hypotheses that turn the object's facing off the "
         "models' (default: each checkpoint's recorded choice)",
+    )
+    p.add_argument(
+        "--one-motion",
+        choices=ONE_MOTIONS,
+        default=None,
+        help="the repairers' poses as they are (own) or relative to the common motion of the "
+        "segments the one-motion prior drops (relative; default: each checkpoint's recorded "
+        "choice)",
     )
     p.add_argument(
         "--checkpoint",
@@ -132,6 +141,7 @@ def main(argv=None) -> dict:
         refine=args.refine,
         snap=args.snap,
         facing_prior=args.facing_prior,
+        one_motion=args.one_motion,
         checkpoints=args.checkpoints,
     )
     if args.segmented_parts is not None:

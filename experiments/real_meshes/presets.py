@@ -32,6 +32,9 @@ class RealMeshConfig:
         recorded ``inference.snap``).
       facing_prior: the repairers' facing prior (``repair_jax.Repairer(facing_prior=...)``; None:
         each checkpoint's recorded ``inference.facing_prior``).
+      one_motion: the repairers' poses as they are or relative to the rest
+        (``repair_jax.Repairer(one_motion=...)``; None: each checkpoint's recorded
+        ``inference.one_motion``).
       checkpoints: ``((class, checkpoint), ...)``: repair these classes with these checkpoints
         (a shipped name or a checkpoint folder) instead of the shipped ones.
       segmented_parts: an object of one piece (unknown parts) is repaired on the parts this
@@ -51,6 +54,7 @@ class RealMeshConfig:
     refine: int | None = None
     snap: bool | None = None
     facing_prior: str | None = None
+    one_motion: str | None = None
     checkpoints: tuple[tuple[str, str], ...] = ()
     segmented_parts: str | None = "crease"
 

@@ -313,7 +313,8 @@ def _segmented(obj, row: dict, config: RealMeshConfig):
 
 class _Repairers(dict):
     """The class checkpoints (the shipped ones, or ``checkpoints``: ``{class: checkpoint}``),
-    loaded on first use (``moved_parts="one"``, ``refine``, ``snap``, ``facing_prior``)."""
+    loaded on first use (``moved_parts="one"``, ``refine``, ``snap``, ``facing_prior``,
+    ``one_motion``)."""
 
     def __init__(
         self,
@@ -321,9 +322,11 @@ class _Repairers(dict):
         snap: bool | None = None,
         checkpoints: dict | None = None,
         facing_prior: str | None = None,
+        one_motion: str | None = None,
     ):
         super().__init__()
         self.refine, self.snap, self.facing_prior = refine, snap, facing_prior
+        self.one_motion = one_motion
         self.checkpoints = {**CHECKPOINTS, **(checkpoints or {})}
 
     def __missing__(self, label: str):
@@ -333,6 +336,7 @@ class _Repairers(dict):
             refine=self.refine,
             snap=self.snap,
             facing_prior=self.facing_prior,
+            one_motion=self.one_motion,
         )
         return self[label]
 
@@ -383,7 +387,11 @@ def run(
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     repairers = _Repairers(
-        config.refine, config.snap, dict(config.checkpoints), config.facing_prior
+        config.refine,
+        config.snap,
+        dict(config.checkpoints),
+        config.facing_prior,
+        config.one_motion,
     )
     rows = []
     for i, entry in enumerate(entries, 1):

@@ -35,6 +35,7 @@ from experiments.args import (
 from experiments.repair.presets import PRESETS
 from experiments.repair.run import run
 from repair_jax.data.variety import VARIETIES
+from repair_jax.repair.evaluate import ONE_MOTIONS
 from repair_jax.repair.facing import FACING_PRIORS
 from repair_jax.repair.frame import SCORES
 
@@ -108,6 +109,14 @@ def _parser() -> argparse.ArgumentParser:
         help="any-frame rows: rule out the hypotheses that turn the object's top side off -y "
         "(top) or every segment off its body away from +x (handle); default: the checkpoint's "
         "inference.facing_prior, else none",
+    )
+    p.add_argument(
+        "--one-motion",
+        choices=ONE_MOTIONS,
+        default=None,
+        help="main model: its poses as they are (own) or relative to the common motion of the "
+        "segments the one-motion prior drops (relative); default: the checkpoint's "
+        "inference.one_motion, else own",
     )
     p.add_argument("--variety", choices=VARIETIES, default=None, help="generator variety")
     p.add_argument("--train-objects", type=positive_int, default=None)
@@ -266,6 +275,7 @@ def main(argv=None) -> dict:
         snap=args.snap,
         score=args.score,
         facing_prior=args.facing_prior,
+        one_motion=args.one_motion,
         variety=args.variety,
         train_objects=args.train_objects,
         points_per_part=args.points_per_part,

@@ -93,7 +93,13 @@ def results_markdown(results: dict) -> str:
         "way, summed). A part is placed when its own CD is below 0.01 (DGL part accuracy).",
         "Rows `*_one`: the same model with only its largest predicted rigid motion applied "
         '(`moved_parts="one"`, the prior that one part was damaged); every other segment '
-        "is left where it is.",
+        "is left where it is."
+        + (
+            " The model's poses taken relative to the common motion of the segments the prior "
+            'drops (`one_motion="relative"`, `repair_jax.repair.evaluate.relative_to_rest`).'
+            if cfg.get("one_motion") == "relative"
+            else ""
+        ),
         _refine_line(cfg),
         *([_snap_line(cfg)] if _snap_line(cfg) else []),
         "",

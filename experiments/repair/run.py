@@ -32,6 +32,7 @@ from repair_jax.data.damage import DamageConfig
 from repair_jax.nn.part_graph import identity_poses
 from repair_jax.parts import Budgets
 from repair_jax.repair import frame as frame_lib
+from repair_jax.repair.evaluate import resolve_one_motion
 from repair_jax.repair.facing import resolve_facing_prior, resolve_snap
 from repair_jax.repair.inference import predictor
 from repair_jax.repair.refine import refined_predictor, resolve_passes
@@ -99,6 +100,11 @@ class RepairConfig:
     # (repair_jax.repair.facing.FACING_PRIORS); None: as repair_jax.Repairer (the checkpoint's
     # inference.facing_prior, else "none"), resolved in run() and recorded so.
     facing_prior: str | None = None
+    # The main model's poses as they are ("own") or relative to the common motion of the
+    # segments the one-motion prior drops ("relative", repair_jax.repair.evaluate.ONE_MOTIONS);
+    # None: as repair_jax.Repairer (the checkpoint's inference.one_motion, else "own"), resolved
+    # in run() and recorded so.
+    one_motion: str | None = None
     # Start from this checkpoint's parameters (a shipped name or a folder) instead of a random
     # initialisation: a fine-tune. Its model must be the config's.
     init_checkpoint: str | None = None
@@ -334,7 +340,8 @@ def _predict_fn(apply, params):
 def _model_predictors(config, kind, raw, model, params) -> dict:
     """``{name: predict_fn}`` of a trained model whose raw poses ``raw`` gives: ``kind`` and,
     for the main (first) model, ``kind_one`` (only the largest predicted motion kept), both
-    refined by ``config.refine`` passes."""
+    refined by ``config.refine`` passes (and relative to the rest, as ``raw`` is, with
+    ``config.one_motion="relative"``)."""
     if kind != config.models[0]:
         return {kind: raw}
     if config.refine:
@@ -344,7 +351,8 @@ def _model_predictors(config, kind, raw, model, params) -> dict:
             )
             for mode in ("all", "one")
         }
-    return {kind: raw, f"{kind}_one": _predict_fn(jax.jit(predictor(model, "one")), params)}
+    one = predictor(model, "one", relative=config.one_motion == "relative")
+    return {kind: raw, f"{kind}_one": _predict_fn(jax.jit(one), params)}
 
 
 def base_config(config: RepairConfig) -> RepairConfig:
@@ -423,7 +431,8 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress, cach
                 results["export"] = {"spec": model_spec(config, kind)}
                 if jax.process_index() == 0:  # several processes: every one holds the params
                     _save_params(out / f"train_{kind}", model_spec(config, kind), params, config)
-            raw = _predict_fn(jax.jit(predictor(model, "all")), params)
+            relative = kind == config.models[0] and config.one_motion == "relative"
+            raw = _predict_fn(jax.jit(predictor(model, "all", relative=relative)), params)
             named = _model_predictors(config, kind, raw, model, params)
         predictors.update(named)
         for name, predict_fn in named.items():
@@ -515,6 +524,7 @@ def run(
         snap=resolve_snap(config.snap, recorded),
         score=frame_lib.resolve_score(config.score, recorded),
         facing_prior=resolve_facing_prior(config.facing_prior, recorded),
+        one_motion=resolve_one_motion(config.one_motion, recorded),
     )
     trains = [
         k for k in config.models if k != "identity" and not (loaded and k == config.models[0])
@@ -544,8 +554,8 @@ def run(
 def _save_params(workdir: Path, spec: dict, params, config: RepairConfig) -> None:
     """Keep the final parameters as a repair checkpoint beside the training folder, with the
     inference choices this run evaluates it with (``inference``: ``config``'s resolved
-    ``refine``, ``snap``, ``score``, ``facing_prior``), so that ``Repairer.from_pretrained`` of
-    it repairs as its ``results.md`` reports."""
+    ``refine``, ``snap``, ``score``, ``facing_prior``, ``one_motion``), so that
+    ``Repairer.from_pretrained`` of it repairs as its ``results.md`` reports."""
     path = workdir.parent / f"checkpoint_{workdir.name.removeprefix('train_')}"
     if path.exists():
         import shutil
@@ -568,4 +578,5 @@ def inference_choices(config: RepairConfig) -> dict:
         "snap": config.snap,
         "score": config.score,
         "facing_prior": config.facing_prior,
+        "one_motion": config.one_motion,
     }

@@ -11,7 +11,27 @@ import numpy as np
 from repair_jax import geometry
 from repair_jax import metrics as metrics_lib
 from repair_jax import parts as parts_lib
+from repair_jax.repair.choices import checked_name, resolve_recorded
 from repair_jax.repair.prepare import RepairBatch
+
+#: ``Repairer(one_motion=...)``: what the one-motion prior keeps of the model's poses. ``"own"``:
+#: the kept segments' own poses; ``"relative"``: their motion relative to the rest's common
+#: motion (:func:`relative_to_rest`; measured: ``docs/any_frame/relative/``).
+ONE_MOTIONS = ("own", "relative")
+#: The choice of a checkpoint whose config records no ``inference.one_motion``.
+DEFAULT_ONE_MOTION = "own"
+
+
+def checked_one_motion(one_motion) -> str:
+    """``Repairer(one_motion=...)``: None gives :data:`DEFAULT_ONE_MOTION`; a name of
+    :data:`ONE_MOTIONS` is kept; anything else is a ``ValueError`` naming the valid ones."""
+    return checked_name(one_motion, ONE_MOTIONS, DEFAULT_ONE_MOTION, "one_motion")
+
+
+def resolve_one_motion(one_motion, config: dict | None) -> str:
+    """``one_motion`` when given (checked), else its checkpoint ``config``'s
+    ``inference.one_motion``, else :data:`DEFAULT_ONE_MOTION`."""
+    return resolve_recorded(one_motion, config, "one_motion", checked_one_motion)
 
 
 @functools.partial(jax.jit, static_argnames="tolerance")
@@ -48,6 +68,55 @@ def one_motion_segments(
     return part_mask & (
         (jnp.arange(disp.shape[-1]) == top[..., None]) | (mismatch <= tolerance * d_top)
     )
+
+
+@functools.partial(jax.jit, static_argnames="tolerance")
+def relative_to_rest(
+    points: jax.Array,
+    point_mask: jax.Array,
+    part_mask: jax.Array,
+    centers: jax.Array,
+    translation: jax.Array,
+    quaternion: jax.Array,
+    *,
+    tolerance: float = 0.1,
+) -> tuple[jax.Array, jax.Array]:
+    """Every pose composed with the inverse of the common motion of "the rest": the segments
+    :func:`one_motion_segments` does not keep (same arguments).
+
+    In a frame the object itself defines (its bounding box), "part A moved by ``M``" and "part
+    B moved by ``M^-1``, the whole then moved by ``M``" are one observation; a model trained
+    with a loss in that frame hedges between the readings and spreads the repair over both
+    parts (a two-part mug's body and handle each moved part of the way). Only the motion of the
+    kept segments *relative to the rest* is observed, and that is what this keeps: the rest's
+    motion is the least-squares rigid fit (:func:`repair_jax.geometry.kabsch`) of its points
+    onto where their own poses put them, ``x -> R_r (x - c_r) + c_r + t_r``, and each pose
+    ``x -> R (x - c) + c + t`` becomes ``x -> R_r^T (R (x - c) + c + t - c_r - t_r) + c_r``
+    (about the same centre ``c``). The rest then keeps only its own non-rigid jitter, which
+    :func:`keep_one_motion` drops. An object whose rest has fewer than 3 real points keeps its
+    poses.
+
+    Returns:
+      ``(translation [..., P, 3], quaternion [..., P, 4])``.
+    """
+    point_mask = point_mask & part_mask[..., None]
+    keep = one_motion_segments(
+        points, point_mask, part_mask, centers, translation, quaternion, tolerance=tolerance
+    )
+    own = geometry.apply_pose_about(points, centers, translation, quaternion)
+    rest = point_mask & ~keep[..., None]  # [..., P, N]
+    flat = lambda a: a.reshape(*a.shape[:-3], -1, a.shape[-1])  # noqa: E731
+    src, dst, m = flat(points), flat(own), rest.reshape(*rest.shape[:-2], -1)
+    t_r, q_r = geometry.kabsch(src, dst, m)  # [..., 3], [..., 4]
+    w = m.astype(points.dtype)[..., None]
+    c_r = jnp.sum(src * w, -2) / jnp.maximum(jnp.sum(w, -2), 1.0)  # [..., 3]
+    r_inv = geometry.quat_conjugate(q_r)[..., None, :]  # [..., 1, 4]
+    moved_centre = centers + translation - c_r[..., None, :] - t_r[..., None, :]
+    new_t = geometry.rotate_points(moved_centre, r_inv[..., 0, :]) + c_r[..., None, :] - centers
+    new_q = geometry.quat_multiply(jnp.broadcast_to(r_inv, quaternion.shape), quaternion)
+    new_q = jnp.where(new_q[..., :1] < 0, -new_q, new_q)
+    enough = (jnp.sum(m, -1) >= 3)[..., None, None]
+    return jnp.where(enough, new_t, translation), jnp.where(enough, new_q, quaternion)
 
 
 @functools.partial(jax.jit, static_argnames="tolerance")

@@ -49,7 +49,12 @@ from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint 
     save_checkpoint,
 )
 from repair_jax.data import sampling
-from repair_jax.repair.evaluate import keep_one_motion
+from repair_jax.repair.evaluate import (
+    checked_one_motion,
+    keep_one_motion,
+    relative_to_rest,
+    resolve_one_motion,
+)
 from repair_jax.repair.facing import (
     checked_facing_prior,
     checked_snap,
@@ -79,14 +84,16 @@ def held_segments(point_mask, part_mask, min_points: int = MIN_SEGMENT_POINTS):
     return part_mask & (point_mask.sum(-1) < min(int(min_points), n))
 
 
-def predictor(model, moved_parts: str = "all", *, min_points: int = 0):
+def predictor(model, moved_parts: str = "all", *, min_points: int = 0, relative: bool = False):
     """``f(params, points, point_mask, part_mask, centers, adjacency) -> (t, q)``: the model's
-    poses, the segments of :func:`held_segments` (``min_points > 0``) given the identity, then
-    with ``moved_parts="one"`` reduced to the largest rigid motion
-    (:func:`repair_jax.repair.keep_one_motion`). Pure; jit it."""
+    poses, the segments of :func:`held_segments` (``min_points > 0``) given the identity, with
+    ``relative`` re-expressed against the common motion of the segments the one-motion prior
+    drops (:func:`repair_jax.repair.evaluate.relative_to_rest`), then with ``moved_parts="one"``
+    reduced to the largest rigid motion (:func:`repair_jax.repair.keep_one_motion`). Pure; jit
+    it."""
     if moved_parts not in ("all", "one"):
         raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
-    if moved_parts == "all" and min_points <= 0:
+    if moved_parts == "all" and min_points <= 0 and not relative:
         return model.apply
 
     def apply(params, points, point_mask, part_mask, centers, adjacency):
@@ -95,6 +102,8 @@ def predictor(model, moved_parts: str = "all", *, min_points: int = 0):
             held = held_segments(point_mask, part_mask, min_points)[..., None]
             t = jnp.where(held, 0.0, t)
             q = jnp.where(held, jnp.asarray([1.0, 0.0, 0.0, 0.0], q.dtype), q)
+        if relative:
+            t, q = relative_to_rest(points, point_mask, part_mask, centers, t, q)
         if moved_parts == "one":
             return keep_one_motion(points, point_mask, part_mask, centers, t, q)
         return t, q
@@ -166,6 +175,13 @@ class Repairer:
       facing_prior: for ``"any"``, a facing read off the geometry that rules hypotheses out
         (one of :data:`repair_jax.repair.facing.FACING_PRIORS`). None: the checkpoint's
         ``inference.facing_prior``, else ``"none"``.
+      one_motion: ``"relative"`` re-expresses the model's poses against the common motion of
+        the segments the one-motion prior drops before anything else uses them
+        (:func:`repair_jax.repair.evaluate.relative_to_rest`: a model that spreads one repair
+        over two parts, as a two-part mug's does, gives the kept part the whole of it);
+        ``"own"`` uses them as they are. One of
+        :data:`repair_jax.repair.evaluate.ONE_MOTIONS`; None: the checkpoint's
+        ``inference.one_motion``, else ``"own"``.
     """
 
     def __init__(
@@ -183,10 +199,12 @@ class Repairer:
         snap: bool | None = None,
         score: str | None = None,
         facing_prior: str | None = None,
+        one_motion: str | None = None,
     ):
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
         self.refine = resolve_passes(refine, config)
+        self.one_motion = resolve_one_motion(one_motion, config)
         self.snap = resolve_snap(snap, config)
         self.score = resolve_score(score, config)
         self.facing_prior = resolve_facing_prior(facing_prior, config)
@@ -195,9 +213,14 @@ class Repairer:
         self.config = config or {}
         self.moved_parts = moved_parts
         self.frame, self.yaw_hypotheses = _checked_frame(frame, yaw_hypotheses, self.config)
-        self._apply = jax.jit(predictor(model, moved_parts))
-        self._apply_holding = jax.jit(predictor(model, moved_parts, min_points=MIN_SEGMENT_POINTS))
-        self._apply_holding_all = jax.jit(predictor(model, "all", min_points=MIN_SEGMENT_POINTS))
+        rel = self.one_motion == "relative"
+        self._apply = jax.jit(predictor(model, moved_parts, relative=rel))
+        self._apply_holding = jax.jit(
+            predictor(model, moved_parts, min_points=MIN_SEGMENT_POINTS, relative=rel)
+        )
+        self._apply_holding_all = jax.jit(
+            predictor(model, "all", min_points=MIN_SEGMENT_POINTS, relative=rel)
+        )
 
     @classmethod
     def from_pretrained(
@@ -212,6 +235,7 @@ class Repairer:
         snap: bool | None = None,
         score: str | None = None,
         facing_prior: str | None = None,
+        one_motion: str | None = None,
     ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
         _checked_batch_size(batch_size)  # before loading
@@ -220,6 +244,7 @@ class Repairer:
         checked_snap(snap)
         checked_score(score)
         checked_facing_prior(facing_prior)
+        checked_one_motion(one_motion)
         model, params, budgets, config = load_checkpoint(name_or_path)
         return cls(
             model,
@@ -234,6 +259,7 @@ class Repairer:
             snap=snap,
             score=score,
             facing_prior=facing_prior,
+            one_motion=one_motion,
         )
 
     def predict_poses(self, batch) -> tuple[np.ndarray, np.ndarray]:

@@ -170,6 +170,20 @@ def test_facing_prior_flag_reaches_the_repairers(tmp_path):
         cli.parse_args(argv + ["--facing-prior", "back"])
 
 
+def test_one_motion_flag_reaches_the_repairers(tmp_path):
+    """``--one-motion`` is what every class's repairer is loaded with; without it each
+    checkpoint's recorded choice (the shipped ``chairs``: the model's own poses)."""
+    entries = [{"name": "m", "file": "m.obj", "class": "mug", "up_axis": "y", "parts": "none"}]
+    data = _dataset(tmp_path / "d", entries, {"m.obj": MUG})
+    argv = ["--data", str(data), "--out", str(tmp_path / "out")]
+    for flags, want in (([], "own"), (["--one-motion", "relative"], "relative")):
+        args = cli.parse_args(argv + flags)
+        repairers = run._Repairers(one_motion=args.one_motion)
+        assert repairers["chair"].one_motion == want
+    with pytest.raises(SystemExit):
+        cli.parse_args(argv + ["--one-motion", "rest"])
+
+
 def test_segmentation_score_of_the_parts_themselves_is_ari_one():
     gt = np.repeat([0, 1, 2], 20)
     relabelled = np.repeat([5, 3, 9], 20)  # the same partition under other names

@@ -173,6 +173,7 @@ def test_anyframe_finetune_starts_from_the_checkpoint_and_adds_rows(tmp_path):
         ood_test_objects=1,
         steps=2,
         refine=1,  # every row refined once (the rows' path through refined_predictor)
+        one_motion="relative",  # every row's poses through relative_to_rest
     )
     first = tmp_path / "first"
     run(base, first, cache_dir=tmp_path / "cache", progress=False)
@@ -196,9 +197,21 @@ def test_anyframe_finetune_starts_from_the_checkpoint_and_adds_rows(tmp_path):
     for folder, snap in (("first", False), ("tuned", True)):
         ckpt = tmp_path / folder / "checkpoint_graph"
         recorded = json.loads((ckpt / "config.json").read_text())["inference"]
-        assert recorded == {"refine": 1, "snap": snap, "score": "motion", "facing_prior": "none"}
+        assert recorded == {
+            "refine": 1,
+            "snap": snap,
+            "score": "motion",
+            "facing_prior": "none",
+            "one_motion": "relative",
+        }
         rep = inference.Repairer.from_pretrained(ckpt)
-        assert (rep.refine, rep.snap, rep.facing_prior) == (1, snap, "none")
+        assert (rep.refine, rep.snap, rep.facing_prior, rep.one_motion) == (
+            1,
+            snap,
+            "none",
+            "relative",
+        )
+    assert "relative to the common motion" in (tmp_path / "tuned" / "results.md").read_text()
     # learning rate 0: the fine-tune starts from (and keeps) the first run's parameters
     assert graph["gt"] == first_metrics(first)
     wider = dataclasses.replace(tuned, feature_dim=base.feature_dim * 2)
@@ -396,3 +409,18 @@ def test_facing_prior_flag_reaches_the_config(monkeypatch, tmp_path):
     ):
         cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
         assert seen[-1].facing_prior == want
+
+
+def test_one_motion_flag_reaches_the_config(monkeypatch, tmp_path):
+    """``--one-motion`` sets the main model's choice; without it the config leaves it to
+    ``run`` (the checkpoint's ``inference.one_motion``); another word is refused."""
+    from experiments.repair import cli
+
+    seen = []
+    monkeypatch.setattr(cli, "run", lambda config, *a, **k: seen.append(config) or {})
+    (tmp_path / "results.md").write_text("")
+    for argv, want in (([], None), (["--one-motion", "relative"], "relative")):
+        cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
+        assert seen[-1].one_motion == want
+    with pytest.raises(SystemExit):
+        cli.main(["--preset", "smoke", "--out", str(tmp_path), "--one-motion", "rest"])
