@@ -96,6 +96,12 @@ def relative_to_rest(
     :func:`keep_one_motion` drops. An object whose rest has fewer than 3 real points keeps its
     poses.
 
+    Args:
+      points: ``[..., P, N, 3]`` damaged segment points; point_mask: ``[..., P, N]`` bool;
+        part_mask: ``[..., P]`` bool; centers: ``[..., P, 3]`` (each pose acts about its centre).
+      translation: ``[..., P, 3]``; quaternion: ``[..., P, 4]``, the model's poses.
+      tolerance: as :func:`one_motion_segments` (which segments are kept).
+
     Returns:
       ``(translation [..., P, 3], quaternion [..., P, 4])``.
     """

@@ -4,7 +4,9 @@ Tolerances: every check compares float32 point clouds of coordinates at most abo
 The rest's motion is recovered by an SVD of a 3x3 cross-covariance of well-spread points (its
 relative error a few float32 epsilons, 1e-7, over the matrix's condition number, here under 10),
 so a recovered point is off by well under 1e-4; a wrong composition is off by the motions
-themselves, 0.2 or more. ``atol=1e-3`` separates the two on any x86-64 machine.
+themselves, 0.2 or more. ``atol=1e-3`` separates the two on any x86-64 machine. Padded against
+unpadded and jit against no jit compute the same terms (masked slots weigh exactly 0), in
+another summation order at most: float32 rounding, 1e-7 relative on values under 12, so 1e-5.
 """
 
 import jax
@@ -114,6 +116,46 @@ def test_batched_like_one_by_one(scene):
         ot, oq = relative_to_rest(pts, pm, km, c, t[b], q[b])
         np.testing.assert_allclose(np.asarray(bt)[b], np.asarray(ot), atol=1e-5)
         np.testing.assert_allclose(np.asarray(bq)[b], np.asarray(oq), atol=1e-5)
+
+
+def _poses(seed):
+    rng = np.random.default_rng(seed)
+    t = rng.normal(size=(5, 3)).astype(np.float32) * 0.2
+    t[1] += np.float32([1.0, 0.5, 0.0])  # segment 1 moved most: the kept one
+    q = np.asarray(geometry.quat_normalize(jnp.asarray(rng.normal(size=(5, 4)), jnp.float32)))
+    return t, q
+
+
+def test_padding_changes_nothing(scene):
+    """More point slots and part slots, filled with garbage and masked out, give the same poses
+    of the real segments."""
+    pts, pm, km, c, _ = scene
+    t, q = _poses(3)
+    rng = np.random.default_rng(4)
+    big = rng.normal(size=(7, 56, 3)).astype(np.float32) * 50.0
+    big[:5, :40] = pts
+    big_pm = np.zeros((7, 56), bool)
+    big_pm[:5, :40] = pm
+    big_km = np.zeros(7, bool)
+    big_km[:5] = km
+    big_c = np.concatenate([c, rng.normal(size=(2, 3)).astype(np.float32)])
+    big_t = np.concatenate([t, rng.normal(size=(2, 3)).astype(np.float32) * 9.0])
+    big_q = np.concatenate([q, np.tile(np.float32([0.0, 1.0, 0.0, 0.0]), (2, 1))])
+    rt, rq = relative_to_rest(pts, pm, km, c, t, q)
+    bt, bq = relative_to_rest(big, big_pm, big_km, big_c, big_t, big_q)
+    real = np.flatnonzero(km)
+    np.testing.assert_allclose(np.asarray(bt)[real], np.asarray(rt)[real], atol=1e-5)
+    np.testing.assert_allclose(np.asarray(bq)[real], np.asarray(rq)[real], atol=1e-5)
+
+
+def test_jit_matches_no_jit(scene):
+    pts, pm, km, c, _ = scene
+    t, q = _poses(5)
+    jt, jq = relative_to_rest(pts, pm, km, c, t, q)
+    with jax.disable_jit():
+        nt, nq = relative_to_rest(pts, pm, km, c, t, q)
+    np.testing.assert_allclose(np.asarray(jt), np.asarray(nt), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(jq), np.asarray(nq), atol=1e-5)
 
 
 BUDGETS = Budgets(num_points=256, max_parts=8, points_per_part=32)

@@ -47,7 +47,8 @@ def relative(points, pm, km, c, t, q):
 split, n, ck = sys.argv[1], int(sys.argv[2]), sys.argv[3]
 print(machine_description(), ck, flush=True)
 config, batch = gt_batch(split, n)
-raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given")
+# The model's own poses (the re-shipped `mugs` records one_motion "relative").
+raw = Repairer.from_pretrained(ck, moved_parts="all", batch_size=16, frame="given", one_motion="own")
 res = {"own poses (shipped)": [], "relative to the rest": []}
 for chunk, r in parts_lib.chunks(batch, 16):
     t, q = (np.asarray(x) for x in raw._predict(chunk, raw._apply))

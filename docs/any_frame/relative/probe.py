@@ -11,7 +11,6 @@ protocol, as loaded and moved).
 import dataclasses, sys, time, warnings
 
 warnings.filterwarnings("ignore")
-import jax
 import numpy as np
 from experiments.real_meshes import manifest as man
 from experiments.real_meshes import run as real
@@ -26,17 +25,8 @@ LABEL = {"chairs": "chair", "tables": "table", "mugs": "mug"}
 
 
 def repairer(ck, relative, frame="auto"):
-    rep = I.Repairer.from_pretrained(ck, moved_parts="one", frame=frame)
-    if relative:
-        m, mp = rep.model, rep.moved_parts
-        rep._apply = jax.jit(I.predictor(m, mp, relative=True))
-        rep._apply_holding = jax.jit(
-            I.predictor(m, mp, min_points=I.MIN_SEGMENT_POINTS, relative=True)
-        )
-        rep._apply_holding_all = jax.jit(
-            I.predictor(m, "all", min_points=I.MIN_SEGMENT_POINTS, relative=True)
-        )
-    return rep
+    one_motion = "relative" if relative else "own"  # explicit: `mugs` records "relative"
+    return I.Repairer.from_pretrained(ck, moved_parts="one", frame=frame, one_motion=one_motion)
 
 
 def cell(m):
