@@ -99,6 +99,16 @@ def results_markdown(results: dict) -> str:
             'drops (`one_motion="relative"`, `repair_jax.repair.evaluate.relative_to_rest`).'
             if cfg.get("one_motion") == "relative"
             else ""
+        )
+        + (
+            ' Row `gt_so3` (no known up axis) relative to the rest, as `Repairer(frame="so3")`.'
+            if results.get("so3_one_motion") == "relative" and cfg.get("one_motion") != "relative"
+            else ""
+        )
+        + (
+            f" Row `gt_so3`: up hypotheses `{results['so3_up_hypotheses']}`."
+            if results.get("so3_up_hypotheses")
+            else ""
         ),
         _refine_line(cfg),
         *([_snap_line(cfg)] if _snap_line(cfg) else []),

@@ -32,7 +32,8 @@ from repair_jax.data.damage import DamageConfig
 from repair_jax.nn.part_graph import identity_poses
 from repair_jax.parts import Budgets
 from repair_jax.repair import frame as frame_lib
-from repair_jax.repair.evaluate import resolve_one_motion
+from repair_jax.repair.choices import DEFAULT_UP_HYPOTHESES
+from repair_jax.repair.evaluate import resolve_one_motion, so3_one_motion
 from repair_jax.repair.facing import resolve_facing_prior, resolve_snap
 from repair_jax.repair.inference import predictor
 from repair_jax.repair.refine import refined_predictor, resolve_passes
@@ -414,9 +415,10 @@ def _obtain_model(config, kind, loaded, arrays, tests, out, progress, cache_dir)
     return model, params, histories, max(logged, time.perf_counter() - t1)
 
 
-def _evaluate_models(config, loaded, arrays, tests, out, results, progress, cache_dir):
+def _evaluate_models(config, loaded, arrays, tests, out, results, progress, cache_dir, so3_rel):
     """Obtain every model of ``config.models``, evaluate it on every test set into
-    ``results["models"]``; returns ``(predictors, histories)``."""
+    ``results["models"]``; returns ``(predictors, histories)``. ``so3_rel``: the ``gt_so3`` row
+    relative to the rest (as ``Repairer(frame="so3")`` unless ``one_motion="own"`` was given)."""
     predictors, histories = {}, {}
     for kind in config.models:
         if kind == "identity":
@@ -441,7 +443,10 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress, cach
                 entry[test_name] = repair.evaluate(predict_fn, batch, config.batch_size)
             results["models"][name] = entry
         if config.yaw_hypotheses and kind == config.models[0]:
-            _any_frame_rows(config, kind, raw, tests, results["models"])  # refined per object
+            so3 = raw
+            if so3_rel and not relative:
+                so3 = _predict_fn(jax.jit(predictor(model, "all", relative=True)), params)
+            _any_frame_rows(config, kind, raw, tests, results["models"], so3)  # refined per object
     return predictors, histories
 
 
@@ -449,21 +454,22 @@ def _evaluate_models(config, loaded, arrays, tests, out, results, progress, cach
 SO3_OBJECTS = 32
 
 
-def _any_frame_rows(config, kind, predict_fn, tests, models) -> None:
+def _any_frame_rows(config, kind, predict_fn, tests, models, so3_fn) -> None:
     """The main model's ``*_facing`` rows (the generator's facing known, position and scale
     from the observed cloud: ``Repairer(frame="facing")``), ``*_anyframe`` rows (every test
     object at a random yaw, scale and offset) and ``gt_so3`` (also tilted uniformly in SO(3),
-    six up hypotheses), for its rows ``kind`` and ``kind_one`` from one prediction each."""
+    the up hypotheses of ``Repairer(frame="so3")``; ``so3_fn`` its raw poses there), for its
+    rows ``kind`` and ``kind_one`` from one prediction each."""
     modes = {"all": kind, "one": f"{kind}_one"}
     jobs = [(f"{name}_facing", name, "facing") for name in tests]
     jobs += [(f"{name}_anyframe", name, "any") for name in tests] + [("gt_so3", "gt", "so3")]
     for row, test_name, how in jobs:
         so3 = how == "so3"
         batch = tests[test_name]
-        if so3:  # 6 x K hypotheses, two passes each: the first SO3_OBJECTS objects only
+        if so3:  # 12 x K hypotheses, two passes each: the first SO3_OBJECTS objects only
             batch = repair.RepairBatch(*(f[:SO3_OBJECTS] for f in batch))
         got = frame_lib.evaluate_any_frame(
-            predict_fn,
+            so3_fn if so3 else predict_fn,
             batch,
             config.budgets,
             config.batch_size,
@@ -518,6 +524,7 @@ def run(
     t0 = time.perf_counter()
     loaded = None if checkpoint is None else _load_for_eval(config, checkpoint)
     recorded = loaded[3] if loaded else None
+    so3_rel = so3_one_motion(config.one_motion) == "relative"  # as Repairer(frame="so3")
     config = dataclasses.replace(
         resolve_base_steps(config),
         refine=resolve_passes(config.refine, recorded),
@@ -540,10 +547,13 @@ def run(
         "data_seconds": time.perf_counter() - t0,
         "models": {},
     }
+    if config.yaw_hypotheses:
+        results["so3_one_motion"] = "relative" if so3_rel else "own"
+        results["so3_up_hypotheses"] = DEFAULT_UP_HYPOTHESES
     if loaded is not None:
         results["checkpoint"] = str(checkpoint)
     predictors, histories = _evaluate_models(
-        config, loaded, arrays, tests, out, results, progress, cache_dir
+        config, loaded, arrays, tests, out, results, progress, cache_dir, so3_rel
     )
     results["total_seconds"] = time.perf_counter() - t0
     if jax.process_index() == 0:  # several processes (jax.distributed): the same results

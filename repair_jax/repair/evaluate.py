@@ -34,6 +34,15 @@ def resolve_one_motion(one_motion, config: dict | None) -> str:
     return resolve_recorded(one_motion, config, "one_motion", checked_one_motion)
 
 
+def so3_one_motion(one_motion) -> str:
+    """The one-motion choice with no known up axis (``Repairer(frame="so3")``, the ``gt_so3``
+    rows): ``one_motion`` when given (checked), else ``"relative"`` whatever the checkpoint
+    records (its record is the known-up choice; relative poses placed 19-22 points more of the
+    held-out chairs, tables and mugs in SO(3) with the principal-axis up hypotheses,
+    ``docs/any_frame/relative/``, and 16 more chairs of 64, ``docs/any_frame/so3/``)."""
+    return "relative" if one_motion is None else checked_one_motion(one_motion)
+
+
 @functools.partial(jax.jit, static_argnames="tolerance")
 def one_motion_segments(
     points: jax.Array,

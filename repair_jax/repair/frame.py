@@ -31,6 +31,8 @@ import numpy as np
 
 from repair_jax import geometry
 from repair_jax import parts as parts_lib
+from repair_jax.repair import up as up_lib
+from repair_jax.repair.choices import DEFAULT_UP_HYPOTHESES
 from repair_jax.repair.evaluate import keep_one_motion, one_motion_segments
 from repair_jax.repair.facing import SNAPPED_YAWS, checked_facing_prior, snapped_yaws
 from repair_jax.repair.mirror import mirror_repair
@@ -135,21 +137,12 @@ def bbox_frame(points, yaw: float = 0.0, tilt: np.ndarray | None = None) -> Fram
     return Frame(float(yaw), scale, offset, tilt)
 
 
-def up_hypotheses(points) -> list[np.ndarray]:
-    """Six tilts ``[3, 3]`` for an input with no known up axis: each turns one of the signed
-    principal axes of ``points: [M, 3]`` to +z (the yaw hypotheses then cover the turn about
-    it)."""
-    p = np.asarray(points, np.float64)
-    _, _, vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
-    tilts = []
-    for axis in vt:
-        for sign in (1.0, -1.0):
-            up = sign * axis
-            a = vt[0] if abs(up @ vt[0]) < 0.5 else vt[1]  # any axis orthogonal to up
-            x = a - (a @ up) * up
-            x /= np.linalg.norm(x)
-            tilts.append(np.stack([x, np.cross(up, x), up]))  # rows: the new x, y, z
-    return tilts
+def up_hypotheses(points, up: str = "pca", weights=None) -> list[np.ndarray]:
+    """Tilts ``[3, 3]`` for an input with no known up axis, each turning one up hypothesis of
+    ``points: [M, 3]`` to +z (the yaw hypotheses then cover the turn about it): ``up="pca"``,
+    the six signed principal axes; ``"hull"``, six faces of the convex hull it could rest on;
+    ``"hull+pca"``, both (:func:`repair_jax.repair.up.up_axes`)."""
+    return up_lib.tilts(points, up_lib.up_axes(points, up, weights))
 
 
 def observed_points(batch, index: int | None = None) -> np.ndarray:
@@ -229,15 +222,23 @@ def canonical_batches(
     batch, yaws, budgets: parts_lib.Budgets, *, up: str = "z"
 ) -> tuple[list, list]:
     """``(examples, frames)``: every object of ``batch`` (leading ``[B]``) in the
-    :func:`bbox_frame` of every yaw in ``yaws [K]`` (``up="pca"``: of every yaw after each of
-    the six :func:`up_hypotheses`), object-major (``B * H`` of each, ``H`` = K or 6 K)."""
-    if up not in ("z", "pca"):
-        raise ValueError(f"up must be 'z' (the input is z-up) or 'pca', got {up!r}")
+    :func:`bbox_frame` of every yaw in ``yaws [K]`` (``up`` other than ``"z"``: of every yaw
+    after each tilt of :func:`up_hypotheses`, the hull's weighted by
+    :func:`~repair_jax.repair.up.part_weights`), object-major (``B * H`` of each, ``H`` = K,
+    6 K or 12 K)."""
+    if up != "z" and up not in up_lib.UPS:
+        choices = ", ".join(map(repr, ("z", *up_lib.UPS)))
+        raise ValueError(f"up must be one of {choices} ('z': the input is z-up), got {up!r}")
     examples, frames = [], []
     for i in range(np.asarray(batch.points).shape[0]):
         one = type(batch)(*(np.asarray(f)[i] for f in batch))
         observed = observed_points(one)
-        tilts = [None] if up == "z" else up_hypotheses(observed)
+        weights = (
+            None
+            if up in ("z", "pca")
+            else up_lib.part_weights(one.points, one.point_mask, one.part_mask)
+        )
+        tilts = [None] if up == "z" else up_hypotheses(observed, up, weights)
         for tilt in tilts:
             for yaw in yaws:
                 frame = bbox_frame(observed, float(yaw), tilt)
@@ -298,8 +299,9 @@ def predict_any_frame(
       budgets: the model's budgets (the part graph is rebuilt in every frame).
       hypotheses: ``K``, the yaw hypotheses ``2 pi k / K`` (1: only the bounding-box frame of the
         input's own facing).
-      up: ``"z"``: the input is z-up; ``"pca"``: no known up axis, every yaw is tried after each
-        of the six :func:`up_hypotheses` (``6 K`` hypotheses).
+      up: ``"z"``: the input is z-up; else no known up axis, every yaw is tried after each tilt
+        of :func:`up_hypotheses` with that ``up`` (``"pca"``, ``"hull"``: ``6 K`` hypotheses;
+        ``"hull+pca"``: ``12 K``).
       passes: 1: a hypothesis scores its :func:`residual_motion`; 2 (default): plus the
         :func:`second_pass_motion` of its repair (twice the model calls; on held-out chairs
         with 16 hypotheses it chose a placing hypothesis 92% of the time against 88%,
@@ -521,7 +523,8 @@ def evaluate_any_frame(
       predict: raw model poses of a stacked batch (see :func:`predict_any_frame`).
       size: objects per chunk of ``batch``.
       so3: the objects are also tilted uniformly in SO(3) (no known up axis) and predicted with
-        ``up="pca"``.
+        ``up=``:data:`~repair_jax.repair.choices.DEFAULT_UP_HYPOTHESES` (as ``Repairer(frame=
+        "so3")``).
       modes: ``"all"`` (the chosen hypothesis' poses) and/or ``"one"``
         (:func:`~repair_jax.repair.evaluate.keep_one_motion` of them), from one prediction.
       moved: False keeps every object in the generator's frame (its facing known; position
@@ -556,7 +559,7 @@ def evaluate_any_frame(
             framed,
             budgets,
             hypotheses=hypotheses,
-            up="pca" if so3 else "z",
+            up=DEFAULT_UP_HYPOTHESES if so3 else "z",
             passes=passes,
             refine=refine,
             contraction=contraction,

@@ -49,11 +49,18 @@ from repair_jax.checkpoint import (  # noqa: F401  (re-exported: the checkpoint 
     save_checkpoint,
 )
 from repair_jax.data import sampling
+from repair_jax.repair.choices import (  # noqa: F401  (re-exported)
+    DEFAULT_YAW_HYPOTHESES,
+    FRAMES,
+    checked_frame,
+    checked_up_hypotheses,
+)
 from repair_jax.repair.evaluate import (
     checked_one_motion,
     keep_one_motion,
     relative_to_rest,
     resolve_one_motion,
+    so3_one_motion,
 )
 from repair_jax.repair.facing import (
     checked_facing_prior,
@@ -155,8 +162,10 @@ class Repairer:
         bounding-box frame of each observed cloud at ``yaw_hypotheses`` yaws, the best kept:
         :func:`repair_jax.repair.frame.predict_any_frame`); ``"facing"``: any position and
         scale, facing the model's way (one hypothesis, the input's own facing); ``"given"``:
-        the model's frame as is. ``"auto"``: ``"any"`` for a checkpoint trained with
-        ``frame_jitter_deg``, else ``"given"``. Results always come back in the inputs' frame.
+        the model's frame as is; ``"so3"``: any position, scale and orientation, no known up
+        axis (each yaw after each tilt of ``up_hypotheses``: ``12 K`` hypotheses). ``"auto"``:
+        ``"any"`` for a checkpoint trained with ``frame_jitter_deg``, else ``"given"``.
+        Results always come back in the inputs' frame.
       yaw_hypotheses: ``K`` for ``"any"`` (None: the checkpoint's ``inference.yaw_hypotheses``,
         else :data:`DEFAULT_YAW_HYPOTHESES`).
       refine: passes of :func:`repair_jax.repair.refine.refine_poses` in :meth:`repair` and
@@ -180,8 +189,13 @@ class Repairer:
         (:func:`repair_jax.repair.evaluate.relative_to_rest`: a model that spreads one repair
         over two parts, as a two-part mug's does, gives the kept part the whole of it);
         ``"own"`` uses them as they are. One of
-        :data:`repair_jax.repair.evaluate.ONE_MOTIONS`; None: the checkpoint's
+        :data:`repair_jax.repair.evaluate.ONE_MOTIONS`; None: ``"relative"`` for
+        ``frame="so3"`` (:func:`~repair_jax.repair.evaluate.so3_one_motion`), else the checkpoint's
         ``inference.one_motion``, else ``"own"``.
+      up_hypotheses: the up axes ``frame="so3"`` tries, one of
+        :data:`~repair_jax.repair.choices.UP_HYPOTHESES` (:func:`repair_jax.repair.up.up_axes`;
+        None: ``"hull+pca"``, six faces of the cloud's convex hull it could rest on and its six
+        signed principal axes).
     """
 
     def __init__(
@@ -200,19 +214,24 @@ class Repairer:
         score: str | None = None,
         facing_prior: str | None = None,
         one_motion: str | None = None,
+        up_hypotheses: str | None = None,
     ):
         if moved_parts not in ("all", "one"):
             raise ValueError(f"moved_parts must be 'all' or 'one', got {moved_parts!r}")
         self.refine = resolve_passes(refine, config)
-        self.one_motion = resolve_one_motion(one_motion, config)
+        if frame == "so3":
+            self.one_motion = so3_one_motion(one_motion)
+        else:
+            self.one_motion = resolve_one_motion(one_motion, config)
         self.snap = resolve_snap(snap, config)
+        self.up_hypotheses = checked_up_hypotheses(up_hypotheses)
         self.score = resolve_score(score, config)
         self.facing_prior = resolve_facing_prior(facing_prior, config)
         self.model, self.params, self.budgets = model, params, budgets
         self.batch_size = _checked_batch_size(batch_size)
         self.config = config or {}
         self.moved_parts = moved_parts
-        self.frame, self.yaw_hypotheses = _checked_frame(frame, yaw_hypotheses, self.config)
+        self.frame, self.yaw_hypotheses = checked_frame(frame, yaw_hypotheses, self.config)
         rel = self.one_motion == "relative"
         self._apply = jax.jit(predictor(model, moved_parts, relative=rel))
         self._apply_holding = jax.jit(
@@ -236,15 +255,17 @@ class Repairer:
         score: str | None = None,
         facing_prior: str | None = None,
         one_motion: str | None = None,
+        up_hypotheses: str | None = None,
     ) -> Repairer:
         """Load a shipped checkpoint by name (``"chairs"``, ``"tables"``, ``"mugs"``) or a path."""
         _checked_batch_size(batch_size)  # before loading
-        _checked_frame(frame, yaw_hypotheses, {})
+        checked_frame(frame, yaw_hypotheses, {})
         checked_passes(refine)
         checked_snap(snap)
         checked_score(score)
         checked_facing_prior(facing_prior)
         checked_one_motion(one_motion)
+        checked_up_hypotheses(up_hypotheses)
         model, params, budgets, config = load_checkpoint(name_or_path)
         return cls(
             model,
@@ -260,6 +281,7 @@ class Repairer:
             score=score,
             facing_prior=facing_prior,
             one_motion=one_motion,
+            up_hypotheses=up_hypotheses,
         )
 
     def predict_poses(self, batch) -> tuple[np.ndarray, np.ndarray]:
@@ -304,11 +326,13 @@ class Repairer:
         return np.concatenate(ts), np.concatenate(qs)
 
     def predict_poses_any_frame(self, batch) -> tuple[np.ndarray, np.ndarray]:
-        """Poses for padded objects at any position, scale and turn about z, in their frame.
+        """Poses for padded objects at any position, scale and turn about z (any orientation
+        when ``frame="so3"``), in their frame.
 
         :func:`repair_jax.repair.frame.predict_any_frame` with this repairer's
-        ``yaw_hypotheses`` (one, the input's facing, when ``frame="facing"``) over the model's
-        poses (segments of :func:`held_segments` held),
+        ``yaw_hypotheses`` (one, the input's facing, when ``frame="facing"``; after each tilt
+        of ``up=up_hypotheses`` when ``"so3"``) over the model's poses (segments of
+        :func:`held_segments` held),
         then this repairer's ``moved_parts`` prior. ``batch`` as for :meth:`predict_poses`;
         returns ``translations [B, P, 3]``, ``quaternions [B, P, 4]`` about ``batch.centers``.
         """
@@ -324,6 +348,7 @@ class Repairer:
             stacked,
             self.budgets,
             hypotheses=1 if self.frame == "facing" else self.yaw_hypotheses,
+            up=self.up_hypotheses if self.frame == "so3" else "z",
             refine=self.refine,
             snap=self.snap,
             score=self.score,
@@ -401,7 +426,7 @@ class Repairer:
             parted.append(mesh_source)
         stacked = parts_lib.stack_batches([p.parts for _, p in prepared])
         _warn_held(held_segments(stacked.point_mask, stacked.part_mask))
-        if self.frame in ("any", "facing"):
+        if self.frame in ("any", "facing", "so3"):
             t_all, q_all = self._predict_any_frame(stacked)
         elif self.refine:
             t_all, q_all = refined_predictor(
@@ -417,29 +442,6 @@ class Repairer:
             for i, (points, prep) in enumerate(prepared)
         ]
         return results if up_axis == "z" else [_turned_back(r, rotation) for r in results]
-
-
-#: ``Repairer(yaw_hypotheses=None)`` takes a checkpoint's ``inference.yaw_hypotheses``, else this.
-DEFAULT_YAW_HYPOTHESES = 16
-
-#: ``Repairer(frame=...)`` choices.
-FRAMES = ("auto", "any", "facing", "given")
-
-
-def _checked_frame(frame: str, hypotheses, config: dict) -> tuple[str, int]:
-    """``(frame, yaw hypotheses)`` with ``"auto"`` and None resolved from the checkpoint's
-    ``config``; ``ValueError`` naming the choices otherwise."""
-    if frame not in FRAMES:
-        raise ValueError(f"frame must be one of {', '.join(map(repr, FRAMES))}, got {frame!r}")
-    trained = (config.get("repair_config") or {}) if config else {}
-    if frame == "auto":
-        frame = "any" if trained.get("frame_jitter_deg") is not None else "given"
-    if hypotheses is None:
-        inference_cfg = (config.get("inference") or {}) if config else {}
-        hypotheses = int(inference_cfg.get("yaw_hypotheses") or DEFAULT_YAW_HYPOTHESES)
-    if isinstance(hypotheses, bool) or int(hypotheses) != hypotheses or hypotheses < 1:
-        raise ValueError(f"yaw_hypotheses must be an integer >= 1, got {hypotheses!r}")
-    return frame, int(hypotheses)
 
 
 def _checked_batch_size(batch_size) -> int:

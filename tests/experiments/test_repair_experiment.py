@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 
 import jax
 import numpy as np
@@ -214,6 +215,30 @@ def test_anyframe_finetune_starts_from_the_checkpoint_and_adds_rows(tmp_path):
     assert "relative to the common motion" in (tmp_path / "tuned" / "results.md").read_text()
     # learning rate 0: the fine-tune starts from (and keeps) the first run's parameters
     assert graph["gt"] == first_metrics(first)
+    # No known up axis (row gt_so3): relative to the rest unless "own" is given, whatever the
+    # checkpoint records, as Repairer(frame="so3"); here a copy recording "own".
+    assert res["so3_one_motion"] == "relative"
+    own_ckpt = tmp_path / "own_ckpt"
+    shutil.copytree(tmp_path / "tuned" / "checkpoint_graph", own_ckpt)
+    cfg_json = json.loads((own_ckpt / "config.json").read_text())
+    cfg_json["inference"]["one_motion"] = "own"
+    (own_ckpt / "config.json").write_text(json.dumps(cfg_json))
+    evals = {}
+    for given in (None, "own"):
+        cfg = dataclasses.replace(tuned, init_checkpoint=None, one_motion=given)
+        out = tmp_path / f"eval_{given}"
+        evals[given] = run(
+            cfg, out, cache_dir=tmp_path / "cache", progress=False, checkpoint=own_ckpt
+        )
+        evals[given]["md"] = (out / "results.md").read_text()
+    assert [evals[g]["so3_one_motion"] for g in (None, "own")] == ["relative", "own"]
+    assert evals[None]["config"]["one_motion"] == "own"  # the other rows: the checkpoint's
+    rows = [evals[g]["models"]["graph"] for g in (None, "own")]
+    assert rows[0]["gt_anyframe"] == rows[1]["gt_anyframe"]
+    assert rows[0]["gt_so3"]["cd_after"] != rows[1]["gt_so3"]["cd_after"]
+    line = "Row `gt_so3` (no known up axis) relative"
+    assert line in evals[None]["md"] and line not in evals["own"]["md"]
+    assert all("Row `gt_so3`: up hypotheses `hull+pca`" in e["md"] for e in evals.values())
     wider = dataclasses.replace(tuned, feature_dim=base.feature_dim * 2)
     with pytest.raises(ValueError, match="init_checkpoint"):
         run(wider, tmp_path / "bad", cache_dir=tmp_path / "cache", progress=False)

@@ -101,3 +101,75 @@ def test_snap_is_resolved_and_reaches_the_any_frame_path(checkpoint_path):
     # predict_any_frame's rounds to 1 - 6e-8): one float32 ulp at 1.
     np.testing.assert_allclose(got[0], want.translations, rtol=0, atol=1e-7)
     np.testing.assert_allclose(got[1], want.quaternions, rtol=0, atol=1.2e-7)
+
+
+def test_so3_frame_resolves_relative_and_checks(checkpoint_path, tmp_path):
+    """``frame="so3"`` takes its poses relative to the rest unless told otherwise, whatever the
+    checkpoint records for a known up axis; a given choice is kept and a wrong one refused."""
+    from repair_jax.repair.evaluate import so3_one_motion
+
+    r = inference.Repairer.from_pretrained(checkpoint_path, frame="so3")
+    assert (r.frame, r.one_motion) == ("so3", "relative")
+    own = inference.Repairer.from_pretrained(checkpoint_path, frame="so3", one_motion="own")
+    assert own.one_motion == "own"
+    model, params, budgets, config = ckpt.load_checkpoint(checkpoint_path)
+    config = {**config, "inference": {"one_motion": "own"}}
+    assert inference.Repairer(model, params, budgets, config=config).one_motion == "own"
+    assert inference.Repairer(model, params, budgets, config=config, frame="so3").one_motion == (
+        "relative"
+    )
+    assert (so3_one_motion(None), so3_one_motion("own")) == ("relative", "own")
+    with pytest.raises(ValueError, match="one_motion"):
+        so3_one_motion("rest")
+
+
+def test_so3_frame_gets_the_same_repair_in_any_orientation(checkpoint_path):
+    """``frame="so3"``: an object turned anyhow (not about z only), scaled and moved gets the
+    same repair, moved along: the twelve tilts stand the cloud's hull faces and principal axes
+    up, which turn with it, their x axes its principal axes (one whose sign flips is a half turn
+    about the new z, one of the 4 yaw hypotheses), so the turned input's hypotheses are the
+    original's, permuted. It is ``predict_any_frame`` with ``up="hull+pca"`` over the poses
+    relative to the rest;
+    ``up_hypotheses="pca"`` is another repair, and so is ``frame="any"`` on the turned input."""
+    so3 = inference.Repairer.from_pretrained(
+        checkpoint_path, batch_size=2, frame="so3", moved_parts="one"
+    )
+    points, ids = sampling.sample_surface_points(shapes.generate("table", 6), 256, 0)
+    fr = F.random_frame(4, so3=True)
+    assert fr.tilt is not None and abs(fr.tilt[2, 2]) < 0.9  # the up axis turned well off z
+    moved = fr.apply(points).astype(np.float32)
+    ref, got = (so3.repair([cloud])[0] for cloud in ((points, ids), (moved, ids)))
+    # As in the z-only test above (coordinates up to about 25 here; the map back multiplies by
+    # the frame's scale): 1e-3 of that scale separates "the same repair, moved along" from any
+    # wrong map (errors ~ 1).
+    atol = 1e-3 * max(fr.scale, 1.0)
+    np.testing.assert_allclose(got.points_after, fr.apply(ref.points_after), atol=atol)
+    assert np.abs(ref.points_after - ref.points_before).max() > 1e-2  # something moved
+    anyz = inference.Repairer.from_pretrained(
+        checkpoint_path, batch_size=2, frame="any", moved_parts="one"
+    )
+    other = anyz.repair([(moved, ids)])[0]
+    assert np.abs(other.points_after - got.points_after).max() > 1e-1 * fr.scale
+
+    from repair_jax import repair
+
+    every = inference.Repairer.from_pretrained(checkpoint_path, batch_size=2, frame="so3")
+    example = repair.make_repair_example(shapes.generate("table", 6), 6, budgets=BUDGETS)
+    batch = repair.stack([F.to_frame(example, fr, BUDGETS)])
+    relative = jax.jit(
+        inference.predictor(every.model, min_points=inference.MIN_SEGMENT_POINTS, relative=True)
+    )
+    predict = lambda b: every._predict(b, relative)  # noqa: E731
+    assert every.up_hypotheses == "hull+pca"
+    want = F.predict_any_frame(predict, batch, BUDGETS, hypotheses=4, up="hull+pca")
+    got_t, got_q = every.predict_poses_any_frame(batch)
+    pca = inference.Repairer.from_pretrained(checkpoint_path, frame="so3", up_hypotheses="pca")
+    assert np.abs(pca.predict_poses_any_frame(batch)[0] - got_t).max() > 1e-3
+    with pytest.raises(ValueError, match="up_hypotheses"):
+        inference.Repairer.from_pretrained("no/such/checkpoint", up_hypotheses="floor")
+    # Equal (to float32 rounding of the map back) but for held segments, set to the identity.
+    held = inference.held_segments(batch.point_mask, batch.part_mask)
+    assert held.any() and not held.all()
+    np.testing.assert_array_equal(got_t[held], 0.0)
+    np.testing.assert_allclose(got_t[~held], want.translations[~held], rtol=0, atol=1e-6 * fr.scale)
+    np.testing.assert_allclose(got_q[~held], want.quaternions[~held], rtol=0, atol=1.2e-7)
