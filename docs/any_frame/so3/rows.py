@@ -41,23 +41,31 @@ CHOICES = {
     "so3_hull_pca": {"frame": "so3", "up_hypotheses": "hull+pca"},
 }
 
-if __name__ == "__main__":
-    split, n, choices = sys.argv[1], int(sys.argv[2]), sys.argv[3].split(",")
+
+def so3_objects(split: str, n: int, seed: int | None = None):
+    """``(config, batch, frames, framed)``: the first ``n`` held-out ``gt`` objects of the
+    ``anyframe`` preset (of ``seed``'s set if given: the gt set only), their SO(3) frames
+    ``random_frame(test_seed + i, so3=True)`` and the objects in them (stacked)."""
     config = dataclasses.replace(presets.anyframe(), split=split, workers=1)
-    if os.environ.get("SEED"):  # validation objects (SEED=6000): the gt set only
-        config = dataclasses.replace(
-            config, seed=int(os.environ["SEED"]), coacd_test_objects=0, crease_test_objects=0
-        )
-    print(machine_description(), split, n, "seed", config.seed, flush=True)
+    if seed is not None:
+        config = dataclasses.replace(config, seed=seed, coacd_test_objects=0, crease_test_objects=0)
     batch = run.test_sets(config, "cache", progress=False)["gt"]
     batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in batch))
-    seed = run.test_seed(config, False)
-    frames = [F.random_frame(seed + i, so3=True) for i in range(n)]
+    first = run.test_seed(config, False)
+    frames = [F.random_frame(first + i, so3=True) for i in range(n)]
     framed = [
         F.to_frame(repair.RepairBatch(*(f[i] for f in batch)), fr, config.budgets)
         for i, fr in enumerate(frames)
     ]
     framed = repair.RepairBatch(*(np.stack(f) for f in zip(*framed, strict=True)))
+    return config, batch, frames, framed
+
+
+if __name__ == "__main__":
+    split, n, choices = sys.argv[1], int(sys.argv[2]), sys.argv[3].split(",")
+    seed = int(os.environ["SEED"]) if os.environ.get("SEED") else None  # 6000: validation
+    print(machine_description(), split, n, "seed", 0 if seed is None else seed, flush=True)
+    config, batch, frames, framed = so3_objects(split, n, seed)
     for name in choices:
         t0 = time.time()
         rep = Repairer.from_pretrained(split, moved_parts="one", batch_size=16, **CHOICES[name])

@@ -12,7 +12,6 @@ moved part placed / untouched kept with the tilts restricted to the one nearest 
 ``any`` frame's case).
 """
 
-import dataclasses
 import os
 import sys
 import time
@@ -21,7 +20,7 @@ import warnings
 warnings.filterwarnings("ignore")
 import numpy as np
 
-from experiments.repair import presets, run
+from docs.any_frame.so3.rows import so3_objects
 from repair_jax import repair
 from repair_jax.machine import machine_description
 from repair_jax.repair import frame as F
@@ -46,17 +45,8 @@ def score(rep, batch, framed, frames, idx):
 
 if __name__ == "__main__":
     split, n = sys.argv[1], int(sys.argv[2])
-    config = dataclasses.replace(presets.anyframe(), split=split, workers=1)
     print(machine_description(), split, n, "up", os.environ.get("UP", "shipped"), flush=True)
-    batch = run.test_sets(config, "cache", progress=False)["gt"]
-    batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in batch))
-    seed = run.test_seed(config, False)
-    frames = [F.random_frame(seed + i, so3=True) for i in range(n)]
-    framed = [
-        F.to_frame(repair.RepairBatch(*(f[i] for f in batch)), fr, config.budgets)
-        for i, fr in enumerate(frames)
-    ]
-    framed = repair.RepairBatch(*(np.stack(f) for f in zip(*framed, strict=True)))
+    config, batch, frames, framed = so3_objects(split, n)
     up = os.environ.get("UP")  # None: the shipped default
     rep = Repairer.from_pretrained(
         split, moved_parts="one", batch_size=16, frame="so3", up_hypotheses=up
