@@ -80,8 +80,8 @@ class RepairConfig:
     # +-J degrees (J = 180 / yaw_hypotheses covers the hypotheses' spacing).
     frame_jitter_deg: float | None = None
     # Test-time yaw hypotheses of the "*_anyframe" rows (every test object given at a random
-    # yaw, scale and offset) and of the "gt_so3" row (also tilted uniformly in SO(3), with six
-    # up-axis hypotheses); 0: no such rows.
+    # yaw, scale and offset) and of the "gt_so3" row (also tilted uniformly in SO(3), after
+    # each tilt of Repairer(frame="so3")'s up hypotheses); 0: no such rows.
     yaw_hypotheses: int = 0
     # Evaluation of the main model: refinement passes (repair_jax.repair.refine.refine_poses:
     # apply the repair, predict again, compose) in every row; None: as repair_jax.Repairer

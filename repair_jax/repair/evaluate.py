@@ -39,7 +39,7 @@ def so3_one_motion(one_motion) -> str:
     rows): ``one_motion`` when given (checked), else ``"relative"`` whatever the checkpoint
     records (its record is the known-up choice; relative poses placed 19-22 points more of the
     held-out chairs, tables and mugs in SO(3) with the principal-axis up hypotheses,
-    ``docs/any_frame/relative/``, and 16 more chairs of 64, ``docs/any_frame/so3/``)."""
+    ``docs/any_frame/relative/``, and 13 more chairs of 64, ``docs/any_frame/so3/``)."""
     return "relative" if one_motion is None else checked_one_motion(one_motion)
 
 

@@ -166,8 +166,8 @@ class Repairer:
         axis (each yaw after each tilt of ``up_hypotheses``: ``12 K`` hypotheses). ``"auto"``:
         ``"any"`` for a checkpoint trained with ``frame_jitter_deg``, else ``"given"``.
         Results always come back in the inputs' frame.
-      yaw_hypotheses: ``K`` for ``"any"`` (None: the checkpoint's ``inference.yaw_hypotheses``,
-        else :data:`DEFAULT_YAW_HYPOTHESES`).
+      yaw_hypotheses: ``K`` for ``"any"`` and ``"so3"`` (None: the checkpoint's
+        ``inference.yaw_hypotheses``, else :data:`DEFAULT_YAW_HYPOTHESES`).
       refine: passes of :func:`repair_jax.repair.refine.refine_poses` in :meth:`repair` and
         :meth:`predict_poses_any_frame` (apply the repair, predict again, compose, on the
         segments the one-motion prior keeps; in the chosen hypothesis' frame for ``"any"``).

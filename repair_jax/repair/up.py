@@ -9,8 +9,10 @@ a slab, the axis of a body of revolution. :func:`tilts` turns a list of up axes 
 ``[3, 3]`` rotations that :func:`repair_jax.repair.frame.bbox_frame` applies before its yaw.
 
 Every hypothesis is equivariant: turning the input turns every up axis and tilt frame with it
-(up to the sign of the tilt's x axis, which the yaw hypotheses cover), so an object repairs the
-same however it is turned, to the precision of the hull and the SVD.
+(up to the sign of the tilt's x axis, which an even number of yaw hypotheses covers: a half
+turn is one of them), so an object repairs the same however it is turned, to the precision of
+the hull and the SVD (faces near the merge angle, or of equal area at the sixth place, can
+merge or rank differently when turned).
 """
 
 from __future__ import annotations
@@ -31,9 +33,20 @@ MERGE_DEG = 10.0
 MERGE_OFFSET = 0.02
 
 
+def _checked(points) -> np.ndarray:
+    """``points`` as ``[M, 3]`` float64, ``M >= 4`` and finite, else a ``ValueError``."""
+    p = np.asarray(points, np.float64)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) < 4 or not np.all(np.isfinite(p)):
+        raise ValueError(
+            f"up hypotheses need [M >= 4, 3] finite points, got shape {p.shape}"
+            + ("" if np.all(np.isfinite(p)) else " with NaN or inf")
+        )
+    return p
+
+
 def pca_ups(points) -> list[np.ndarray]:
     """The six signed principal axes ``[3]`` of ``points: [M, 3]`` (largest variance first)."""
-    p = np.asarray(points, np.float64)
+    p = _checked(points)
     _, _, vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
     return [sign * axis for axis in vt for sign in (1.0, -1.0)]
 
@@ -44,8 +57,10 @@ def hull_ups(points, weights=None) -> list[np.ndarray]:
     :data:`MERGE_DEG` and :data:`MERGE_OFFSET`), stable faces first (the centroid, with
     ``weights [M]`` if given, projects inside the face's polygon), each part by face area,
     largest first. Empty for a flat or degenerate cloud (Qhull cannot build a 3-D hull)."""
-    p = np.asarray(points, np.float64)
+    p = _checked(points)
     w = np.ones(len(p)) if weights is None else np.asarray(weights, np.float64)
+    if w.shape != (len(p),) or not np.all(w >= 0) or not w.sum() > 0:
+        raise ValueError(f"hull_ups: weights must be [{len(p)}] >= 0, not all 0, got {w.shape}")
     p = p - (w[:, None] * p).sum(0) / w.sum()  # from the centroid: the merge is where-free
     try:
         hull = ConvexHull(p)
@@ -68,6 +83,8 @@ def hull_ups(points, weights=None) -> list[np.ndarray]:
         )
         free &= ~group
         n = (area[group, None] * normals[group]).sum(0)
+        if np.linalg.norm(n) < 1e-12:  # slivers of no area: no face to rest on
+            continue
         n /= np.linalg.norm(n)
         corners = p[np.unique(hull.simplices[group])]
         faces.append((not _inside(corners, centroid, n), -area[group].sum(), -n))
@@ -86,7 +103,10 @@ def _inside(corners, point, normal) -> bool:
         polygon = ConvexHull(corners @ basis)
     except (QhullError, ValueError):  # a sliver: nothing rests on it
         return False
-    return bool(np.all(polygon.equations[:, :2] @ (point @ basis) + polygon.equations[:, 2] <= 0))
+    # unit edge normals: a distance, with room for rounding on an edge (in the cloud's units)
+    slack = 1e-9 * (1.0 + np.abs(corners).max())
+    distances = polygon.equations[:, :2] @ (point @ basis) + polygon.equations[:, 2]
+    return bool(np.all(distances <= slack))
 
 
 def part_weights(points, point_mask, part_mask) -> np.ndarray:
@@ -94,7 +114,8 @@ def part_weights(points, point_mask, part_mask) -> np.ndarray:
     order of :func:`repair_jax.repair.frame.observed_points`) that make their mean the centroid
     of the surface, not of the samples: every part is sampled to the same budget, so a handle
     has as many points as a mug's body. Each point weighs its part's hull area over its part's
-    point count (a flat part: its joggled hull, about twice its area)."""
+    point count (a flat part: its joggled hull, about twice its area; a part of fewer than
+    four points, or a line: weight 1e-12, nothing to weigh)."""
     pts, pm, km = np.asarray(points, np.float64), np.asarray(point_mask), np.asarray(part_mask)
     out = []
     for j in np.flatnonzero(km):
@@ -130,7 +151,7 @@ def tilts(points, ups) -> list[np.ndarray]:
     """One tilt ``[3, 3]`` (rows: the new x, y, z) per up axis in ``ups``: it turns that axis to
     +z; the new x is the cloud's first principal axis (its second where the first is within
     60 degrees of up) made orthogonal to up."""
-    p = np.asarray(points, np.float64)
+    p = _checked(points)
     _, _, vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
     out = []
     for up in ups:

@@ -121,6 +121,8 @@ def test_so3_frame_resolves_relative_and_checks(checkpoint_path, tmp_path):
     assert (so3_one_motion(None), so3_one_motion("own")) == ("relative", "own")
     with pytest.raises(ValueError, match="one_motion"):
         so3_one_motion("rest")
+    with pytest.raises(ValueError, match="one_motion"):
+        inference.Repairer(model, params, budgets, frame="so3", one_motion="rest")
 
 
 def test_so3_frame_gets_the_same_repair_in_any_orientation(checkpoint_path):

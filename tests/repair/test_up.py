@@ -101,3 +101,62 @@ def test_unknown_up_choices_are_refused():
         U.up_axes(_pyramid(), "floor")
     with pytest.raises(ValueError, match="up must be one of"):
         F.canonical_batches(None, [0.0], None, up="floor")
+
+
+def _box_surface(rng, low, high, count: int) -> np.ndarray:
+    """``count`` points on the surface of the box ``[low, high]``, its 8 corners first (the
+    hull is then the box exactly)."""
+    low, high = np.asarray(low, float), np.asarray(high, float)
+    corners = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    pts = rng.uniform(0, 1, size=(count, 3))
+    pts[np.arange(count), rng.integers(0, 3, size=count)] = rng.integers(0, 2, size=count)
+    pts[:8] = corners
+    return low + pts * (high - low)
+
+
+def _mug_like(seed: int = 0):
+    """Padded parts ``[2, 400, 3]``: a unit box's surface (the body) and a small box's
+    [1.8, 2] x [0.4, 0.6] x [0.4, 0.8] far out (the handle), each sampled to the same budget as
+    the project's parts are. The samples' mean sits at x = 1.2, off the body's base; the
+    surface's, by hull area (body 6, handle 2 x 0.2^2 + 4 x 0.2 x 0.4 = 0.4), at
+    x = (6 x 0.5 + 0.4 x 1.9) / 6.4 = 0.59, over it."""
+    rng = np.random.default_rng(seed)
+    body = _box_surface(rng, [0, 0, 0], [1, 1, 1], 400)
+    handle = _box_surface(rng, [1.8, 0.4, 0.4], [2.0, 0.6, 0.8], 400)
+    return np.stack([body, handle]), np.ones((2, 400), bool), np.ones(2, bool)
+
+
+def test_part_weights_weigh_each_part_by_its_surface_not_its_samples():
+    points, point_mask, part_mask = _mug_like()
+    w = U.part_weights(points, point_mask, part_mask)
+    assert w.shape == (800,)
+    # each part's hull area (exactly its box's: the corners are samples) over its 400 points
+    np.testing.assert_allclose(w[:400], 6.0 / 400, rtol=1e-9)
+    np.testing.assert_allclose(w[400:], 0.4 / 400, rtol=1e-9)
+    # padding points and padded parts weigh nothing: they are not in the list
+    point_mask[1, 200:] = False
+    assert U.part_weights(points, point_mask, np.array([True, False])).shape == (400,)
+    assert U.part_weights(points, point_mask, part_mask).shape == (600,)
+
+
+def test_weighted_hull_stands_the_mug_like_object_on_its_base():
+    points, point_mask, part_mask = _mug_like()
+    cloud = points.reshape(-1, 3)
+    weights = U.part_weights(points, point_mask, part_mask)
+    base_weighted, cos_w = _closest(U.hull_ups(cloud, weights), Z)
+    base_plain, cos_p = _closest(U.hull_ups(cloud), Z)
+    assert cos_w > 0.999 and cos_p > 0.999
+    # by the samples' mean the base tips over (ranked after every stable face); by the
+    # surface's it is stable, and among the six largest
+    assert base_weighted < 6 <= base_plain
+    with pytest.raises(ValueError, match="weights"):
+        U.hull_ups(cloud, weights[:1])
+
+
+def test_too_few_or_bad_points_are_refused():
+    with pytest.raises(ValueError, match="M >= 4"):
+        U.up_axes(np.zeros((3, 3)), "hull")
+    bad = np.random.default_rng(0).normal(size=(10, 3))
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        U.hull_ups(bad)

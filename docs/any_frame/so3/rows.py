@@ -8,10 +8,10 @@ The first ``N`` held-out ``gt`` objects of the ``anyframe`` preset's test set, e
 offset up to 20: the seeds of ``experiments.repair``'s ``gt_so3`` row, whose 32 objects are the
 first 32 here), repaired by the shipped checkpoint ``SPLIT`` through
 ``Repairer.predict_poses_any_frame`` with ``moved_parts="one"`` and scored back in the
-generator's frame. CHOICES, a comma list: ``so3`` (``frame="so3"`` as shipped: hull up
-hypotheses, the relative prior), ``so3_pca`` (``up_hypotheses="pca"``: the six principal axes),
-``so3_hull_pca`` (``"hull+pca"``: both, twice the hypotheses; chosen on validation objects,
-``SEED=6000``, the ``gt`` set of that seed), ``so3_own`` (``one_motion="own"``:
+generator's frame. CHOICES, a comma list: ``so3`` (``frame="so3"`` as shipped: ``hull+pca``
+up hypotheses, the relative prior; ``hull`` when ``rows_*.txt`` were run), ``so3_pca`` (``up_hypotheses="pca"``: the six principal axes), ``so3_hull`` (``"hull"``),
+``so3_hull_pca`` (``"hull+pca"``: both, twice the hypotheses; ``SEED=6000``: validation
+objects, the ``gt`` set of that seed), ``so3_own`` (``one_motion="own"``:
 the checkpoint's own poses), ``any`` (``frame="any"``: the input taken as z-up, as a user who does
 not know the up axis and does not say so gets).
 """
@@ -38,6 +38,7 @@ CHOICES = {
     "so3_own_pca": {"frame": "so3", "one_motion": "own", "up_hypotheses": "pca"},
     "any": {"frame": "any"},
     "so3_pca": {"frame": "so3", "up_hypotheses": "pca"},
+    "so3_hull": {"frame": "so3", "up_hypotheses": "hull"},
     "so3_hull_pca": {"frame": "so3", "up_hypotheses": "hull+pca"},
 }
 

@@ -6,7 +6,7 @@
 The objects of ``rows.py`` (the first ``N`` held-out ``gt`` objects at ``random_frame(seed + i,
 so3=True)``). Per object: the angle between the true up axis and the nearest of the up axes
 that the shipped ``Repairer(frame="so3")`` tries (``frame.up_hypotheses`` with its
-``up_hypotheses``, ``"hull"``; ``UP=pca`` in the environment: the six principal axes). Then
+``up_hypotheses``, ``"hull+pca"``; ``UP=pca`` in the environment: the six principal axes). Then
 moved part placed / untouched kept with the tilts restricted to the one nearest the true up
 (an oracle of the up axis, the yaw still chosen by the score), and with the true up given exactly (the tilt that turns the true up axis to +z and leaves the random yaw: the
 ``any`` frame's case).
