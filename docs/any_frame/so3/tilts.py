@@ -69,7 +69,7 @@ if __name__ == "__main__":
         flush=True,
     )
     for name, per in (
-        ("all six tilts", None),
+        ("all the tilts (shipped)", None),
         ("nearest tilt", nearest),
         ("true up", exact),
     ):
