@@ -524,7 +524,7 @@ def run(
     t0 = time.perf_counter()
     loaded = None if checkpoint is None else _load_for_eval(config, checkpoint)
     recorded = loaded[3] if loaded else None
-    so3_rel = so3_one_motion(config.one_motion) == "relative"  # as Repairer(frame="so3")
+    so3_motion = so3_one_motion(config.one_motion)  # as Repairer(frame="so3")
     config = dataclasses.replace(
         resolve_base_steps(config),
         refine=resolve_passes(config.refine, recorded),
@@ -548,12 +548,12 @@ def run(
         "models": {},
     }
     if config.yaw_hypotheses:
-        results["so3_one_motion"] = "relative" if so3_rel else "own"
+        results["so3_one_motion"] = so3_motion
         results["so3_up_hypotheses"] = DEFAULT_UP_HYPOTHESES
     if loaded is not None:
         results["checkpoint"] = str(checkpoint)
     predictors, histories = _evaluate_models(
-        config, loaded, arrays, tests, out, results, progress, cache_dir, so3_rel
+        config, loaded, arrays, tests, out, results, progress, cache_dir, so3_motion == "relative"
     )
     results["total_seconds"] = time.perf_counter() - t0
     if jax.process_index() == 0:  # several processes (jax.distributed): the same results

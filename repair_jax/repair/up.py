@@ -71,7 +71,6 @@ def hull_ups(points, weights=None) -> list[np.ndarray]:
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     diagonal = np.linalg.norm(p.max(0) - p.min(0))
     free = np.ones(len(area), bool)
-    centroid = np.zeros(3)
     faces = []  # (not stable, -area, up)
     for f in np.argsort(-area, kind="stable"):
         if not free[f]:
@@ -87,13 +86,14 @@ def hull_ups(points, weights=None) -> list[np.ndarray]:
             continue
         n /= np.linalg.norm(n)
         corners = p[np.unique(hull.simplices[group])]
-        faces.append((not _inside(corners, centroid, n), -area[group].sum(), -n))
+        faces.append((not _over(corners, n), -area[group].sum(), -n))
     faces.sort(key=lambda f: f[:2])
     return [f[2] for f in faces]
 
 
-def _inside(corners, point, normal) -> bool:
-    """Whether ``point`` projects along ``normal`` into the convex polygon of ``corners``."""
+def _over(corners, normal) -> bool:
+    """Whether the origin (the centroid, in :func:`hull_ups`) projects along ``normal`` into the
+    convex polygon of ``corners``."""
     helper = np.eye(3)[np.argmin(np.abs(normal))]
     u = np.cross(normal, helper)
     u /= np.linalg.norm(u)
@@ -105,8 +105,7 @@ def _inside(corners, point, normal) -> bool:
         return False
     # unit edge normals: a distance, with room for rounding on an edge (in the cloud's units)
     slack = 1e-9 * (1.0 + np.abs(corners).max())
-    distances = polygon.equations[:, :2] @ (point @ basis) + polygon.equations[:, 2]
-    return bool(np.all(distances <= slack))
+    return bool(np.all(polygon.equations[:, 2] <= slack))  # the origin's distances
 
 
 def part_weights(points, point_mask, part_mask) -> np.ndarray:

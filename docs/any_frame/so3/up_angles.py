@@ -11,36 +11,28 @@ them (the observed damaged cloud, each point weighted by ``up.part_weights``).
 damage costs from what the hypotheses miss.
 """
 
-import dataclasses
 import sys
 import warnings
 
 warnings.filterwarnings("ignore")
 import numpy as np
 
-from experiments.repair import presets, run
-from repair_jax import repair
+from docs.any_frame.so3.rows import so3_objects
 from repair_jax.machine import machine_description
-from repair_jax.repair import frame as F
 from repair_jax.repair import up as U
 
 if __name__ == "__main__":
     split, n, undamaged = sys.argv[1], int(sys.argv[2]), "--undamaged" in sys.argv
-    config = dataclasses.replace(presets.anyframe(), split=split, workers=1)
     print(machine_description(), split, n, "undamaged" if undamaged else "damaged", flush=True)
-    batch = run.test_sets(config, "cache", progress=False)["gt"]
-    seed = run.test_seed(config, False)
+    _, _, frames, framed = so3_objects(split, n)
     angles = {up: [] for up in U.UPS}
-    for i in range(n):
-        one = repair.RepairBatch(*(np.asarray(f)[i] for f in batch))
-        fr = F.random_frame(seed + i, so3=True)
-        framed = F.to_frame(one, fr, config.budgets)
-        pts = framed.target if undamaged else framed.points
-        mask = framed.point_mask & framed.part_mask[:, None]
-        weights = U.part_weights(pts, framed.point_mask, framed.part_mask)
+    for i, fr in enumerate(frames):
+        pts = np.asarray((framed.target if undamaged else framed.points)[i])
+        pm, km = np.asarray(framed.point_mask[i]), np.asarray(framed.part_mask[i])
+        weights = U.part_weights(pts, pm, km)
         true_up = fr.rotation() @ np.array([0.0, 0.0, 1.0])
         for up in U.UPS:
-            cos = max(u @ true_up for u in U.up_axes(pts[mask], up, weights))
+            cos = max(u @ true_up for u in U.up_axes(pts[pm & km[:, None]], up, weights))
             angles[up].append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
     for up, a in angles.items():
         a = np.array(a)
