@@ -160,3 +160,23 @@ def test_too_few_or_bad_points_are_refused():
     bad[2, 1] = np.nan
     with pytest.raises(ValueError, match="NaN"):
         U.hull_ups(bad)
+
+
+def test_padding_changes_nothing():
+    """Padded parts and padded points (here filled with junk, as no mask promises zeros) are
+    neither weighed nor seen: the weights and the up hypotheses equal the unpadded object's."""
+    points, point_mask, part_mask = _mug_like()
+    padded = np.full((4, 500, 3), 7.0)
+    padded[:2, :400] = points
+    pm = np.zeros((4, 500), bool)
+    pm[:2, :400] = point_mask
+    km = np.array([True, True, False, False])
+    w = U.part_weights(points, point_mask, part_mask)
+    wp = U.part_weights(padded, pm, km)
+    np.testing.assert_array_equal(wp, w)
+    seen = padded[pm & km[:, None]]
+    np.testing.assert_array_equal(seen, points.reshape(-1, 3))
+    for up in U.UPS:
+        np.testing.assert_array_equal(
+            np.stack(U.up_axes(seen, up, wp)), np.stack(U.up_axes(points.reshape(-1, 3), up, w))
+        )
