@@ -32,7 +32,7 @@ import numpy as np
 from experiments.repair import presets, run
 from repair_jax import geometry
 from repair_jax.machine import machine_description
-from repair_jax.repair.evaluate import batch_metrics, keep_one_motion
+from repair_jax.repair.evaluate import batch_metrics, keep_one_motion, one_motion_segments
 from repair_jax.repair.inference import Repairer
 from repair_jax.repair.refine import repaired_batch
 
@@ -47,11 +47,10 @@ def motion(b, t, q):
     return (d * pm).sum(-1) / np.maximum(pm.sum(-1), 1)
 
 
-def kinds(b, t1, q1, placed) -> None:
+def kinds(b, kept, placed) -> None:
     pm = np.asarray(b.point_mask) & np.asarray(b.part_mask)[..., None]
     d = np.linalg.norm(np.asarray(b.points) - np.asarray(b.target), axis=-1)
     share = ((d > 1e-4) & pm).sum(-1) / np.maximum(pm.sum(-1), 1)
-    kept = np.abs(t1).sum(-1) + np.abs(q1[..., 1:]).sum(-1) > 1e-6
     count, hit = collections.Counter(), collections.Counter()
     for i in range(len(share)):
         damaged, chosen = set(np.flatnonzero(share[i] > 0.5)), set(np.flatnonzero(kept[i]))
@@ -87,8 +86,9 @@ if __name__ == "__main__":
         tk, qk = jax.vmap(geometry.kabsch)(np.asarray(b.points), np.asarray(b.target), mask)
         ceiling = batch_metrics(b, np.asarray(tk), np.asarray(qk))["moved_success"]
         t, q = map(np.asarray, rep.predict_poses(b))
-        fields = map(jnp.asarray, (b.points, b.point_mask, b.part_mask, b.centers, t, q))
+        fields = [jnp.asarray(x) for x in (b.points, b.point_mask, b.part_mask, b.centers, t, q)]
         t1, q1 = map(np.asarray, keep_one_motion(*fields))
+        kept = np.asarray(one_motion_segments(*fields))
         shipped = batch_metrics(b, t1, q1)
         first = np.where(b.part_mask, motion(b, t, q), -1.0)
         order = np.argsort(-first, axis=1)[:, :m]
@@ -123,4 +123,4 @@ if __name__ == "__main__":
             print(
                 f"  own contraction of the first candidate, {label}: 10/50/90% {np.round(q50, 2)}"
             )
-        kinds(b, t1, q1, shipped["moved_success"])
+        kinds(b, kept, shipped["moved_success"])
