@@ -169,6 +169,15 @@ def _parser() -> argparse.ArgumentParser:
         help="training: a damaged segment's loss weighs 1 + this against 1 for an undamaged one",
     )
     p.add_argument(
+        "--either-reading",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="training: each example's loss is the least over its readings in its own frame "
+        "(the damaged part moved, or the rest moved back with the whole), for damage turning "
+        "the up axis by under DEG degrees (a two-part mug's body or handle)",
+    )
+    p.add_argument(
         "--part-budget",
         type=positive_int,
         default=None,
@@ -251,6 +260,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error(f"--extra-damage must be in [0, 1], got {args.extra_damage}")
     if args.damaged_weight is not None and not args.damaged_weight >= 0:
         p.error(f"--damaged-weight must be >= 0, got {args.damaged_weight}")
+    if args.either_reading is not None and not 0 <= args.either_reading < 90:
+        p.error(f"--either-reading must be in [0, 90) degrees, got {args.either_reading}")
     return args
 
 
@@ -283,6 +294,7 @@ def main(argv=None) -> dict:
         coacd_train_objects=args.coacd_train_objects,
         fine_damage=args.fine_damage,
         damaged_weight=args.damaged_weight,
+        either_reading_deg=args.either_reading,
         extra_damage=args.extra_damage,
         part_budget=args.part_budget,
         graph_aggregate=args.graph_aggregate,

@@ -123,6 +123,10 @@ class RepairConfig:
     # Training only: a damaged segment's loss weighs 1 + this (repair_jax.repair.repair_loss);
     # the misses of the any-frame fine-tunes are parts moved short of their place.
     damaged_weight: float = 0.0
+    # Training only: each example's loss is its least over the readings the damaged cloud allows
+    # in its own frame (repair_jax.repair.repair_loss(either_reading_deg=)), damage turning the
+    # up axis by under this many degrees; 0: against the undamaged object only.
+    either_reading_deg: float = 0.0
     # The part graph's per-part PointNet over at most this many real parts of a batch, packed
     # (repair_jax.nn.part_graph.PartGraphPose(part_budget=)); None: over every padded slot.
     part_budget: int | None = None
@@ -245,7 +249,10 @@ def train_model(
     step = train.make_train_step(
         model,
         repair.repair_loss(
-            config.loss, object_weight=config.object_weight, damaged_weight=config.damaged_weight
+            config.loss,
+            object_weight=config.object_weight,
+            damaged_weight=config.damaged_weight,
+            either_reading_deg=config.either_reading_deg,
         ),
         opt,
     )
@@ -371,6 +378,7 @@ def base_config(config: RepairConfig) -> RepairConfig:
         coacd_train_objects=0,
         fine_damage=0.0,
         damaged_weight=plain.damaged_weight,
+        either_reading_deg=plain.either_reading_deg,
         extra_damage=plain.extra_damage,
         base_steps=0,
     )

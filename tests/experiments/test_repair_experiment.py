@@ -263,8 +263,9 @@ def test_refine_flag_reaches_the_config(monkeypatch, tmp_path):
 
 
 def test_training_flags_reach_the_config(monkeypatch, tmp_path):
-    """``--damaged-weight W`` and ``--extra-damage P`` set the training's loss weight and extra
-    damage; without them the preset's values (0 and 0.5) stay; ``--part-budget K`` and
+    """``--damaged-weight W``, ``--extra-damage P`` and ``--either-reading DEG`` set the
+    training's loss weight, extra damage and readings; without them the preset's values (0, 0.5
+    and 0) stay; ``--part-budget K`` and
     ``--graph-aggregate max`` reach the model spec (and a run without them writes the spec it
     always wrote)."""
     from experiments.repair import cli
@@ -273,11 +274,13 @@ def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     monkeypatch.setattr(cli, "run", lambda config, *a, **k: seen.append(config) or {})
     (tmp_path / "results.md").write_text("")
     for argv, want in (
-        ([], (0.0, 0.5)),
-        (["--damaged-weight", "3", "--extra-damage", "0.15"], (3.0, 0.15)),
+        ([], (0.0, 0.5, 0.0)),
+        (["--damaged-weight", "3", "--extra-damage", "0.15"], (3.0, 0.15, 0.0)),
+        (["--either-reading", "3"], (0.0, 0.5, 3.0)),
     ):
         cli.main(["--preset", "smoke", "--out", str(tmp_path), *argv])
-        assert (seen[-1].damaged_weight, seen[-1].extra_damage) == want
+        c = seen[-1]
+        assert (c.damaged_weight, c.extra_damage, c.either_reading_deg) == want
     cli.main(["--preset", "smoke", "--out", str(tmp_path), "--part-budget", "24"])
     assert repair_run.model_spec(seen[-1], "graph")["kwargs"]["part_budget"] == 24
     assert "part_budget" not in repair_run.model_spec(seen[0], "graph")["kwargs"]  # as before
@@ -357,6 +360,9 @@ def test_base_stage_is_the_default_training_then_the_finetune_starts_from_it(mon
     weighted = dataclasses.replace(
         config, damaged_weight=3.0, extra_damage=0.15, coacd_train_objects=4
     )
+    obtain(dataclasses.replace(weighted, damaged_weight=0.0, either_reading_deg=3.0))
+    (base, *_), (fine, *_) = calls
+    assert dataclasses.replace(base, **evaluation) == plain and fine.either_reading_deg == 3.0
     obtain(weighted)
     (base, *_), (fine, *_) = calls
     assert dataclasses.replace(base, **evaluation) == plain and fine is weighted
