@@ -11,7 +11,9 @@ train step = 3x forward ("model FLOPs"). Only ``--real-parts`` of the ``P`` part
 object's parts (10 of 16 here, about the chairs' mean): the rest is padding that the fixed
 budget pays for, so the useful rate is that fraction of the printed one.
 
-Variants (same run, same batch): the full step (model + part Chamfer + object term), the model
+Variants (same run, same batch): the full step (model + part Chamfer + object term), the same
+step with the loss over each example's readings (``repair_loss(either_reading_deg=3)``, two more
+part and object terms and a Kabsch fit each: ``docs/any_frame/either_reading/``), the model
 without edge features, the forward pass alone, and the edge geometry alone, so the share of
 each piece is measured rather than guessed. The peer row is the same step with the PointNet's
 fused dense max pool looping over one part at a time (``models.POOL_POINTS_PER_STEP = 1``, the
@@ -96,11 +98,11 @@ def main(argv=None) -> None:
         out["kwargs"].update(model_kwargs)
         return out
 
-    def step_time(config: RepairConfig, **model_kwargs) -> float:
+    def step_time(config: RepairConfig, loss=loss_fn, **model_kwargs) -> float:
         model = build_model(spec(config, **model_kwargs))
         params = model.init(jax.random.key(0), *inputs)
         opt = make_optimizer(1e-3, clip_norm=1.0)
-        step = make_train_step(model, loss_fn, opt)
+        step = make_train_step(model, loss, opt)
         holder = {"state": create_train_state(params, opt)}
 
         def run():
@@ -123,6 +125,10 @@ def main(argv=None) -> None:
     edges = jax.jit(edge_geometry)
     edge_args = (jnp.where(pm[..., None], jnp.asarray(b.points), 0.0), pm, jnp.asarray(b.centers))
     default_step = step_time(base)
+    readings = repair.repair_loss(
+        base.loss, object_weight=base.object_weight, either_reading_deg=3.0
+    )
+    readings_step = step_time(base, loss=readings)
     budget = args.batch * args.real_parts  # every real part of the batch, and no padded slot
     packed_step = step_time(base, part_budget=budget)
     saved = models.POOL_POINTS_PER_STEP
@@ -134,6 +140,7 @@ def main(argv=None) -> None:
     rows = [
         ("train step (model + part/object Chamfer)", default_step, 3 * fwd),
         ("  peer: same, pool one part per step", one_part_step, 3 * fwd),
+        ("train step, loss over both readings", readings_step, 3 * fwd),
         (f"train step, PointNet packed (part_budget {budget})", packed_step, 3 * fwd),
         (
             "train step, no edge features",
@@ -164,6 +171,7 @@ def main(argv=None) -> None:
         print(line, flush=True)
     print(f"ratio: pool one part per step / default = {one_part_step / default_step:.2f}x")
     print(f"ratio: default / PointNet packed = {default_step / packed_step:.2f}x")
+    print(f"ratio: loss over both readings / default = {readings_step / default_step:.2f}x")
 
 
 if __name__ == "__main__":
