@@ -142,6 +142,13 @@ def _parser() -> argparse.ArgumentParser:
         help="also train on this many objects segmented by CoACD",
     )
     p.add_argument(
+        "--train-meshes",
+        default=None,
+        metavar="DIR",
+        help="training: also the split's objects of this folder of your meshes (a "
+        "manifest.json as experiments.real_meshes reads it), their parts as it takes them",
+    )
+    p.add_argument(
         "--base-steps",
         type=non_negative_int,
         default=None,
@@ -234,6 +241,23 @@ def _check_checkpoint(parser: argparse.ArgumentParser, args: argparse.Namespace,
         parser.error("--checkpoint replaces the first model of --models; it is 'identity'")
 
 
+def _check_train_meshes(p: argparse.ArgumentParser, args) -> None:
+    """``--train-meshes DIR``: a readable manifest with an entry of the split's class."""
+    from experiments.real_meshes.manifest import ManifestError, read_manifest
+    from experiments.repair.data import SPLIT_CLASSES
+
+    try:
+        entries = read_manifest(args.train_meshes)
+    except ManifestError as e:
+        p.error(f"--train-meshes: {e}")
+    classes = SPLIT_CLASSES.get(args.split)
+    if classes is not None and not any(e.label in classes for e in entries):
+        found = sorted({e.label for e in entries})
+        p.error(
+            f"--train-meshes {args.train_meshes}: no {classes[0]} in its manifest (has {found})"
+        )
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     """The flags, checked (exit code 2 on a bad one) before any work; ``args.out`` is the
     output folder with its default filled in."""
@@ -252,6 +276,8 @@ def parse_args(argv=None) -> argparse.Namespace:
             resolve_checkpoint(args.init_checkpoint)
         except CheckpointError as e:
             p.error(f"--init-checkpoint {args.init_checkpoint}: {e}")
+    if args.train_meshes is not None:
+        _check_train_meshes(p, args)
     if args.frame_jitter_deg is not None and not 0 <= args.frame_jitter_deg <= 180:
         p.error(f"--frame-jitter-deg must be in [0, 180], got {args.frame_jitter_deg}")
     if args.fine_damage is not None and not 0 <= args.fine_damage <= 1:
@@ -292,6 +318,7 @@ def main(argv=None) -> dict:
         points_per_part=args.points_per_part,
         ood_train_objects=args.ood_train_objects,
         coacd_train_objects=args.coacd_train_objects,
+        train_meshes=args.train_meshes,
         fine_damage=args.fine_damage,
         damaged_weight=args.damaged_weight,
         either_reading_deg=args.either_reading,

@@ -27,7 +27,8 @@ def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -
     """The stored training objects (built once, cached) as arrays for the DamageSampler: the
     ``train_objects`` plain ones, then ``ood_train_objects`` with redundant parts (which the
     sampler damages like any part, and otherwise leaves in place), then ``coacd_train_objects``
-    segmented by CoACD (other objects again)."""
+    segmented by CoACD (other objects again), then the objects of ``train_meshes`` (a folder
+    of your meshes, :func:`mesh_training_arrays`)."""
     # Stored with the full graph whatever config.adjacency (the sampler recomputes the graph).
     b = dataclasses.replace(config.budgets, adjacency="full")
     parts = []
@@ -54,9 +55,59 @@ def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -
         arrays = datasets.load_dataset(folder)._asdict()
         arrays.update(datasets.load_dataset_extras(folder))
         parts.append(arrays)
+    if config.train_meshes:
+        parts.append(mesh_training_arrays(config))
     if len(parts) == 1:
         return parts[0]
     return {k: np.concatenate([a[k] for a in parts]) for k in parts[0]}
+
+
+SPLIT_CLASSES = {"chairs": ("chair",), "tables": ("table",), "mugs": ("mug",)}
+
+
+def mesh_training_arrays(config: RepairConfig) -> dict:
+    """The stored arrays of the meshes in ``config.train_meshes``: a folder with a
+    ``manifest.json`` as ``experiments.real_meshes`` reads it (one entry per object: its file or
+    files, class, up axis and how its parts are given), each object loaded cleaned, z-up and
+    normalised, its parts as ``experiments.real_meshes`` takes them (``load_entry``'s default:
+    one file per part for ``files``, else the connected pieces), then stored as the generated
+    objects are (``config.train_segmentation``; seeds from ``config.seed``). Only the entries of the
+    split's class (every class for ``all``). An object of one part gives nothing to repair and
+    is skipped; what was taken and skipped is printed.
+
+    Raises:
+      ValueError: a bad manifest (every problem listed), an object that does not load or pad
+        (named), or no usable object of the class.
+    """
+    from experiments.real_meshes import manifest as manifest_lib
+
+    folder = Path(config.train_meshes)
+    classes = SPLIT_CLASSES.get(config.split, shapes.CLASSES)
+    entries = [e for e in manifest_lib.read_manifest(folder) if e.label in classes]
+    b = dataclasses.replace(config.budgets, adjacency="full")
+    rows, skipped = [], []
+    for i, entry in enumerate(entries):
+        try:
+            obj, _, _ = manifest_lib.load_entry(entry)
+        except (ValueError, OSError) as e:
+            raise ValueError(f"--train-meshes {folder}: {entry.name}: {e}") from None
+        if obj.num_parts < 2:
+            skipped.append(entry.name)
+            continue
+        seed = config.seed + 6000  # the meshes' own sampling seeds
+        try:
+            rows.append(datasets.object_arrays(obj, i, seed, config.train_segmentation, b))
+        except ValueError as e:
+            raise ValueError(f"--train-meshes {folder}: {e}") from None
+    if skipped:
+        print(f"--train-meshes: skipped {len(skipped)} one-part object(s): {', '.join(skipped)}")
+    if not rows:
+        raise ValueError(
+            f"--train-meshes {folder}: no object of class {' / '.join(classes)} with two or "
+            f"more parts ({len(entries)} entries of the class, {len(skipped)} of one part)"
+        )
+    print(f"--train-meshes: {len(rows)} object(s) from {folder}")
+    return {k: np.stack([r[k] for r in rows]) for k in rows[0]}
 
 
 def _test_example(job) -> repair.RepairBatch:

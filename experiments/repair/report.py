@@ -59,7 +59,10 @@ def _base_words(cfg: dict) -> str:
 
 def _coacd_words(cfg: dict) -> str:
     count = cfg.get("coacd_train_objects") or 0
-    return f" and {count} segmented by CoACD" if count else ""
+    meshes = cfg.get("train_meshes")
+    return (f" and {count} segmented by CoACD" if count else "") + (
+        f" and the meshes of `{meshes}`" if meshes else ""
+    )
 
 
 def _training_words(cfg: dict) -> str:

@@ -117,15 +117,14 @@ class RepairConfig:
     # Training objects segmented by CoACD (``segment.config_for``), not ``train_segmentation``:
     # the segments a user's automatic segmentation gives, which are not the generators' parts.
     coacd_train_objects: int = 0
+    # Training only: a folder of your meshes (experiments.repair.data.mesh_training_arrays).
+    train_meshes: str | None = None
     # Training only: the share of examples damaged only slightly (repair_jax.repair.sampler's
     # FINE_DAMAGE, 0-15 degrees and 0-0.075), what a refinement pass shows the model.
     fine_damage: float = 0.0
-    # Training only: a damaged segment's loss weighs 1 + this (repair_jax.repair.repair_loss);
-    # the misses of the any-frame fine-tunes are parts moved short of their place.
+    # Training only: a damaged segment's loss weighs 1 + this (repair_jax.repair.repair_loss).
     damaged_weight: float = 0.0
-    # Training only: each example's loss is its least over the readings the damaged cloud allows
-    # in its own frame (repair_jax.repair.repair_loss(either_reading_deg=)), damage turning the
-    # up axis by under this many degrees; 0: against the undamaged object only.
+    # Training only: repair_jax.repair.repair_loss(either_reading_deg=); 0: off.
     either_reading_deg: float = 0.0
     # The part graph's per-part PointNet over at most this many real parts of a batch, packed
     # (repair_jax.nn.part_graph.PartGraphPose(part_budget=)); None: over every padded slot.
@@ -376,6 +375,7 @@ def base_config(config: RepairConfig) -> RepairConfig:
         variety="base",
         ood_train_objects=0,
         coacd_train_objects=0,
+        train_meshes=None,
         fine_damage=0.0,
         damaged_weight=plain.damaged_weight,
         either_reading_deg=plain.either_reading_deg,

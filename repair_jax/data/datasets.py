@@ -155,6 +155,25 @@ def build_object(
     ``variety``: the generator variety (``shapes.generate``)."""
     label, obj_seed, extra = object_spec(split, index, seed, ood, variety)
     obj = shapes.generate(label, obj_seed, extra_parts=extra, variety=variety)
+    return object_arrays(obj, index, seed, segmentation, budgets, object_seed=obj_seed, extra=extra)
+
+
+def object_arrays(
+    obj,
+    index: int,
+    seed: int,
+    segmentation: str,
+    budgets: Budgets,
+    *,
+    object_seed: int = -1,
+    extra: int = 0,
+):
+    """All stored arrays of one object, generated or loaded (no leading dimension; see the
+    module docstring): its cloud sampled and segmented with seeds derived from ``(seed,
+    index)``, padded to ``budgets``. ``object_seed``: the generator seed (-1: not generated);
+    ``extra``: its redundant parts. Errors name the object."""
+    if obj.label not in shapes.CLASSES:
+        raise ValueError(f"{obj.name}: class {obj.label!r} is not one of {shapes.CLASSES}")
     cloud, gt_ids = sampling.sample_surface_points(
         obj, budgets.num_points, _derived_seed(seed, index, 1)
     )
@@ -179,9 +198,9 @@ def build_object(
         cloud=cloud.astype(np.float32),
         cloud_gt_ids=gt_ids.astype(np.int32),
         cloud_seg_ids=seg_ids.astype(np.int32),
-        label=np.asarray(shapes.CLASSES.index(label), np.int32),
+        label=np.asarray(shapes.CLASSES.index(obj.label), np.int32),
         gt_num_parts=np.asarray(obj.num_parts, np.int32),
-        object_seed=np.asarray(obj_seed, np.int64),
+        object_seed=np.asarray(object_seed, np.int64),
         extra_parts=np.asarray(extra, np.int32),
     )
     return out
