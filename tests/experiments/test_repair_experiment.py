@@ -360,9 +360,14 @@ def test_base_stage_is_the_default_training_then_the_finetune_starts_from_it(mon
     weighted = dataclasses.replace(
         config, damaged_weight=3.0, extra_damage=0.15, coacd_train_objects=4
     )
-    obtain(dataclasses.replace(weighted, damaged_weight=0.0, either_reading_deg=3.0))
+    obtain(
+        dataclasses.replace(
+            weighted, damaged_weight=0.0, either_reading_deg=3.0, train_meshes=str(tmp_path)
+        )
+    )
     (base, *_), (fine, *_) = calls
-    assert dataclasses.replace(base, **evaluation) == plain and fine.either_reading_deg == 3.0
+    assert dataclasses.replace(base, **evaluation) == plain
+    assert (fine.either_reading_deg, fine.train_meshes) == (3.0, str(tmp_path))
     obtain(weighted)
     (base, *_), (fine, *_) = calls
     assert dataclasses.replace(base, **evaluation) == plain and fine is weighted
