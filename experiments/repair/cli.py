@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from pathlib import Path
 
 from experiments.args import (
     check_output_folder,
@@ -244,18 +245,20 @@ def _check_checkpoint(parser: argparse.ArgumentParser, args: argparse.Namespace,
 def _check_train_meshes(p: argparse.ArgumentParser, args) -> None:
     """``--train-meshes DIR``: a readable manifest with an entry of the split's class."""
     from experiments.real_meshes.manifest import ManifestError, read_manifest
-    from experiments.repair.data import SPLIT_CLASSES
+    from repair_jax.data.datasets import SPLITS
 
     try:
         entries = read_manifest(args.train_meshes)
     except ManifestError as e:
         p.error(f"--train-meshes: {e}")
-    classes = SPLIT_CLASSES.get(args.split)
-    if classes is not None and not any(e.label in classes for e in entries):
+    classes = SPLITS[args.split]
+    if not any(e.label in classes for e in entries):
         found = sorted({e.label for e in entries})
         p.error(
-            f"--train-meshes {args.train_meshes}: no {classes[0]} in its manifest (has {found})"
+            f"--train-meshes {args.train_meshes}: no {' / '.join(classes)} in its manifest "
+            f"(has {found})"
         )
+    args.train_meshes = str(Path(args.train_meshes).resolve())  # a resumed run finds it again
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -288,6 +291,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error(f"--damaged-weight must be >= 0, got {args.damaged_weight}")
     if args.either_reading is not None and not 0 <= args.either_reading < 90:
         p.error(f"--either-reading must be in [0, 90) degrees, got {args.either_reading}")
+    if args.either_reading and args.damaged_weight:
+        p.error("--either-reading and --damaged-weight exclude each other")
     return args
 
 

@@ -24,13 +24,16 @@ FORMAT = "repair-testset-v1"
 
 
 def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
-    """The stored training objects (built once, cached) as arrays for the DamageSampler: the
+    """The stored training objects (generated ones built once and cached) as arrays for the
+    DamageSampler: the
     ``train_objects`` plain ones, then ``ood_train_objects`` with redundant parts (which the
     sampler damages like any part, and otherwise leaves in place), then ``coacd_train_objects``
     segmented by CoACD (other objects again), then the objects of ``train_meshes`` (a folder
-    of your meshes, :func:`mesh_training_arrays`)."""
+    of your meshes, :func:`mesh_training_arrays`, read and checked first, before anything is
+    built, and read anew at every start: not cached)."""
     # Stored with the full graph whatever config.adjacency (the sampler recomputes the graph).
     b = dataclasses.replace(config.budgets, adjacency="full")
+    meshes = mesh_training_arrays(config) if config.train_meshes else None
     parts = []
     sets = (
         (config.train_objects, False, config.train_segmentation, 0),
@@ -55,14 +58,11 @@ def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -
         arrays = datasets.load_dataset(folder)._asdict()
         arrays.update(datasets.load_dataset_extras(folder))
         parts.append(arrays)
-    if config.train_meshes:
-        parts.append(mesh_training_arrays(config))
+    if meshes is not None:
+        parts.append(meshes)
     if len(parts) == 1:
         return parts[0]
     return {k: np.concatenate([a[k] for a in parts]) for k in parts[0]}
-
-
-SPLIT_CLASSES = {"chairs": ("chair",), "tables": ("table",), "mugs": ("mug",)}
 
 
 def mesh_training_arrays(config: RepairConfig) -> dict:
@@ -82,7 +82,7 @@ def mesh_training_arrays(config: RepairConfig) -> dict:
     from experiments.real_meshes import manifest as manifest_lib
 
     folder = Path(config.train_meshes)
-    classes = SPLIT_CLASSES.get(config.split, shapes.CLASSES)
+    classes = datasets.SPLITS[config.split]
     entries = [e for e in manifest_lib.read_manifest(folder) if e.label in classes]
     b = dataclasses.replace(config.budgets, adjacency="full")
     rows, skipped = [], []
@@ -98,7 +98,7 @@ def mesh_training_arrays(config: RepairConfig) -> dict:
         try:
             rows.append(datasets.object_arrays(obj, i, seed, config.train_segmentation, b))
         except ValueError as e:
-            raise ValueError(f"--train-meshes {folder}: {e}") from None
+            raise ValueError(f"--train-meshes {folder}: {entry.name}: {e}") from None
     if skipped:
         print(f"--train-meshes: skipped {len(skipped)} one-part object(s): {', '.join(skipped)}")
     if not rows:

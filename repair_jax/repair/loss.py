@@ -44,8 +44,10 @@ def whole_motion_readings(
     differ; where it does not they are one observation with two answers (a two-part mug's body
     moved, or its handle moved the other way). For the ``readings`` segments displaced most,
     ``M`` is the Kabsch fit of the segment's targets onto its points; a reading is valid when
-    the segment is real and damaged, the fit is rigid (every point within :data:`RIGID_TOL`)
-    and ``M`` turns z by under ``max_tilt_deg``.
+    the segment is real and damaged with at least 3 real points, the fit is rigid (every point
+    within :data:`RIGID_TOL`) and ``M`` turns z by under ``max_tilt_deg``. Meant for examples in
+    a frame the damaged cloud defines (``DamageSampler(frame_jitter_deg=...)``, an any-frame
+    fine-tune); in a fixed frame the two readings are different answers.
     """
     pmask = batch.point_mask & batch.part_mask[..., None]
     gap = jnp.linalg.norm(batch.points - batch.target, axis=-1)
@@ -63,7 +65,8 @@ def whole_motion_readings(
         residual = jnp.max(jnp.where(m, jnp.linalg.norm(fit - dst, axis=-1), 0.0), -1)
         up = geometry.quat_to_matrix(q)[..., 2, 2]
         d = jnp.take_along_axis(disp, idx[..., None], axis=-1)[..., 0]
-        valid.append((d > DAMAGE_TOL) & (residual < RIGID_TOL) & (up > cos_max))
+        enough = jnp.sum(m, -1) >= 3  # fewer points leave any rotation a perfect fit
+        valid.append((d > DAMAGE_TOL) & enough & (residual < RIGID_TOL) & (up > cos_max))
         flat = batch.target.reshape(*batch.target.shape[:-3], -1, 3)
         moved = geometry.apply_pose_about(flat, c, t, q).reshape(batch.target.shape)
         targets.append(jax.lax.stop_gradient(moved))

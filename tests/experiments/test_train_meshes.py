@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -75,7 +76,8 @@ def test_the_split_s_meshes_are_stored_as_the_generated_objects_are(mesh_folder,
     for key, value in both.items():
         np.testing.assert_array_equal(value[:1], plain[key], err_msg=key)
         np.testing.assert_array_equal(value[1:], arrays[key], err_msg=key)
-    # the table's groups are its parts; the one-piece mug has nothing to repair
+    # the table's parts: its connected pieces (a `groups` entry, as experiments.real_meshes
+    # takes it); the one-piece mug has nothing to repair
     tables = repair_data.mesh_training_arrays(_config(split="tables", train_meshes=str(root)))
     assert tables["gt_num_parts"].tolist() == [shapes.generate("table", 5).num_parts]
     with pytest.raises(ValueError, match="no object of class mug with two or more parts"):
@@ -107,7 +109,7 @@ def test_bad_mesh_folders_are_refused_before_any_work(mesh_folder, tmp_path, cap
             args = cli.parse_args(
                 ["--preset", "smoke", "--out", str(tmp_path / "o"), "--train-meshes", *argv]
             )
-            assert message is None and args.train_meshes == argv[0]
+            assert message is None and args.train_meshes == str(Path(argv[0]).resolve())
         except SystemExit as e:
             assert e.code == 2
             assert message in capsys.readouterr().err

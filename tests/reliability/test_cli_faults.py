@@ -137,6 +137,11 @@ def test_other_bad_flags_are_refused_before_any_work(monkeypatch, capsys, tmp_pa
         ("repair", ["--extra-damage", "2"], "--extra-damage must be in [0, 1], got 2.0"),
         ("repair", ["--damaged-weight", "-1"], "--damaged-weight must be >= 0, got -1.0"),
         ("repair", ["--either-reading", "90"], "--either-reading must be in [0, 90) degrees"),
+        (
+            "repair",
+            ["--either-reading", "3", "--damaged-weight", "1"],
+            "--either-reading and --damaged-weight exclude each other",
+        ),
         ("repair", ["--cache", str(tmp_path / "f" / "c")], f"--cache {tmp_path / 'f' / 'c'}: "),
         ("repair", ["--checkpoint", str(tmp_path / "no")], "no repair checkpoint at"),
         ("repair", ["--checkpoint", "chairs", "--models", "identity"], "it is 'identity'"),

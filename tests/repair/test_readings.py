@@ -121,3 +121,30 @@ def test_either_reading_is_checked():
         repair.repair_loss("chamfer", either_reading_deg=95.0)
     with pytest.raises(ValueError, match="exclude each other"):
         repair.repair_loss("chamfer", either_reading_deg=3.0, damaged_weight=1.0)
+
+
+def test_each_example_takes_its_own_reading():
+    """Per example, not over the batch: of two translated-body mugs, one repaired by the other
+    reading and one at the true poses, both have zero loss; a non-rigid damage (the body's
+    points jittered) offers no reading."""
+    a = _two_parts(_quat([0, 0, 1], 0), [0.2, 0.0, 0.1])
+    b = _two_parts(_quat([0, 0, 1], 0), [-0.1, 0.15, 0.0])
+    batch = _batch(a, b)
+    targets, valid = whole_motion_readings(batch, 3.0)
+    np.testing.assert_array_equal(np.asarray(valid[0]), [True, True])
+    pm = batch.point_mask & batch.part_mask[..., None]
+    other = geometry.kabsch(batch.points[:1], targets[0, :1], pm[:1])
+    true = geometry.kabsch(batch.points[1:], batch.target[1:], pm[1:])
+    t = jnp.where(batch.part_mask[..., None], jnp.concatenate([other[0], true[0]]), 0.0)
+    q = jnp.concatenate([other[1], true[1]])
+    either = repair.repair_loss("chamfer", object_weight=1.0, either_reading_deg=3.0)
+    loss, metrics = either(_FixedPoses(t, q), None, batch, None)
+    assert float(loss) < 1e-6 and float(metrics["other_reading"]) == 0.5
+    plain, _ = repair.repair_loss("chamfer", object_weight=1.0)(
+        _FixedPoses(t, q), None, batch, None
+    )
+    assert float(plain) > 1e-3  # the first example is off by the plain reading
+    jittered = _two_parts(_quat([0, 0, 1], 0), [0.2, 0.0, 0.1])
+    jittered.points[0] += RNG.normal(0, 0.01, jittered.points[0].shape).astype(np.float32)
+    _, valid = whole_motion_readings(_batch(jittered), 3.0)
+    assert not np.asarray(valid).any()
