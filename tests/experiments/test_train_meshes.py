@@ -85,8 +85,11 @@ def test_the_split_s_meshes_are_stored_as_the_generated_objects_are(mesh_folder,
 
 
 def test_generated_objects_store_as_before():
-    """``build_object`` now goes through ``object_arrays``: the same arrays as a loaded copy of
-    the same object gives, but for the generator seed it records."""
+    """``object_arrays`` stores any object as ``build_object`` stores a generated one: the
+    generated object handed to it directly gives the same arrays, but for the generator seed
+    that only ``build_object`` knows. (That ``build_object`` stores as it did before
+    ``object_arrays`` was factored out of it was checked once against the old code; the cached
+    datasets' keys did not change.)"""
     b = dataclasses.replace(PRESETS["smoke"].budgets, adjacency="full")
     gen = datasets.build_object("chairs", 0, 0, "gt", b, False)
     label, obj_seed, extra = datasets.object_spec("chairs", 0, 0, False)
