@@ -25,12 +25,11 @@ FORMAT = "repair-testset-v1"
 
 def training_arrays(config: RepairConfig, cache_dir, *, progress: bool = True) -> dict:
     """The stored training objects (generated ones built once and cached) as arrays for the
-    DamageSampler: the
-    ``train_objects`` plain ones, then ``ood_train_objects`` with redundant parts (which the
-    sampler damages like any part, and otherwise leaves in place), then ``coacd_train_objects``
-    segmented by CoACD (other objects again), then the objects of ``train_meshes`` (a folder
-    of your meshes, :func:`mesh_training_arrays`, read and checked first, before anything is
-    built, and read anew at every start: not cached)."""
+    DamageSampler: the ``train_objects`` plain ones, then ``ood_train_objects`` with redundant
+    parts (which the sampler damages like any part, and otherwise leaves in place), then
+    ``coacd_train_objects`` segmented by CoACD (other objects again), then the objects of
+    ``train_meshes`` (a folder of your meshes, :func:`mesh_training_arrays`, read and checked
+    first, before anything is built, and read anew at every start: not cached)."""
     # Stored with the full graph whatever config.adjacency (the sampler recomputes the graph).
     b = dataclasses.replace(config.budgets, adjacency="full")
     meshes = mesh_training_arrays(config) if config.train_meshes else None
@@ -85,6 +84,7 @@ def mesh_training_arrays(config: RepairConfig) -> dict:
     classes = datasets.SPLITS[config.split]
     entries = [e for e in manifest_lib.read_manifest(folder) if e.label in classes]
     b = dataclasses.replace(config.budgets, adjacency="full")
+    seed = config.seed + 6000  # the meshes' own sampling seeds
     rows, skipped = [], []
     for i, entry in enumerate(entries):
         try:
@@ -94,7 +94,6 @@ def mesh_training_arrays(config: RepairConfig) -> dict:
         if obj.num_parts < 2:
             skipped.append(entry.name)
             continue
-        seed = config.seed + 6000  # the meshes' own sampling seeds
         try:
             rows.append(datasets.object_arrays(obj, i, seed, config.train_segmentation, b))
         except ValueError as e:

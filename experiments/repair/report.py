@@ -57,7 +57,7 @@ def _base_words(cfg: dict) -> str:
     return f"{cfg['base_steps']} steps as the default preset trains, then a fine-tune of "
 
 
-def _coacd_words(cfg: dict) -> str:
+def _extra_objects_words(cfg: dict) -> str:
     count = cfg.get("coacd_train_objects") or 0
     meshes = cfg.get("train_meshes")
     return (f" and {count} segmented by CoACD" if count else "") + (
@@ -69,9 +69,8 @@ def _training_words(cfg: dict) -> str:
     return (
         f"Training: {_base_words(cfg)}{cfg['steps']} steps x batch {cfg['batch_size']}, "
         f"{cfg['loss']} loss, {cfg['train_objects']} stored objects ({cfg['train_segmentation']}"
-        f" segmentation){_coacd_words(cfg)} damaged afresh every step; budgets {cfg['max_parts']}"
-        " parts x "
-        f"{cfg['points_per_part']} points. "
+        f" segmentation){_extra_objects_words(cfg)} damaged afresh every step; budgets "
+        f"{cfg['max_parts']} parts x {cfg['points_per_part']} points. "
     )
 
 

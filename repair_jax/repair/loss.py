@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from repair_jax import geometry, losses
+from repair_jax.nn.pointnet import masked_centroid
 from repair_jax.repair.prepare import RepairBatch, model_inputs
 
 # A segment counts as damaged when one of its points lies farther than this from its target
@@ -19,11 +20,17 @@ RIGID_TOL = 1e-3
 READINGS = 2
 
 
-def damaged_segments(batch: RepairBatch) -> jnp.ndarray:
-    """``[..., P] bool``: the real segments whose damaged points differ from their targets."""
+def _displacement(batch: RepairBatch) -> jnp.ndarray:
+    """``[..., P]``: each segment's largest distance of a real point from its target (0 for
+    padded segments)."""
     pmask = batch.point_mask & batch.part_mask[..., None]
     gap = jnp.linalg.norm(batch.points - batch.target, axis=-1)
-    return jnp.max(jnp.where(pmask, gap, 0.0), axis=-1) > DAMAGE_TOL
+    return jnp.max(jnp.where(pmask, gap, 0.0), axis=-1)
+
+
+def damaged_segments(batch: RepairBatch) -> jnp.ndarray:
+    """``[..., P] bool``: the real segments whose damaged points differ from their targets."""
+    return _displacement(batch) > DAMAGE_TOL
 
 
 def _segment(a: jnp.ndarray, idx: jnp.ndarray) -> jnp.ndarray:
@@ -50,23 +57,19 @@ def whole_motion_readings(
     fine-tune); in a fixed frame the two readings are different answers.
     """
     pmask = batch.point_mask & batch.part_mask[..., None]
-    gap = jnp.linalg.norm(batch.points - batch.target, axis=-1)
-    disp = jnp.max(jnp.where(pmask, gap, 0.0), axis=-1)  # [..., P]
-    _, top = jax.lax.top_k(disp, readings)  # [..., K]
+    disp, top = jax.lax.top_k(_displacement(batch), readings)  # [..., K] each
     cos_max = jnp.cos(jnp.radians(max_tilt_deg))
     targets, valid = [], []
     for k in range(readings):
         idx = top[..., k]
         src, dst, m = (_segment(a, idx) for a in (batch.target, batch.points, pmask))
-        t, q = geometry.kabsch(src, dst, m)
-        w = m.astype(src.dtype)[..., None]
-        c = jnp.sum(src * w, -2) / jnp.maximum(jnp.sum(w, -2), 1.0)  # [..., 3]
+        t, q = geometry.kabsch(src, dst, m)  # about the targets' centroid c
+        c = masked_centroid(src, m)  # [..., 3]
         fit = geometry.apply_pose_about(src, c, t, q)
         residual = jnp.max(jnp.where(m, jnp.linalg.norm(fit - dst, axis=-1), 0.0), -1)
         up = geometry.quat_to_matrix(q)[..., 2, 2]
-        d = jnp.take_along_axis(disp, idx[..., None], axis=-1)[..., 0]
         enough = jnp.sum(m, -1) >= 3  # fewer points leave any rotation a perfect fit
-        valid.append((d > DAMAGE_TOL) & enough & (residual < RIGID_TOL) & (up > cos_max))
+        valid.append((disp[..., k] > DAMAGE_TOL) & enough & (residual < RIGID_TOL) & (up > cos_max))
         flat = batch.target.reshape(*batch.target.shape[:-3], -1, 3)
         moved = geometry.apply_pose_about(flat, c, t, q).reshape(batch.target.shape)
         targets.append(jax.lax.stop_gradient(moved))
@@ -101,8 +104,7 @@ def repair_loss(
     (damage that turns the up axis by under this many degrees): in a frame the damaged cloud
     defines, a two-part object's "this part moved" and "the other part moved back, the whole
     moved" are the same cloud, and a loss against one of them teaches the model to hedge
-    between the two. Not with
-    ``damaged_weight`` (which reading's damaged segment would weigh?).
+    between the two. Not with ``damaged_weight`` (which reading's damaged segment would weigh?).
     """
     if either_reading_deg and damaged_weight:
         raise ValueError("repair_loss: either_reading_deg and damaged_weight exclude each other")
