@@ -148,3 +148,30 @@ def test_each_example_takes_its_own_reading():
     jittered.points[0] += RNG.normal(0, 0.01, jittered.points[0].shape).astype(np.float32)
     _, valid = whole_motion_readings(_batch(jittered), 3.0)
     assert not np.asarray(valid).any()
+
+
+def test_padding_and_jit_change_nothing():
+    """The readings and the loss over them are the same with one or three padded segments
+    (pad slots hold zeros and are masked), and jitted as training runs them."""
+    import jax
+
+    motion = (_quat([0, 0, 1], 10), [0.2, 0.0, 0.1])
+    state = RNG.bit_generator.state
+    small = _batch(_two_parts(*motion, pad=1))
+    RNG.bit_generator.state = state  # the same random mug again, with more padding
+    large = _batch(_two_parts(*motion, pad=3))
+    np.testing.assert_array_equal(small.points[:, :2], large.points[:, :2])
+    (ts, vs), (tl, vl) = whole_motion_readings(small, 3.0), whole_motion_readings(large, 3.0)
+    np.testing.assert_array_equal(np.asarray(vs), np.asarray(vl))
+    np.testing.assert_allclose(ts[:, :, :2], tl[:, :, :2], atol=1e-6)
+    jt, jv = jax.jit(whole_motion_readings, static_argnums=1)(small, 3.0)
+    np.testing.assert_array_equal(np.asarray(jv), np.asarray(vs))
+    np.testing.assert_allclose(jt, ts, atol=1e-6)
+    either = repair.repair_loss("chamfer", object_weight=1.0, either_reading_deg=3.0)
+    values = []
+    for batch in (small, large):
+        ident = _FixedPoses(*_identity(batch))
+        values.append(float(either(ident, None, batch, None)[0]))
+        jitted = jax.jit(lambda b, m=ident: either(m, None, b, None)[0])
+        np.testing.assert_allclose(float(jitted(batch)), values[-1], rtol=1e-6)
+    np.testing.assert_allclose(values[0], values[1], rtol=1e-6)
