@@ -10,7 +10,8 @@ test sets: ``gt``, ``coacd``, ``crease``, ``ood_gt``; ``SEED=6000``: the validat
 ``frame.evaluate_any_frame`` with the checkpoint's own inference choices (yaw hypotheses,
 refinement passes, snap, score, facing prior) changed as each of ``VARIANTS`` says (a comma list
 of :data:`VARIANTS`), the one-motion prior kept (``moved_parts="one"``): moved part placed and
-untouched parts kept, scored in the generator's frame.
+untouched parts kept, scored in the generator's frame. ``CHECKPOINT=DIR`` repairs with that
+checkpoint instead of the shipped one.
 """
 
 import dataclasses
@@ -49,7 +50,10 @@ if __name__ == "__main__":
         seed = int(os.environ["SEED"])
         config = dataclasses.replace(config, seed=seed, coacd_test_objects=0, crease_test_objects=0)
     tests = run.test_sets(config, "cache", progress=False)
-    rep = Repairer.from_pretrained(split, moved_parts="one", batch_size=16)
+    # CHECKPOINT=DIR: a checkpoint of your own instead of the shipped one of SPLIT.
+    rep = Repairer.from_pretrained(
+        os.environ.get("CHECKPOINT", split), moved_parts="one", batch_size=16
+    )
     print(
         f"seed {config.seed}; {split}'s inference: {rep.yaw_hypotheses} yaw hypotheses, refine "
         f"{rep.refine}, snap {rep.snap}, score {rep.score}, facing prior {rep.facing_prior}",
