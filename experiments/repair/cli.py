@@ -49,6 +49,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=positive_int, default=None)
     p.add_argument("--batch-size", type=positive_int, default=None)
     p.add_argument(
+        "--learning-rate",
+        type=float,
+        default=None,
+        help="Adam's learning rate of the training (anyframe: of its fine-tune, 5e-4; the base "
+        "stage keeps the default preset's 1e-3)",
+    )
+    p.add_argument(
         "--graph-layers", type=non_negative_int, default=None, help="0 turns the graph off"
     )
     p.add_argument(
@@ -289,6 +296,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error(f"--extra-damage must be in [0, 1], got {args.extra_damage}")
     if args.damaged_weight is not None and not args.damaged_weight >= 0:
         p.error(f"--damaged-weight must be >= 0, got {args.damaged_weight}")
+    if args.learning_rate is not None and not 0 < args.learning_rate < float("inf"):
+        p.error(f"--learning-rate must be a positive number, got {args.learning_rate}")
     if args.either_reading is not None and not 0 <= args.either_reading < 90:
         p.error(f"--either-reading must be in [0, 90) degrees, got {args.either_reading}")
     if args.either_reading and args.damaged_weight:
@@ -306,6 +315,7 @@ def main(argv=None) -> dict:
         loss=args.loss,
         steps=args.steps,
         batch_size=args.batch_size,
+        learning_rate=args.learning_rate,
         graph_layers=args.graph_layers,
         models=tuple(args.models) if args.models else None,
         train_segmentation=args.train_segmentation,

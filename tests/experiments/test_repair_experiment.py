@@ -267,7 +267,7 @@ def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     training's loss weight, extra damage and readings; without them the preset's values (0, 0.5
     and 0) stay; ``--part-budget K`` and
     ``--graph-aggregate max`` reach the model spec (and a run without them writes the spec it
-    always wrote)."""
+    always wrote); ``--learning-rate`` the training's rate."""
     from experiments.repair import cli
 
     seen = []
@@ -292,6 +292,11 @@ def test_training_flags_reach_the_config(monkeypatch, tmp_path):
     assert seen[0].points_per_part == PRESETS["smoke"].points_per_part
     cli.main(["--preset", "smoke", "--out", str(tmp_path), "--coacd-train-objects", "8"])
     assert (seen[-1].coacd_train_objects, seen[0].coacd_train_objects) == (8, 0)
+    cli.main(["--preset", "smoke", "--out", str(tmp_path), "--learning-rate", "1.5e-4"])
+    assert (seen[-1].learning_rate, seen[0].learning_rate) == (
+        1.5e-4,
+        PRESETS["smoke"].learning_rate,
+    )
 
 
 def test_snap_flag_reaches_the_config(monkeypatch, tmp_path):

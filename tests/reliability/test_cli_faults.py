@@ -137,6 +137,12 @@ def test_other_bad_flags_are_refused_before_any_work(monkeypatch, capsys, tmp_pa
         ("repair", ["--extra-damage", "2"], "--extra-damage must be in [0, 1], got 2.0"),
         ("repair", ["--damaged-weight", "-1"], "--damaged-weight must be >= 0, got -1.0"),
         ("repair", ["--either-reading", "90"], "--either-reading must be in [0, 90) degrees"),
+        ("repair", ["--learning-rate", "0"], "--learning-rate must be a positive number, got 0.0"),
+        (
+            "repair",
+            ["--learning-rate", "nan"],
+            "--learning-rate must be a positive number, got nan",
+        ),
         (
             "repair",
             ["--either-reading", "3", "--damaged-weight", "1"],
