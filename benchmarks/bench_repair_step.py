@@ -14,8 +14,9 @@ budget pays for, so the useful rate is that fraction of the printed one.
 Variants (same run, same batch): the full step (model + part Chamfer + object term), the same
 step with the loss over each example's readings (``repair_loss(either_reading_deg=3)``, two more
 part and object terms and a Kabsch fit each: ``docs/any_frame/either_reading/``), the model
-without edge features, the forward pass alone, and the edge geometry alone, so the share of
-each piece is measured rather than guessed. The peer row is the same step with the PointNet's
+with 4 graph layers instead of 2 (``docs/any_frame/capacity/``), the model without edge
+features, the forward pass alone, and the edge geometry alone, so the share of each piece is
+measured rather than guessed. The peer row is the same step with the PointNet's
 fused dense max pool looping over one part at a time (``models.POOL_POINTS_PER_STEP = 1``, the
 previous code) instead of about 1024 points per step; the ratio is printed. The packed rows
 run the per-part PointNet over the batch's real parts only (``PartGraphPose(part_budget=B x
@@ -129,6 +130,7 @@ def main(argv=None) -> None:
         base.loss, object_weight=base.object_weight, either_reading_deg=3.0
     )
     readings_step = step_time(base, loss=readings)
+    layers4_step = step_time(dataclasses.replace(base, graph_layers=4))
     budget = args.batch * args.real_parts  # every real part of the batch, and no padded slot
     packed_step = step_time(base, part_budget=budget)
     saved = models.POOL_POINTS_PER_STEP
@@ -142,6 +144,7 @@ def main(argv=None) -> None:
         ("  peer: same, pool one part per step", one_part_step, 3 * fwd),
         ("train step, loss over both readings", readings_step, 3 * fwd),
         (f"train step, PointNet packed (part_budget {budget})", packed_step, 3 * fwd),
+        ("train step, 4 graph layers", layers4_step, 3 * fwd),
         (
             "train step, no edge features",
             step_time(dataclasses.replace(base, edge_features=False)),
@@ -172,6 +175,7 @@ def main(argv=None) -> None:
     print(f"ratio: pool one part per step / default = {one_part_step / default_step:.2f}x")
     print(f"ratio: default / PointNet packed = {default_step / packed_step:.2f}x")
     print(f"ratio: loss over both readings / default = {readings_step / default_step:.2f}x")
+    print(f"ratio: 4 graph layers / default (2) = {layers4_step / default_step:.2f}x")
 
 
 if __name__ == "__main__":
