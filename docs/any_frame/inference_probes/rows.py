@@ -11,7 +11,7 @@ test sets: ``gt``, ``coacd``, ``crease``, ``ood_gt``; ``SEED=6000``: the validat
 refinement passes, snap, score, facing prior) changed as each of ``VARIANTS`` says (a comma list
 of :data:`VARIANTS`), the one-motion prior kept (``moved_parts="one"``): moved part placed and
 untouched parts kept, scored in the generator's frame. ``CHECKPOINT=DIR`` repairs with that
-checkpoint instead of the shipped one.
+checkpoint instead of the shipped one (variant ``shipped``: that checkpoint's own inference).
 """
 
 import dataclasses
