@@ -41,6 +41,29 @@ VARIANTS = {
     "refine6": {"refine": 6},
 }
 
+
+def placed_and_kept(rep, batch, budgets, seed, **overrides) -> dict:
+    """``frame.evaluate_any_frame``'s one-motion metrics of ``batch`` repaired by ``rep`` with
+    its own inference choices, changed by ``overrides`` (e.g. ``hypotheses=1, moved=False``:
+    the facing known)."""
+    base = {
+        "hypotheses": rep.yaw_hypotheses,
+        "refine": rep.refine,
+        "snap": bool(rep.snap),
+        "score": rep.score,
+        "facing_prior": rep.facing_prior,
+    }
+    return F.evaluate_any_frame(
+        lambda b: rep._predict(b, rep._apply_holding_all),
+        batch,
+        budgets,
+        16,
+        seed=seed,
+        modes=("one",),
+        **{**base, **overrides},
+    )["one"]
+
+
 if __name__ == "__main__":
     split, sets, n = sys.argv[1], sys.argv[2].split(","), int(sys.argv[3])
     variants = sys.argv[4].split(",")
@@ -59,26 +82,12 @@ if __name__ == "__main__":
         f"{rep.refine}, snap {rep.snap}, score {rep.score}, facing prior {rep.facing_prior}",
         flush=True,
     )
-    base = {
-        "hypotheses": rep.yaw_hypotheses,
-        "refine": rep.refine,
-        "snap": bool(rep.snap),
-        "score": rep.score,
-        "facing_prior": rep.facing_prior,
-    }
     for name in sets:
         batch = repair.RepairBatch(*(np.asarray(f)[:n] for f in tests[name]))
+        seed = test_seed(config, name.startswith("ood"))
         for v in variants:
             t0 = time.time()
-            got = F.evaluate_any_frame(
-                lambda b: rep._predict(b, rep._apply_holding_all),
-                batch,
-                config.budgets,
-                16,
-                seed=test_seed(config, name.startswith("ood")),
-                modes=("one",),
-                **{**base, **VARIANTS[v]},
-            )["one"]
+            got = placed_and_kept(rep, batch, config.budgets, seed, **VARIANTS[v])
             print(
                 f"{split} {name} n={len(batch.points)} {v}: moved placed "
                 f"{got['moved_success']:.4f} untouched kept {got['untouched_success']:.4f} "

@@ -22,36 +22,21 @@ import warnings
 warnings.filterwarnings("ignore")
 import numpy as np
 
+from docs.any_frame.inference_probes.rows import placed_and_kept
 from experiments.repair import presets, run
 from experiments.repair.data import test_seed
 from repair_jax import repair
 from repair_jax.machine import machine_description
-from repair_jax.repair import frame as F
 from repair_jax.repair.inference import Repairer
 
 
 def rows(slot_rep, config, batch, seed, label):
-    base = {
-        "hypotheses": slot_rep.yaw_hypotheses,
-        "refine": slot_rep.refine,
-        "snap": bool(slot_rep.snap),
-        "score": slot_rep.score,
-        "facing_prior": slot_rep.facing_prior,
-    }
     for frame_name, extra in (
         ("any frame", {}),
         ("facing known", {"hypotheses": 1, "moved": False}),
     ):
         t0 = time.time()
-        got = F.evaluate_any_frame(
-            lambda b: slot_rep._predict(b, slot_rep._apply_holding_all),
-            batch,
-            config.budgets,
-            16,
-            seed=seed,
-            modes=("one",),
-            **{**base, **extra},
-        )["one"]
+        got = placed_and_kept(slot_rep, batch, config.budgets, seed, **extra)
         print(
             f"  {label}, {frame_name}: moved placed {got['moved_success']:.4f} untouched kept "
             f"{got['untouched_success']:.4f} (n={len(batch.points)}, {time.time() - t0:.0f} s)",
